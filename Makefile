@@ -1,0 +1,33 @@
+# Two commands do everything (see README.md):
+#   make reproduce   every figure and number of the paper into results/
+#   make test        the whole test suite, notebooks included (nbval, strict)
+# Both create .venv on first use and reuse it afterwards; it is refreshed when pyproject.toml changes.
+
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV   := .venv
+PY     := $(VENV)/bin/python
+OUT    ?= results
+
+.PHONY: reproduce test lab bench clean-venv
+
+$(VENV)/.installed: pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $@
+
+reproduce: $(VENV)/.installed
+	$(PY) -m cbf_lab reproduce --out $(OUT)/
+
+test: $(VENV)/.installed
+	MPLBACKEND=Agg $(PY) -m pytest -W error --nbval --nbval-current-env \
+		--nbval-sanitize-with tests/nbval_sanitize.cfg tests notebooks
+
+lab: $(VENV)/.installed
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
+
+bench: $(VENV)/.installed
+	$(PY) benchmarks/controller.py
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,7 @@
+"""``python -m cbf_lab``: see :mod:`cbf_lab.cli`."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,220 @@
+"""Exact clearance between two shapes placed in the same (world) frame.
+
+The CBF only sees sampled collision points; the clearance is the ground truth that tells
+whether the shapes themselves touch, and by how much they overlap (section 5 of the
+reference notes: sampling can let a robot corner push in between two samples).
+
+Functions
+---------
+clearance
+    Distance between two shapes, or minus their penetration depth when they overlap.
+clearance_many
+    The clearance of one robot to each of several obstacles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+
+from .errors import ShapeError
+from .shapes import (
+    Circle,
+    Polygon,
+    Rectangle,
+    Shape,
+    Union,
+    _ring_edges,
+    _shapely_rings,
+    _signed_distance_to_rings,
+)
+
+__all__ = ["clearance", "clearance_many", "SAMPLE_SPACING", "MIN_DEPTH"]
+
+#: Spacing (metres) of the boundary samples used for the penetration depth.
+SAMPLE_SPACING = 1e-3
+
+#: Smallest penetration depth reported (metres): an overlap thinner than the sampling
+#: resolves still gives a negative clearance, ``-MIN_DEPTH``.
+MIN_DEPTH = 1e-12
+
+_CHUNK = 4096  # points per block when evaluating many samples against many edges
+
+
+def _flat_parts(shape: Shape) -> list[Shape]:
+    """The primitive parts (Circle, Rectangle, Polygon) of a shape, unions flattened."""
+    if isinstance(shape, Union):
+        out: list[Shape] = []
+        for part in shape.parts:
+            out.extend(_flat_parts(part))
+        return out
+    return [shape]
+
+
+def _pair_gap(p: Shape, q: Shape) -> float:
+    """Exact distance between two primitive parts if disjoint, <= 0 if they intersect.
+
+    Circle-circle and circle-polygon give ``signed distance - radius`` (negative when
+    they overlap); polygon-polygon gives the shapely distance (0 when they intersect).
+    """
+    if isinstance(p, Circle) and isinstance(q, Circle):
+        return float(np.hypot(*(p.center - q.center))) - p.radius - q.radius
+    if isinstance(p, Circle):
+        return float(q.sdf(p.center[None, :])[0][0]) - p.radius
+    if isinstance(q, Circle):
+        return float(p.sdf(q.center[None, :])[0][0]) - q.radius
+    return float(shapely.distance(p.to_shapely(), q.to_shapely()))
+
+
+def _pair_interiors_meet(p: Shape, q: Shape) -> bool:
+    """Whether the interiors of two primitive parts intersect (exact for circles)."""
+    if isinstance(p, Circle) or isinstance(q, Circle):
+        return _pair_gap(p, q) < 0.0
+    return bool(shapely.relate_pattern(p.to_shapely(), q.to_shapely(), "T********"))
+
+
+def _region_edges(shape: Shape) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end points (E, 2) of every boundary edge of a polygonal shape's region.
+
+    Rectangle and Polygon: their own edges. Union: every ring (exterior and holes) of the
+    shapely union of its parts (circles inside a union as 256-gons).
+    """
+    if isinstance(shape, (Rectangle, Polygon)):
+        return _ring_edges(np.asarray(shape.vertices))
+    rings = _shapely_rings(shape.to_shapely())
+    return np.concatenate(rings), np.concatenate([np.roll(r, -1, axis=0) for r in rings])
+
+
+def _exact_sdf(shape: Shape, points: np.ndarray) -> np.ndarray:
+    """Exact signed distance (N,) of points to a shape's region (union: the whole region)."""
+    if isinstance(shape, Circle):
+        return np.hypot(*(points - shape.center).T) - shape.radius
+    if isinstance(shape, (Rectangle, Polygon)):
+        return shape.sdf(points)[0]
+    a, b = _region_edges(shape)
+    return _signed_distance_to_rings(points, a, b)
+
+
+def _dense_boundary(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
+    """Every vertex plus points at most ``spacing`` apart along every edge, shape (K, 2)."""
+    e = b - a
+    n = np.maximum(1, np.ceil(np.hypot(e[:, 0], e[:, 1]) / spacing).astype(int))
+    edge = np.repeat(np.arange(len(a)), n)
+    start = np.repeat(np.cumsum(n) - n, n)
+    t = (np.arange(int(n.sum())) - start) / n[edge]
+    return a[edge] + t[:, None] * e[edge]
+
+
+def _max_depth(samples: np.ndarray, other: Shape) -> float:
+    """``max(-sdf_other(x))`` over boundary samples x (only those in the other's box)."""
+    xmin, ymin, xmax, ymax = other.bounds
+    box = (
+        (samples[:, 0] >= xmin) & (samples[:, 0] <= xmax) & (samples[:, 1] >= ymin) & (samples[:, 1] <= ymax)
+    )
+    pts = samples[box]
+    best = 0.0
+    for i in range(0, len(pts), _CHUNK):
+        best = max(best, float(-_exact_sdf(other, pts[i : i + _CHUNK]).min()))
+    return best
+
+
+def _penetration_depth(a: Shape, b: Shape) -> float:
+    """Depth of the deepest boundary point of either shape inside the other, metres (>= 0)."""
+    if isinstance(a, Circle):
+        return a.radius - float(_exact_sdf(b, a.center[None, :])[0])
+    if isinstance(b, Circle):
+        return b.radius - float(_exact_sdf(a, b.center[None, :])[0])
+    sa = _dense_boundary(*_region_edges(a), SAMPLE_SPACING)
+    sb = _dense_boundary(*_region_edges(b), SAMPLE_SPACING)
+    return max(_max_depth(sa, b), _max_depth(sb, a))
+
+
+def _check_shape(s: object, name: str) -> Shape:
+    if not isinstance(s, Shape):
+        raise ShapeError(f"{name} must be a Shape (Circle, Rectangle, Polygon or Union), got {s!r}")
+    return s
+
+
+def clearance(a: Shape, b: Shape) -> float:
+    """Exact clearance between two shapes given in the same (world) frame, metres.
+
+    Place body-frame shapes with :meth:`Shape.transformed` first.
+
+    Definition
+    ----------
+    * If the shapes do not overlap (their interiors do not intersect): the Euclidean
+      distance between them, ``min |x - y|`` over ``x`` in A and ``y`` in B (0 when they
+      touch). Polygon-polygon: shapely's distance on the exact polygons. Circle-shape:
+      ``sdf_B(c) - r`` with the closed-form field of B at the centre (not the buffered
+      shapely circle). Circle-circle: ``|c1 - c2| - r1 - r2``. Unions: the minimum over
+      pairs of parts.
+    * If they overlap: minus the penetration depth, the depth of the deepest boundary
+      point of either shape inside the other,
+      ``max( max_{x in dA} -sdf_B(x), max_{y in dB} -sdf_A(y) )``, with the exact signed
+      distance of each region (for a union, of the whole union region, not the bound
+      ``min_i h_i``). Vertices are checked exactly and edges sampled every 1 mm, so the
+      depth is exact where a vertex is deepest and otherwise within 0.5 mm. For a circle
+      the deepest point is found from its centre: ``depth = r - sdf_B(c)``, which is
+      never smaller than the depth of B's boundary inside the circle (sdf is
+      1-Lipschitz), so circle-shape clearance is ``sdf_B(c) - r`` in both cases. An
+      overlap too thin for the sampling to resolve is reported as ``-MIN_DEPTH``
+      (-1e-12 m), so the sign of the result always tells whether they overlap.
+
+    Whether the shapes overlap is decided on the unions (exactly: two unions' interiors
+    meet iff the interiors of two of their parts do). A circle inside a Union (not a
+    circle on its own) is handled as a 256-gon when the depth is computed.
+
+    Parameters
+    ----------
+    a, b : Shape
+        The two shapes, in the same frame.
+
+    Returns
+    -------
+    float
+        Distance (>= 0) if they do not overlap, minus the penetration depth (< 0) if
+        they do. Symmetric in ``a`` and ``b``.
+
+    Raises
+    ------
+    ShapeError
+        If ``a`` or ``b`` is not a Shape.
+    """
+    a = _check_shape(a, "a")
+    b = _check_shape(b, "b")
+    pa, pb = _flat_parts(a), _flat_parts(b)
+    gap = min(_pair_gap(p, q) for p in pa for q in pb)
+    if gap > 0.0:
+        return gap
+    if isinstance(a, Circle) and isinstance(b, Circle):
+        return gap
+    if not any(_pair_interiors_meet(p, q) for p in pa for q in pb):
+        return 0.0  # they touch
+    return -max(_penetration_depth(a, b), MIN_DEPTH)
+
+
+def clearance_many(robot_world: Shape, obstacles_world: Sequence[Shape]) -> np.ndarray:
+    """Clearance (see :func:`clearance`) of a robot to each obstacle, all in the world frame.
+
+    Parameters
+    ----------
+    robot_world : Shape
+        The robot placed in the world (``robot.transformed(p, theta)``).
+    obstacles_world : sequence of Shape
+        The obstacles at the same time, in the world frame.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_obs,)
+        Clearance to each obstacle, metres (negative when overlapping).
+
+    Raises
+    ------
+    ShapeError
+        If the robot or an obstacle is not a Shape.
+    """
+    robot_world = _check_shape(robot_world, "robot_world")
+    return np.array([clearance(robot_world, _check_shape(o, f"obstacles_world[{i}]"))
+                     for i, o in enumerate(obstacles_world)], dtype=float)

@@ -1,0 +1,108 @@
+"""The two control Lyapunov functions of Sec. III-A, eqs. (12)-(14), in corrected form.
+
+Distance CLF, eq. (12):
+
+    V_d(x) = (x - x_d)^2 + (y - y_d)^2,        dV_d/dp = 2 (p - p_d)
+
+Heading CLF, eq. (13), with the robot-frame lateral error e:
+
+    e = cos(theta) (y_d - y) - sin(theta) (x_d - x),      V_theta = e^2
+
+    dV_theta/dx = 2 e [sin(theta), -cos(theta), -sin(theta)(y_d - y) - cos(theta)(x_d - x)]
+
+Errata 2-3: the paper writes the gradient as 2 t_2 [...] with t_2 = 2e (a factor 2 too
+many) and L_g V_theta = [0, -sin(theta)(y_d - y) - cos(theta)(x_d - x)] (the factor 2e
+missing). The functions here use the correct expressions above; tests check them
+against finite differences of V along the dynamics.
+
+Each function returns (V, L_f V, L_g V) with L_f V = dV/dx f(x) and L_g V = dV/dx g(x).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .dynamics import RobotModel
+
+
+def V_d(model: RobotModel, x: np.ndarray, goal: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """Distance CLF of eq. (12) and its Lie derivatives.
+
+    Parameters
+    ----------
+    model : RobotModel
+        Robot dynamics (gives f, g and which entries of x are the position).
+    x : numpy.ndarray
+        (n,) state; x[:2] is the reference point p in metres.
+    goal : numpy.ndarray
+        (2,) or (3,) goal (x_d, y_d[, theta_d]); only the position is used.
+
+    Returns
+    -------
+    V : float
+        V_d in m^2.
+    LfV : float
+        L_f V_d (zero for both of the paper's robots).
+    LgV : numpy.ndarray
+        (m,) L_g V_d. Single integrator: 2 (p - p_d); unicycle: [2 (p - p_d) . (cos, sin), 0].
+    """
+    d = x[:2] - goal[:2]
+    dV = np.zeros(model.n)
+    dV[:2] = 2.0 * d
+    return float(d @ d), float(dV @ model.f(x)), dV @ model.g(x)
+
+
+def heading_error(x: np.ndarray, goal: np.ndarray) -> float:
+    """e = cos(theta)(y_d - y) - sin(theta)(x_d - x): the goal's lateral offset in the body frame, metres."""
+    c, s = np.cos(x[2]), np.sin(x[2])
+    return float(c * (goal[1] - x[1]) - s * (goal[0] - x[0]))
+
+
+def V_theta(model: RobotModel, x: np.ndarray, goal: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """Heading CLF of eq. (13) and its Lie derivatives, corrected (errata 2-3).
+
+    V_theta is zero when the robot's x axis points at the goal (or straight away from it);
+    it only makes sense for a state that carries theta (the unicycle).
+
+    Parameters
+    ----------
+    model : RobotModel
+        Robot dynamics with n = 3 (x, y, theta).
+    x : numpy.ndarray
+        (3,) state (x, y, theta).
+    goal : numpy.ndarray
+        (2,) or (3,) goal; only its position is used.
+
+    Returns
+    -------
+    V : float
+        V_theta in m^2.
+    LfV : float
+        L_f V_theta (zero for the unicycle).
+    LgV : numpy.ndarray
+        (m,) L_g V_theta = [0, 2 e (-sin(theta)(y_d - y) - cos(theta)(x_d - x))] for the unicycle.
+    """
+    if model.n != 3:
+        raise ValueError(f"V_theta needs a state with a heading (n = 3); {model.name} has n = {model.n}")
+    c, s = np.cos(x[2]), np.sin(x[2])
+    dx, dy = goal[0] - x[0], goal[1] - x[1]
+    e = c * dy - s * dx
+    dV = 2.0 * e * np.array([s, -c, -s * dy - c * dx])
+    return float(e * e), float(dV @ model.f(x)), dV @ model.g(x)
+
+
+def V_theta_gradient_as_printed(x: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """dV_theta/dx exactly as printed in eq. (14): 2 t_2 [...] with t_2 = 2e (a factor 2 too many).
+
+    Kept only to show erratum 2 numerically; never used by the controller. Shape (3,).
+    """
+    c, s = np.cos(x[2]), np.sin(x[2])
+    dx, dy = goal[0] - x[0], goal[1] - x[1]
+    t2 = 2.0 * (c * dy - s * dx)
+    return 2.0 * t2 * np.array([s, -c, -s * dy - c * dx])
+
+
+def LgV_theta_as_printed(x: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """L_g V_theta exactly as printed below eq. (14): [0, -sin(theta)(y_d - y) - cos(theta)(x_d - x)] (erratum 3). Shape (2,)."""
+    c, s = np.cos(x[2]), np.sin(x[2])
+    return np.array([0.0, -s * (goal[1] - x[1]) - c * (goal[0] - x[0])])

@@ -1,0 +1,130 @@
+"""Command line: ``python -m cbf_lab reproduce|simulate ...``.
+
+- ``reproduce --out DIR [--params paper|authors]``: runs S1 and S2 and writes fig1.png ...
+  fig5.png, single_integrator.npz, unicycle.npz, report.md and report.json.
+- ``simulate FILE.toml --out DIR [--params ...]``: any scenario; writes its record and figures.
+
+Bad input prints one line ``error: ...`` on stderr and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from .errors import CbfLabError
+from .params import load_params
+from .record import Record
+from .scenario import Scenario, load_scenario
+from .simulate import simulate
+
+
+def _save(fig, path: Path) -> None:
+    fig.savefig(path, dpi=120)
+
+
+def _progress(label: str, rec: Record) -> None:
+    s = rec.summary()
+    status = f"arrived at t = {s['arrival_time_s']:.1f} s" if s["arrived"] else f"{s['outcome']} at step {s['outcome_step']}"
+    min_h = s["min_h_overall"]
+    print(f"{label}: {status} ({s['steps']} steps), min h {min_h:.3f} m, "
+          f"min clearance {min(s['min_clearance'], default=float('nan')):.3f} m, "
+          f"median step {s['step_time_ms']['median']:.3f} ms [{rec.solver}]", flush=True)
+
+
+def run_scenario(scenario: Scenario, params_name: str, solver: str | None = None) -> Record:
+    """Simulate one scenario under a named (or file) parameter set."""
+    params = load_params(params_name, scenario.dynamics)
+    return simulate(scenario, params, solver=solver)
+
+
+def reproduce(out: Path, params_name: str = "paper", solver: str | None = None) -> dict[str, Record]:
+    """Run S1 and S2 and write every figure, record and report into ``out``.
+
+    Parameters
+    ----------
+    out : pathlib.Path
+        Output folder (created if needed).
+    params_name : str
+        Parameter set name or path (default ``"paper"``).
+    solver : str or None
+        qpsolvers backend (None: the parameter set's).
+
+    Returns
+    -------
+    dict
+        ``{"single_integrator": Record, "unicycle": Record}``.
+    """
+    from .plotting import fig1_collision_points, fig_cbf_controls, fig_snapshots
+
+    out.mkdir(parents=True, exist_ok=True)
+    records: dict[str, Record] = {}
+    for key, label in (("single_integrator", "S1 single integrator"), ("unicycle", "S2 unicycle")):
+        scenario = load_scenario(key)
+        rec = run_scenario(scenario, params_name, solver)
+        rec.save(out / f"{key}.npz")
+        records[key] = rec
+        _progress(label, rec)
+    s1 = load_scenario("single_integrator")
+    p1 = load_params(params_name, "single_integrator")
+    rect = s1.obstacles[1].shape
+    _save(fig1_collision_points(rect, p1.M, p1.sampling), out / "fig1.png")
+    _save(fig_snapshots(records["single_integrator"]), out / "fig2.png")
+    _save(fig_cbf_controls(records["single_integrator"]), out / "fig3.png")
+    _save(fig_snapshots(records["unicycle"]), out / "fig4.png")
+    _save(fig_cbf_controls(records["unicycle"]), out / "fig5.png")
+    # C12: the same S1 with very sparse sampling.
+    sparse = simulate(s1, dataclasses.replace(p1, M=4, exact_circles=False), solver=solver)
+    c12 = {"M": 4, "min_h": float(sparse.min_h.min()), "min_clearance": float(sparse.clearance.min()),
+           "outcome": sparse.outcome}
+    from .report import write_report
+
+    write_report(out, records, {"c11_points": len(rect.sample_boundary(p1.M, mode=p1.sampling)), "c12": c12})
+    print(f"wrote fig1.png ... fig5.png, single_integrator.npz, unicycle.npz, report.md, report.json to {out}")
+    return records
+
+
+def simulate_file(path: Path, out: Path, params_name: str = "paper", solver: str | None = None) -> Record:
+    """Simulate any scenario file and write ``<name>.npz``, ``<name>_snapshots.png``, ``<name>_cbf_controls.png``."""
+    from .plotting import fig_cbf_controls, fig_snapshots
+
+    scenario = load_scenario(path)
+    rec = run_scenario(scenario, params_name, solver)
+    out.mkdir(parents=True, exist_ok=True)
+    rec.save(out / f"{scenario.name}.npz")
+    _save(fig_snapshots(rec), out / f"{scenario.name}_snapshots.png")
+    _save(fig_cbf_controls(rec), out / f"{scenario.name}_cbf_controls.png")
+    _progress(scenario.name, rec)
+    return rec
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m cbf_lab``."""
+    parser = argparse.ArgumentParser(prog="python -m cbf_lab", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    rp = sub.add_parser("reproduce", help="run S1 and S2, write every figure and number of the paper")
+    rp.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results/)")
+    rp.add_argument("--params", default="paper", help="parameter set: paper (default), authors, or a .toml path")
+    rp.add_argument("--solver", default=None, help="qpsolvers backend (default: the parameter set's)")
+    sp = sub.add_parser("simulate", help="simulate one scenario file")
+    sp.add_argument("scenario", type=Path, help="scenario .toml file")
+    sp.add_argument("--out", type=Path, required=True, help="output folder")
+    sp.add_argument("--params", default="paper", help="parameter set: paper (default), authors, or a .toml path")
+    sp.add_argument("--solver", default=None, help="qpsolvers backend")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status (0 ok, 2 bad input)."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "reproduce":
+            reproduce(args.out, args.params, args.solver)
+        elif args.command == "simulate":
+            simulate_file(args.scenario, args.out, args.params, args.solver)
+    except (CbfLabError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0

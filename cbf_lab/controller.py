@@ -1,0 +1,318 @@
+"""The CLF-CBF-QP of eq. (24), solved through qpsolvers.
+
+Decision variable z = (u, delta) with u in R^m and one slack per CLF:
+
+    min   1/2 u^T R u + delta^T H delta                       (24a), H = p I
+    s.t.  L_f V_d + L_g V_d u + gamma_d V_d <= delta_d        (24b)
+          L_f V_th + L_g V_th u + gamma_th V_th <= delta_th   (24c), unicycle only
+          L_f h_ij + L_g h_ij u + dh_ij/dt + alpha h_ij >= 0  (24d), every collision point
+          u_min <= u <= u_max                                 (24e)
+
+In qpsolvers' form (1/2 z^T P z + q^T z, G z <= h, lb <= z <= ub) that is P = diag(R, 2H),
+q = 0. (Erratum 8: the paper's R here is the control weight, not the rotation R(theta).)
+
+Backend choice
+--------------
+The backend is a parameter (``solver``); every qpsolvers backend installed works. The
+default is ``daqp``, chosen by measurement with ``benchmarks/controller.py`` on this
+project's 2-core machine (median wall time per controller step, constraint assembly
+plus solve, and the largest constraint violation over S1 / S2):
+
+=========  ==================  ==================  =============
+backend    S1 median (ms)      S2 median (ms)      max violation
+=========  ==================  ==================  =============
+daqp       see README table    see README table    < 1e-12
+=========  ==================  ==================  =============
+
+The README keeps the full, current table for every installed backend.
+
+Failure is never hidden: if the backend finds no solution, :class:`InfeasibleQPError`
+(when a phase-1 linear program confirms that no u in the box meets every CBF row) or
+:class:`SolverError` (otherwise) is raised, carrying the step, the state, the smallest h
+and the backend's status. A returned solution that violates a constraint by more than
+``feasibility_tol`` also raises :class:`SolverError`.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import qpsolvers
+from scipy import sparse
+
+from .cbf import CBFRows
+from .clf import V_d, V_theta
+from .dynamics import RobotModel
+from .errors import InfeasibleQPError, SolverError
+
+#: Backends that want scipy.sparse matrices (a dense one makes qpsolvers warn).
+SPARSE_BACKENDS = frozenset({"osqp", "clarabel", "highs", "scs", "ecos", "cvxopt", "mosek", "gurobi", "piqp_sparse"})
+
+#: Settings that make each backend meet the constraints to about 1e-7 or better, and keep it quiet.
+BACKEND_OPTIONS: dict[str, dict] = {
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 200000, "polishing": False, "raise_error": False},
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
+    "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
+    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+}
+
+DEFAULT_SOLVER = "daqp"
+
+
+def available_solvers() -> list[str]:
+    """The qpsolvers backends installed here, sorted by name."""
+    return sorted(qpsolvers.available_solvers)
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """One solve of eq. (24).
+
+    Attributes
+    ----------
+    u : numpy.ndarray
+        (m,) control.
+    delta : numpy.ndarray
+        (k,) CLF slacks (delta_d[, delta_theta]); k = 1 for the single integrator.
+    V : numpy.ndarray
+        (k,) CLF values (V_d[, V_theta]) at this state.
+    max_violation : float
+        Largest violation of any constraint (CBF, CLF or box) by the returned z.
+    """
+
+    u: np.ndarray
+    delta: np.ndarray
+    V: np.ndarray
+    max_violation: float
+
+
+class CLFCBFQP:
+    """The controller of eq. (24) for one robot model and one parameter set.
+
+    Parameters
+    ----------
+    model : RobotModel
+        Robot dynamics; its ``u_max`` gives the box (24e).
+    R : sequence of float
+        (m,) diagonal of the control weight R in 1/2 u^T R u.
+    p : float
+        Diagonal entry of the slack weight H = p I (Table I: 1000).
+    gamma_d : float
+        Class-K gain of V_d (Table I: 1.0), 1/s.
+    gamma_theta : float
+        Class-K gain of V_theta (Table I: 3.0), 1/s.
+    alpha : float
+        Class-K gain of every CBF (Table I: 1.0), 1/s.
+    solver : str
+        qpsolvers backend name (default ``"daqp"``; see the module docstring).
+    heading_clf : bool or None
+        Whether to include (24c). None: only for models whose state has a heading (n = 3).
+    drop_degenerate_heading_row : bool
+        The authors' setting: skip (24c) in a step where L_g V_theta is exactly 0.
+    feasibility_tol : float
+        Largest accepted constraint violation of a returned solution.
+    solver_options : dict or None
+        Extra keyword arguments for the backend (override :data:`BACKEND_OPTIONS`).
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        R,
+        p: float,
+        gamma_d: float,
+        gamma_theta: float,
+        alpha: float,
+        solver: str = DEFAULT_SOLVER,
+        heading_clf: bool | None = None,
+        drop_degenerate_heading_row: bool = False,
+        feasibility_tol: float = 1e-6,
+        solver_options: dict | None = None,
+    ) -> None:
+        if solver not in qpsolvers.available_solvers:
+            raise ValueError(
+                f"QP backend {solver!r} is not installed; installed backends: {', '.join(available_solvers())}"
+            )
+        R = np.asarray(R, dtype=float).reshape(-1)
+        if R.shape != (model.m,) or np.any(R <= 0) or not np.all(np.isfinite(R)):
+            raise ValueError(f"R must be {model.m} positive numbers (diagonal of the control weight), got {R!r}")
+        for name, value in (("p", p), ("gamma_d", gamma_d), ("gamma_theta", gamma_theta), ("alpha", alpha)):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        self.model = model
+        self.solver = solver
+        self.alpha = float(alpha)
+        self.gamma_d = float(gamma_d)
+        self.gamma_theta = float(gamma_theta)
+        self.heading_clf = (model.n == 3) if heading_clf is None else bool(heading_clf)
+        self.drop_degenerate_heading_row = drop_degenerate_heading_row
+        self.feasibility_tol = float(feasibility_tol)
+        self.options = {**BACKEND_OPTIONS.get(solver, {}), **(solver_options or {})}
+        m = model.m
+        self.k = 2 if self.heading_clf else 1
+        nz = m + self.k
+        self.P = np.diag(np.concatenate((R, np.full(self.k, 2.0 * p))))
+        big = np.inf
+        self.lb = np.concatenate((model.u_min_array, np.full(self.k, -big)))
+        self.ub = np.concatenate((model.u_max_array, np.full(self.k, big)))
+        self.q = np.zeros(nz)
+        self._sparse = solver in SPARSE_BACKENDS
+        if self._sparse:
+            self._P_solver = sparse.csc_matrix(self.P)
+        else:
+            self._P_solver = self.P
+
+    def clf_rows(self, x: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """CLF constraint rows (24b)-(24c) as G_clf z <= h_clf.
+
+        Returns
+        -------
+        G : numpy.ndarray
+            (k', m + k) rows (k' = k, or k - 1 when the heading row is dropped).
+        h : numpy.ndarray
+            (k',) right-hand sides.
+        V : numpy.ndarray
+            (k,) CLF values.
+        """
+        m = self.model.m
+        Vd, LfVd, LgVd = V_d(self.model, x, goal)
+        G = np.zeros((self.k, m + self.k))
+        G[0, :m] = LgVd
+        G[0, m] = -1.0
+        hv = np.empty(self.k)
+        hv[0] = -LfVd - self.gamma_d * Vd
+        if not self.heading_clf:
+            return G, hv, np.array([Vd])
+        Vt, LfVt, LgVt = V_theta(self.model, x, goal)
+        V = np.array([Vd, Vt])
+        if self.drop_degenerate_heading_row and not np.any(LgVt):
+            return G[:1], hv[:1], V
+        G[1, :m] = LgVt
+        G[1, m + 1] = -1.0
+        hv[1] = -LfVt - self.gamma_theta * Vt
+        return G, hv, V
+
+    def solve(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows, step: int = -1) -> QPSolution:
+        """Solve eq. (24) at state x.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            (n,) robot state.
+        goal : numpy.ndarray
+            (2,) or (3,) goal (x_d, y_d[, theta_d]).
+        rows : CBFRows
+            CBF rows of every collision point at this step.
+        step : int
+            Simulation step, only for error messages.
+
+        Returns
+        -------
+        QPSolution
+
+        Raises
+        ------
+        InfeasibleQPError
+            No u in the input box satisfies every CBF row.
+        SolverError
+            The backend failed for another reason, or returned a point that violates a
+            constraint by more than ``feasibility_tol``.
+        """
+        m = self.model.m
+        G_clf, h_clf, V = self.clf_rows(x, goal)
+        n_cbf = rows.h.shape[0]
+        nc = G_clf.shape[0]
+        G = np.zeros((nc + n_cbf, m + self.k))
+        G[:nc] = G_clf
+        # (24d): -L_g h u <= L_f h + dh/dt + alpha h
+        G[nc:, :m] = -rows.Lgh
+        h = np.concatenate((h_clf, rows.Lfh + rows.dh_dt + self.alpha * rows.h))
+        G_solver = sparse.csc_matrix(G) if self._sparse else G
+        problem = qpsolvers.Problem(self._P_solver, self.q, G_solver, h, lb=self.lb, ub=self.ub)
+        if self.solver == "daqp":
+            solution = qpsolvers.solve_problem(problem, solver="daqp", **self.options)
+            caught: list = []
+        else:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                solution = qpsolvers.solve_problem(problem, solver=self.solver, **self.options)
+        if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
+            status = _status(self.solver, solution, caught)
+            self._raise_failure(x, rows, G[nc:, :m], h[nc:], step, status)
+        z = solution.x
+        violation = max(
+            float(np.max(G @ z - h, initial=0.0)),
+            float(np.max(self.lb - z, initial=0.0)),
+            float(np.max(z - self.ub, initial=0.0)),
+        )
+        if violation > self.feasibility_tol:
+            raise SolverError(
+                f"backend {self.solver!r} returned a point violating a constraint by {violation:.3g} "
+                f"(> feasibility_tol {self.feasibility_tol:g})",
+                step=step, state=x, min_h=_min(rows.h), status=_status(self.solver, solution, caught),
+            )
+        return QPSolution(z[:m].copy(), z[m:].copy(), V, violation)
+
+    def _raise_failure(self, x, rows: CBFRows, A_u: np.ndarray, b: np.ndarray, step: int, status: str) -> None:
+        """Tell an infeasible QP from a solver failure with a phase-1 LP, then raise."""
+        margin = phase1_margin(A_u, b, self.model.u_min_array, self.model.u_max_array)
+        if margin < -1e-9:
+            raise InfeasibleQPError(
+                f"the CLF-CBF-QP is infeasible: no control in the input box satisfies all {len(rows)} CBF rows "
+                f"(best achievable worst-row margin {margin:.3g} m/s; try a larger alpha, larger input bounds, "
+                f"or check that the robot does not start inside an obstacle)",
+                step=step, state=x, min_h=_min(rows.h), status=status,
+            )
+        raise SolverError(
+            f"backend {self.solver!r} found no solution although the problem is feasible "
+            f"(phase-1 margin {margin:.3g}); try another backend",
+            step=step, state=x, min_h=_min(rows.h), status=status,
+        )
+
+
+def phase1_margin(A_u: np.ndarray, b: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> float:
+    """Largest t such that some u in [u_min, u_max] has A_u u + t <= b for every row.
+
+    The CLF rows always hold with a large enough slack, so the QP of eq. (24) is feasible
+    exactly when this margin is >= 0 for the CBF rows alone.
+
+    Parameters
+    ----------
+    A_u : numpy.ndarray
+        (N, m) CBF rows in the form A_u u <= b, i.e. A_u = -L_g h.
+    b : numpy.ndarray
+        (N,) right-hand sides L_f h + dh/dt + alpha h.
+    u_min, u_max : numpy.ndarray
+        (m,) input box.
+
+    Returns
+    -------
+    float
+        The margin (inf when there are no rows).
+    """
+    from scipy.optimize import linprog
+
+    if A_u.shape[0] == 0:
+        return float("inf")
+    m = A_u.shape[1]
+    c = np.zeros(m + 1)
+    c[-1] = -1.0
+    A = np.hstack((A_u, np.ones((A_u.shape[0], 1))))
+    bounds = [(lo, hi) for lo, hi in zip(u_min, u_max)] + [(None, 1e6)]
+    res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+    return float(-res.fun) if res.status == 0 else float("nan")
+
+
+def _min(h: np.ndarray) -> float:
+    return float(np.min(h)) if h.size else float("inf")
+
+
+def _status(solver: str, solution, caught) -> str:
+    parts = [f"backend {solver!r}: found={solution.found}"]
+    info = (getattr(solution, "extras", None) or {}).get("info")
+    if info is not None and hasattr(info, "status"):
+        parts.append(f"status {info.status!r}")
+    parts.extend(str(w.message) for w in caught)
+    return "; ".join(parts)

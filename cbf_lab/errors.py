@@ -1,0 +1,77 @@
+"""The package's own exceptions.
+
+Every error raised on bad input derives from :class:`CbfLabError`, so a caller can
+catch the whole family at once; the input errors also derive from :class:`ValueError`
+so that code written against the standard library's conventions keeps working.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class CbfLabError(Exception):
+    """Base class of every exception raised by cbf_lab."""
+
+
+class ShapeError(CbfLabError, ValueError):
+    """A shape that cannot be built: a non-simple, degenerate or clockwise polygon,
+    a non-positive radius, too few boundary samples, ..."""
+
+
+class ScenarioError(CbfLabError, ValueError):
+    """A scenario or parameter file that is wrong: missing or unknown key, wrong type,
+    impossible value, or an obstacle that starts overlapping the robot.
+
+    Parameters
+    ----------
+    file : str
+        The file (or "<dict>" for an in-memory mapping) the bad value came from.
+    key : str
+        Dotted path of the offending key, e.g. ``"obstacles[1].radius"``.
+    value : object
+        The offending value (``None`` for a missing key).
+    problem : str
+        What is wrong and how to fix it.
+    """
+
+    def __init__(self, file: str, key: str, value: object, problem: str) -> None:
+        self.file = str(file)
+        self.key = key
+        self.value = value
+        self.problem = problem
+        super().__init__(f"{self.file}: key '{key}' = {value!r}: {problem}")
+
+
+class StateError(CbfLabError, ValueError):
+    """A state, control or time that is not finite (NaN or inf) or has the wrong shape."""
+
+
+class SolverError(CbfLabError):
+    """The QP of eq. (24) could not be solved.
+
+    Attributes
+    ----------
+    step : int
+        Simulation step at which the solve failed (-1 when called outside a simulation).
+    state : numpy.ndarray
+        Robot state at that step, shape (n,).
+    min_h : float
+        Smallest CBF value h over all collision points at that step, in metres.
+    status : str
+        What the backend reported.
+    """
+
+    def __init__(self, message: str, *, step: int, state: np.ndarray, min_h: float, status: str) -> None:
+        self.step = int(step)
+        self.state = np.asarray(state, dtype=float).copy()
+        self.min_h = float(min_h)
+        self.status = str(status)
+        super().__init__(
+            f"{message} at step {self.step} (state {np.array2string(self.state, precision=4)}, "
+            f"smallest h {self.min_h:.4g} m): {self.status}"
+        )
+
+
+class InfeasibleQPError(SolverError):
+    """The CLF-CBF-QP has no solution: the CBF rows and the input box cannot all hold."""

@@ -1,0 +1,233 @@
+"""Figures 1-5 of the paper, drawn from a :class:`~cbf_lab.record.Record` (or a shape).
+
+Every function returns a :class:`matplotlib.figure.Figure` built without pyplot, so the
+caller decides what to do with it (``fig.savefig(...)``, or leave it as a notebook cell's
+last expression to show it). Nothing here simulates: the record holds everything drawn.
+
+Conventions (the paper's captions): robot in blue with its trajectory as a blue line,
+obstacles in black with their trajectories as black lines, the goal as a silver circle.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle as CirclePatch
+from matplotlib.patches import Polygon as PolygonPatch
+
+from .record import Record
+
+ROBOT_COLOR = "tab:blue"
+OBSTACLE_COLOR = "black"
+GOAL_COLOR = "silver"
+OBSTACLE_COLORS = ("tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink")
+
+
+def _figure(nrows: int = 1, ncols: int = 1, width: float = 6.4, height: float = 4.8) -> tuple[Figure, np.ndarray]:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
+    return fig, axes
+
+
+def draw_polygon(ax: Axes, vertices: np.ndarray, *, color: str, fill: bool = False, alpha: float = 1.0,
+                 label: str | None = None, lw: float = 1.5) -> None:
+    """Draw a closed polygon (V, 2) on ``ax``."""
+    ax.add_patch(PolygonPatch(vertices, closed=True, fill=fill, facecolor=color if fill else "none",
+                              edgecolor=color, alpha=alpha, lw=lw, label=label))
+
+
+def fig1_collision_points(shape, M: int = 24, sampling: str = "arc_length", title: str | None = None) -> Figure:
+    """Fig. 1: an obstacle represented by M sampled collision points (blue dots).
+
+    Parameters
+    ----------
+    shape : cbf_lab.shapes.Shape
+        The obstacle, in its own frame (metres).
+    M : int
+        Number of collision points (Table I: 24).
+    sampling : {"arc_length", "per_edge"}
+        Placement of the points (see :meth:`Shape.sample_boundary`).
+    title : str or None
+        Figure title; a default names Fig. 1 and M.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, (ax,) = _figure(width=5.0, height=4.0)
+    draw_polygon(ax, shape.outline(), color=OBSTACLE_COLOR, fill=True, alpha=0.25, label="obstacle")
+    draw_polygon(ax, shape.outline(), color=OBSTACLE_COLOR)
+    pts = shape.sample_boundary(M, mode=sampling)
+    ax.plot(pts[:, 0], pts[:, 1], "o", color=ROBOT_COLOR, ms=5, label=f"collision points (M = {M})")
+    ax.set_aspect("equal")
+    xmin, ymin, xmax, ymax = shape.bounds
+    pad = 0.15 * max(xmax - xmin, ymax - ymin)
+    ax.set_xlim(xmin - pad, xmax + pad)
+    ax.set_ylim(ymin - pad, ymax + pad)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or f"Fig. 1: obstacle sampled as M = {M} collision points")
+    ax.legend(loc="upper right", fontsize=8)
+    return fig
+
+
+def draw_scene(ax: Axes, record: Record, k: int, *, trail: bool = True, show_points: bool = False) -> None:
+    """Draw the scene of recorded state k: robot, its trajectory so far, obstacles, goal.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+    record : Record
+    k : int
+        Index of the recorded state.
+    trail : bool
+        Draw the trajectories up to k.
+    show_points : bool
+        Also draw the obstacles' collision points.
+    """
+    goal = record.goal
+    ax.add_patch(CirclePatch(goal[:2], 0.3, color=GOAL_COLOR, zorder=1, label="goal"))
+    n_obs = record.obstacle_position.shape[1]
+    for i in range(n_obs):
+        outline = record.obstacle_outline(i, k)
+        draw_polygon(ax, outline, color=OBSTACLE_COLOR, fill=True, alpha=0.85,
+                     label="obstacles" if i == 0 else None)
+        if trail and np.ptp(record.obstacle_position[:, i], axis=0).any():
+            path = record.obstacle_position[: k + 1, i]
+            ax.plot(path[:, 0], path[:, 1], "-", color=OBSTACLE_COLOR, lw=1)
+        if show_points:
+            pts = record.collision_points[record.collision_owner == i] + record.obstacle_position[k, i]
+            ax.plot(pts[:, 0], pts[:, 1], ".", color="tab:cyan", ms=3)
+    if trail:
+        ax.plot(record.pose[: k + 1, 0], record.pose[: k + 1, 1], "-", color=ROBOT_COLOR, lw=1.5,
+                label="robot trajectory")
+    draw_polygon(ax, record.robot_outline(k), color=ROBOT_COLOR, fill=True, alpha=0.35, label="robot")
+    draw_polygon(ax, record.robot_outline(k), color=ROBOT_COLOR)
+    ax.plot(*record.pose[k, :2], "+", color=ROBOT_COLOR, ms=6)
+
+
+def _scene_limits(record: Record) -> tuple[tuple[float, float], tuple[float, float]]:
+    pts = [record.pose[:, :2], record.goal[None, :2]]
+    for i in range(record.obstacle_position.shape[1]):
+        pts.append(record.obstacle_position[:, i] + record.obstacle_outlines[i].min(axis=0))
+        pts.append(record.obstacle_position[:, i] + record.obstacle_outlines[i].max(axis=0))
+    allp = np.vstack(pts)
+    lo, hi = allp.min(axis=0) - 1.5, allp.max(axis=0) + 1.5
+    return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
+
+
+def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_number: int | None = None) -> Figure:
+    """Fig. 2 / Fig. 4: four snapshots of the run at the paper's times.
+
+    Parameters
+    ----------
+    record : Record
+    times : sequence of float or None
+        Snapshot times in s; None uses the scenario's ``snapshot_times`` (Fig. 2: 0.0, 2.3,
+        4.5, 12.2 s; Fig. 4: 0.0, 5.4, 14.2, 19.8 s). A time after the run ends shows the
+        last state, and its panel title says so.
+    fig_number : int or None
+        Paper figure number for the title (2 or 4; None: guessed from the dynamics).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    times = list(times if times is not None else (record.snapshot_times or np.linspace(0, record.t[-1], 4)))
+    fig_number = fig_number or (2 if record.dynamics == "single_integrator" else 4)
+    n = len(times)
+    ncols = 2 if n > 1 else 1
+    nrows = int(np.ceil(n / ncols))
+    fig, axes = _figure(nrows, ncols, width=10.0, height=4.3 * nrows)
+    xlim, ylim = _scene_limits(record)
+    for j, (ax, tq) in enumerate(zip(axes, times)):
+        k = record.index_at(tq)
+        draw_scene(ax, record, k)
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        note = "" if abs(record.t[k] - tq) < 1e-9 else f" (run ended: t = {record.t[k]:.1f} s)"
+        ax.set_title(f"({'abcdefgh'[j]}) t = {tq:.1f} s{note}")
+        if j == 0:
+            ax.legend(loc="lower right", fontsize=7)
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    fig.suptitle(f"Fig. {fig_number}: {record.title} [{record.params.get('name', 'custom')} parameters]")
+    return fig
+
+
+def plot_cbf(ax: Axes, record: Record) -> None:
+    """Smallest CBF value of each obstacle over time (Fig. 3a / 5a) on ``ax``."""
+    t = record.t[: record.min_h.shape[0]]
+    for i, name in enumerate(record.obstacle_names):
+        ax.plot(t, record.min_h[:, i], color=OBSTACLE_COLORS[i % len(OBSTACLE_COLORS)], label=f"{name}")
+    ax.axhline(0.0, color="black", ls="--", lw=1, label="h = 0")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("min_j h_ij (m)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def plot_controls(ax: Axes, record: Record) -> None:
+    """Controls over time with their bounds as dashed lines (Fig. 3b / 5b) on ``ax``."""
+    t = record.t[: record.control.shape[0]]
+    colors = ("tab:blue", "tab:orange")
+    for j, (name, unit) in enumerate(zip(record.control_names, record.control_units)):
+        ax.step(t, record.control[:, j], where="post", color=colors[j], label=f"{name} ({unit})")
+    bounds = sorted(set(float(b) for b in record.u_max))
+    for j, b in enumerate(record.u_max):
+        style = dict(color="black" if len(bounds) == 1 else colors[j], ls="--", lw=1)
+        ax.axhline(b, **style, label="bounds" if j == 0 else None)
+        ax.axhline(-b, **style)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("control (m/s, rad/s)" if len(bounds) > 1 else f"control ({record.control_units[0]})")
+    ax.legend(fontsize=8, loc="lower right")
+    ax.grid(alpha=0.3)
+
+
+def fig_cbf_controls(record: Record, fig_number: int | None = None) -> Figure:
+    """Fig. 3 / Fig. 5: (a) CBF values over time, (b) controls over time with bounds.
+
+    Parameters
+    ----------
+    record : Record
+    fig_number : int or None
+        3 or 5 (None: from the dynamics).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig_number = fig_number or (3 if record.dynamics == "single_integrator" else 5)
+    fig, (ax_h, ax_u) = _figure(1, 2, width=11.0, height=4.0)
+    plot_cbf(ax_h, record)
+    ax_h.set_title("(a) Changes in CBFs")
+    plot_controls(ax_u, record)
+    ax_u.set_title("(b) Changes in control variables")
+    fig.suptitle(f"Fig. {fig_number}: {record.title} [{record.params.get('name', 'custom')} parameters]")
+    return fig
+
+
+def fig_clearance(record: Record, title: str | None = None) -> Figure:
+    """Exact clearance (robot polygon to obstacle shape) beside the sampled min h, over time.
+
+    A negative clearance with a positive sampled h is the pass-through of C12.
+    """
+    fig, (ax,) = _figure(width=7.0, height=4.0)
+    t_h = record.t[: record.min_h.shape[0]]
+    for i, name in enumerate(record.obstacle_names):
+        c = OBSTACLE_COLORS[i % len(OBSTACLE_COLORS)]
+        ax.plot(record.t, record.clearance[:, i], color=c, label=f"{name}: exact clearance")
+        ax.plot(t_h, record.min_h[:, i], color=c, ls=":", label=f"{name}: sampled min h")
+    ax.axhline(0.0, color="black", ls="--", lw=1)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("distance (m)")
+    ax.set_title(title or f"Exact clearance vs sampled h: {record.title}")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig

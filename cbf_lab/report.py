@@ -1,0 +1,112 @@
+"""The reproduction report: claims C1-C12 of the paper against what a run measured.
+
+The paper's values come from ``data/reference/paper.toml`` (typed in from the paper, with
+their sources); the measured values come only from the records of this run.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .params import DATA_DIR
+from .record import Record
+
+REFERENCE_FILE = DATA_DIR / "reference" / "paper.toml"
+
+
+def paper_reference() -> dict[str, Any]:
+    """The paper's numbers (``data/reference/paper.toml``)."""
+    with REFERENCE_FILE.open("rb") as fh:
+        return tomllib.load(fh)
+
+
+def _fmt(v: float | None, unit: str = "", digits: int = 3) -> str:
+    return "n/a" if v is None else f"{v:.{digits}g}{unit}"
+
+
+def claims(records: dict[str, Record], extra: dict[str, Any] | None = None) -> list[dict[str, str]]:
+    """Rows (id, paper, measured, verdict) for the claims this run can check.
+
+    Parameters
+    ----------
+    records : dict
+        ``{"single_integrator": Record, "unicycle": Record}``.
+    extra : dict or None
+        Further measurements: ``"c11_points"`` (int), ``"c12"`` (dict with ``M``,
+        ``min_clearance``, ``min_h``).
+
+    Returns
+    -------
+    list of dict
+    """
+    ref = paper_reference()
+    extra = extra or {}
+    rows: list[dict[str, str]] = []
+    for prefix, key in ((("C1", "C2", "C3", "C4", "C5"), "single_integrator"), (("C6", "C7", "C8", "C9", "C10"), "unicycle")):
+        rec = records.get(key)
+        if rec is None:
+            continue
+        s = rec.summary()
+        r = ref[key]
+        arrive = f"arrived at t = {s['arrival_time_s']:.1f} s" if s["arrived"] else f"{s['outcome']} (step {s['outcome_step']})"
+        rows.append({"id": prefix[0], "paper": r["reaches_goal"], "measured": arrive,
+                     "verdict": "reproduced" if s["arrived"] else "NOT reproduced"})
+        hs = ", ".join(f"{n} {v:.3f} m" for n, v in zip(rec.obstacle_names, s["min_h"]))
+        cl = ", ".join(f"{v:.3f} m" for v in s["min_clearance"])
+        positive = s["min_h_overall"] is not None and s["min_h_overall"] > 0
+        rows.append({"id": prefix[1], "paper": "CBF value > 0 for every obstacle at all times",
+                     "measured": f"min h: {hs}; exact clearance: {cl}",
+                     "verdict": "reproduced" if positive else "NOT reproduced"})
+        peaks = ", ".join(f"|{n}| <= {max(abs(lo), abs(hi)):.3f}" for n, lo, hi in zip(rec.control_names, s["u_min"], s["u_max"]))
+        rows.append({"id": prefix[2], "paper": r["bounds"], "measured": peaks,
+                     "verdict": "reproduced" if s["bounds_respected"] else "NOT reproduced"})
+        st = s["step_time_ms"]
+        rows.append({"id": prefix[3], "paper": f"mean {r['step_time_ms']} ms per step (qpOASES, i9-13900HX)",
+                     "measured": f"mean {_fmt(st['mean'])} ms, median {_fmt(st['median'])} ms ({rec.solver}, this machine)",
+                     "verdict": "faster here" if st["mean"] is not None and st["mean"] < r["step_time_ms"] else "slower here"})
+        snaps = ", ".join(f"{t:.1f}" for t in rec.snapshot_times)
+        last = r["snapshot_times"][-1]
+        rows.append({"id": prefix[4], "paper": f"snapshots at t = {', '.join(str(t) for t in r['snapshot_times'])} s (last: at the goal)",
+                     "measured": f"drawn at t = {snaps} s; arrival at {_fmt(s['arrival_time_s'], ' s')}",
+                     "verdict": ("drawn; arrival within 1 s of the last snapshot" if s["arrived"] and abs(s["arrival_time_s"] - last) <= 1.0
+                                 else "drawn; arrival time differs from the last snapshot by more than 1 s")})
+    if "c11_points" in extra:
+        rows.append({"id": "C11", "paper": f"obstacle as M = {ref['fig1']['M']} collision points",
+                     "measured": f"fig1.png with {extra['c11_points']} points on the boundary",
+                     "verdict": "reproduced" if extra["c11_points"] == ref["fig1"]["M"] else "differs"})
+    if "c12" in extra:
+        c = extra["c12"]
+        rows.append({"id": "C12", "paper": "sparse sampling can let the robot pass through a large obstacle",
+                     "measured": f"S1 with M = {c['M']}: min sampled h {c['min_h']:.3f} m, exact clearance {c['min_clearance']:.3f} m",
+                     "verdict": "shown (body overlaps the obstacle)" if c["min_clearance"] < 0 else "not shown at this M"})
+    return rows
+
+
+def write_report(out: Path, records: dict[str, Record], extra: dict[str, Any] | None = None) -> None:
+    """Write ``report.md`` and ``report.json`` into ``out``."""
+    ref = paper_reference()
+    rows = claims(records, extra)
+    data = {
+        "scenarios": {k: r.summary() for k, r in records.items()},
+        "paper": {"step_time_ms": {k: ref[k]["step_time_ms"] for k in ("single_integrator", "unicycle")}},
+        "claims": rows,
+        "params": {k: r.params for k, r in records.items()},
+    }
+    if extra and "c12" in extra:
+        data["c12"] = extra["c12"]
+    (out / "report.json").write_text(json.dumps(data, indent=2) + "\n")
+    lines = [
+        "# Reproduction report",
+        "",
+        f"Parameter set: `{next(iter(records.values())).params.get('name')}`. Measured values come from this run's records.",
+        "",
+        "| claim | paper | this run | verdict |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {r['id']} | {r['paper']} | {r['measured']} | {r['verdict']} |" for r in rows]
+    lines += ["", "Timing compares different hardware and solvers (the paper: qpOASES on an Intel i9-13900HX; "
+              "here: the machine this ran on). Read it as an order of magnitude, not a benchmark.", ""]
+    (out / "report.md").write_text("\n".join(lines))
