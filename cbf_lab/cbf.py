@@ -18,12 +18,13 @@ Everything is vectorised over the N rows; nothing loops over points in Python.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .dynamics import RobotModel
-from .frames import rotation, rotation_derivative
+from .shapes import Circle, Shape
 
 
 @dataclass(frozen=True)
@@ -102,21 +103,25 @@ def point_rows(
     CBFRows
     """
     p, theta = model.pose(x)
+    c, s = math.cos(theta), math.sin(theta)
     d = q_w - p
-    R = rotation(theta)
-    q_b = d @ R
+    R = np.array(((c, -s), (s, c)))
+    q_b = d @ R  # eq. (15), row form
     h, grad_b = robot_shape.sdf(q_b)
-    dh_dqw = grad_b @ R.T
-    dh_dtheta = np.einsum("ij,ij->i", d @ rotation_derivative(theta), grad_b)
+    dh_dqw = grad_b @ R.T  # eq. (20)
+    # eq. (19): dh/dtheta = (R'(theta)^T (q_w - p)) . dh/dq_b, with R' = [[-s, -c], [c, -s]]
+    dqb_dth = d @ np.array(((-s, -c), (c, -s)))
+    dh_dtheta = dqb_dth[:, 0] * grad_b[:, 0] + dqb_dth[:, 1] * grad_b[:, 1]
     Lgh = model.lie_g_h(x, -dh_dqw, dh_dtheta)
-    # L_f h = dh/dx f(x): zero for the paper's drift-free robots; kept general.
-    f = model.f(x)
-    if np.any(f):
-        dh_dx = np.column_stack((-dh_dqw, dh_dtheta))[:, : model.n]
-        Lfh = dh_dx @ f
-    else:
+    if model.drift_free:
         Lfh = np.zeros_like(h)
-    dh_dt = np.einsum("ij,ij->i", dh_dqw, v_w) if include_dh_dt else np.zeros_like(h)
+    else:  # L_f h = dh/dx f(x), general drift
+        dh_dx = np.column_stack((-dh_dqw, dh_dtheta))[:, : model.n]
+        Lfh = dh_dx @ model.f(x)
+    if include_dh_dt:
+        dh_dt = dh_dqw[:, 0] * v_w[:, 0] + dh_dqw[:, 1] * v_w[:, 1]
+    else:
+        dh_dt = np.zeros_like(h)
     return CBFRows(h - offset, Lfh, Lgh, dh_dt, obstacle)
 
 
@@ -155,3 +160,67 @@ def concatenate(parts: list[CBFRows]) -> CBFRows:
         np.concatenate([r.dh_dt for r in parts]),
         np.concatenate([r.obstacle for r in parts]),
     )
+
+
+@dataclass
+class SampledCBF:
+    """Row builder of the paper's method: every obstacle sampled as M collision points (Fig. 1).
+
+    Parameters
+    ----------
+    model : RobotModel
+    robot : Shape
+        Robot shape in its body frame (its RC-ESDF).
+    obstacles : list of Shape
+        Obstacle shapes in their own frames.
+    M : int
+        Collision points per obstacle (Table I: 24).
+    sampling : {"arc_length", "per_edge"}
+        Placement on the boundary (see :meth:`Shape.sample_boundary`).
+    exact_circles : bool
+        A circle becomes one row at its centre with h = RC-ESDF(centre) - radius.
+    margin : float
+        Subtracted from every h, metres.
+    include_dh_dt : bool
+        Include the time-varying term.
+
+    Attributes
+    ----------
+    local : numpy.ndarray
+        (N, 2) collision points relative to their obstacle's reference point.
+    owner : numpy.ndarray
+        (N,) obstacle index of each point.
+    offset : numpy.ndarray
+        (N,) subtracted from the RC-ESDF (radius for a circle centre, plus the margin).
+    """
+
+    model: RobotModel
+    robot: Shape
+    obstacles: list[Shape]
+    M: int = 24
+    sampling: str = "arc_length"
+    exact_circles: bool = False
+    margin: float = 0.0
+    include_dh_dt: bool = True
+
+    def __post_init__(self) -> None:
+        local, owner, offset = [], [], []
+        for i, shape in enumerate(self.obstacles):
+            if self.exact_circles and isinstance(shape, Circle):
+                pts = np.asarray(shape.center, dtype=float).reshape(1, 2)
+                off = np.array([shape.radius])
+            else:
+                pts = shape.sample_boundary(self.M, mode=self.sampling)
+                off = np.zeros(len(pts))
+            local.append(pts)
+            owner.append(np.full(len(pts), i))
+            offset.append(off + self.margin)
+        self.local = np.vstack(local) if local else np.zeros((0, 2))
+        self.owner = np.concatenate(owner) if owner else np.zeros(0, dtype=int)
+        self.offset = np.concatenate(offset) if offset else np.zeros(0)
+
+    def rows(self, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> CBFRows:
+        """Rows of every collision point at state x, obstacles at ``positions`` (n_obs, 2) moving at ``velocities``."""
+        q_w = self.local + positions[self.owner]
+        return point_rows(self.model, self.robot, x, q_w, velocities[self.owner], self.owner, self.offset,
+                          self.include_dh_dt)

@@ -40,7 +40,7 @@ SAMPLE_SPACING = 1e-3
 #: resolves still gives a negative clearance, ``-MIN_DEPTH``.
 MIN_DEPTH = 1e-12
 
-_CHUNK = 4096  # points per block when evaluating many samples against many edges
+_CHUNK_ENTRIES = 262_144  # (points x edges) per block when evaluating samples against edges
 
 
 def _flat_parts(shape: Shape) -> list[Shape]:
@@ -107,16 +107,21 @@ def _dense_boundary(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
     return a[edge] + t[:, None] * e[edge]
 
 
-def _max_depth(samples: np.ndarray, other: Shape) -> float:
-    """``max(-sdf_other(x))`` over boundary samples x (only those in the other's box)."""
+def _max_depth(samples: np.ndarray, other: Shape, edges: tuple[np.ndarray, np.ndarray]) -> float:
+    """``max(0, max(-sdf_other(x)))`` over boundary samples x, with the other's region edges.
+
+    Only samples inside the other's bounding box can be inside it; they are evaluated in
+    blocks of at most ``_CHUNK_ENTRIES`` (point, edge) pairs.
+    """
     xmin, ymin, xmax, ymax = other.bounds
     box = (
         (samples[:, 0] >= xmin) & (samples[:, 0] <= xmax) & (samples[:, 1] >= ymin) & (samples[:, 1] <= ymax)
     )
     pts = samples[box]
+    chunk = max(1, _CHUNK_ENTRIES // len(edges[0]))
     best = 0.0
-    for i in range(0, len(pts), _CHUNK):
-        best = max(best, float(-_exact_sdf(other, pts[i : i + _CHUNK]).min()))
+    for i in range(0, len(pts), chunk):
+        best = max(best, float(-_signed_distance_to_rings(pts[i : i + chunk], *edges).min()))
     return best
 
 
@@ -126,9 +131,10 @@ def _penetration_depth(a: Shape, b: Shape) -> float:
         return a.radius - float(_exact_sdf(b, a.center[None, :])[0])
     if isinstance(b, Circle):
         return b.radius - float(_exact_sdf(a, b.center[None, :])[0])
-    sa = _dense_boundary(*_region_edges(a), SAMPLE_SPACING)
-    sb = _dense_boundary(*_region_edges(b), SAMPLE_SPACING)
-    return max(_max_depth(sa, b), _max_depth(sb, a))
+    ea, eb = _region_edges(a), _region_edges(b)
+    sa = _dense_boundary(*ea, SAMPLE_SPACING)
+    sb = _dense_boundary(*eb, SAMPLE_SPACING)
+    return max(_max_depth(sa, b, eb), _max_depth(sb, a, ea))
 
 
 def _check_shape(s: object, name: str) -> Shape:

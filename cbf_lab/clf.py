@@ -20,6 +20,8 @@ Each function returns (V, L_f V, L_g V) with L_f V = dV/dx f(x) and L_g V = dV/d
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .dynamics import RobotModel
@@ -46,10 +48,11 @@ def V_d(model: RobotModel, x: np.ndarray, goal: np.ndarray) -> tuple[float, floa
     LgV : numpy.ndarray
         (m,) L_g V_d. Single integrator: 2 (p - p_d); unicycle: [2 (p - p_d) . (cos, sin), 0].
     """
-    d = x[:2] - goal[:2]
+    dx, dy = float(x[0] - goal[0]), float(x[1] - goal[1])
     dV = np.zeros(model.n)
-    dV[:2] = 2.0 * d
-    return float(d @ d), float(dV @ model.f(x)), dV @ model.g(x)
+    dV[0], dV[1] = 2.0 * dx, 2.0 * dy
+    LfV = 0.0 if model.drift_free else float(dV @ model.f(x))
+    return dx * dx + dy * dy, LfV, dV @ model.g(x)
 
 
 def heading_error(x: np.ndarray, goal: np.ndarray) -> float:
@@ -84,11 +87,12 @@ def V_theta(model: RobotModel, x: np.ndarray, goal: np.ndarray) -> tuple[float, 
     """
     if model.n != 3:
         raise ValueError(f"V_theta needs a state with a heading (n = 3); {model.name} has n = {model.n}")
-    c, s = np.cos(x[2]), np.sin(x[2])
-    dx, dy = goal[0] - x[0], goal[1] - x[1]
+    c, s = math.cos(x[2]), math.sin(x[2])
+    dx, dy = float(goal[0] - x[0]), float(goal[1] - x[1])
     e = c * dy - s * dx
-    dV = 2.0 * e * np.array([s, -c, -s * dy - c * dx])
-    return float(e * e), float(dV @ model.f(x)), dV @ model.g(x)
+    dV = np.array((2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * dy - c * dx)))
+    LfV = 0.0 if model.drift_free else float(dV @ model.f(x))
+    return e * e, LfV, dV @ model.g(x)
 
 
 def V_theta_gradient_as_printed(x: np.ndarray, goal: np.ndarray) -> np.ndarray:

@@ -52,13 +52,17 @@ SPARSE_BACKENDS = frozenset({"osqp", "clarabel", "highs", "scs", "ecos", "cvxopt
 
 #: Settings that make each backend meet the constraints to about 1e-7 or better, and keep it quiet.
 BACKEND_OPTIONS: dict[str, dict] = {
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 200000, "polishing": False, "raise_error": False},
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 1_000_000, "polishing": False, "raise_error": False},
     "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
     "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
     "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
 }
 
 DEFAULT_SOLVER = "daqp"
+
+#: The slacks are unbounded in eq. (24f); backends get this finite stand-in for infinity
+#: (proxqp reports a box with inf entries as primal infeasible; daqp treats |b| >= 1e30 as inf).
+SLACK_BOUND = 1e30
 
 
 def available_solvers() -> list[str]:
@@ -154,10 +158,11 @@ class CLFCBFQP:
         self.k = 2 if self.heading_clf else 1
         nz = m + self.k
         self.P = np.diag(np.concatenate((R, np.full(self.k, 2.0 * p))))
-        big = np.inf
+        big = SLACK_BOUND
         self.lb = np.concatenate((model.u_min_array, np.full(self.k, -big)))
         self.ub = np.concatenate((model.u_max_array, np.full(self.k, big)))
         self.q = np.zeros(nz)
+        self._u_max = model.u_max_array
         self._sparse = solver in SPARSE_BACKENDS
         if self._sparse:
             self._P_solver = sparse.csc_matrix(self.P)
@@ -228,7 +233,11 @@ class CLFCBFQP:
         G[:nc] = G_clf
         # (24d): -L_g h u <= L_f h + dh/dt + alpha h
         G[nc:, :m] = -rows.Lgh
-        h = np.concatenate((h_clf, rows.Lfh + rows.dh_dt + self.alpha * rows.h))
+        h = np.empty(nc + n_cbf)
+        h[:nc] = h_clf
+        np.multiply(rows.h, self.alpha, out=h[nc:])
+        h[nc:] += rows.Lfh
+        h[nc:] += rows.dh_dt
         G_solver = sparse.csc_matrix(G) if self._sparse else G
         problem = qpsolvers.Problem(self._P_solver, self.q, G_solver, h, lb=self.lb, ub=self.ub)
         if self.solver == "daqp":
@@ -238,22 +247,22 @@ class CLFCBFQP:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 solution = qpsolvers.solve_problem(problem, solver=self.solver, **self.options)
-        if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
+        found = solution.found or _inaccurate_but_usable(solution)
+        if not found or solution.x is None or not np.isfinite(solution.x).all():
             status = _status(self.solver, solution, caught)
             self._raise_failure(x, rows, G[nc:, :m], h[nc:], step, status)
         z = solution.x
-        violation = max(
-            float(np.max(G @ z - h, initial=0.0)),
-            float(np.max(self.lb - z, initial=0.0)),
-            float(np.max(z - self.ub, initial=0.0)),
-        )
+        # Largest violation of any row: the inequalities G z <= h and the input box (24e).
+        residual = G @ z
+        residual -= h
+        violation = max(float(residual.max()), float((np.abs(z[:m]) - self._u_max).max()), 0.0)
         if violation > self.feasibility_tol:
             raise SolverError(
                 f"backend {self.solver!r} returned a point violating a constraint by {violation:.3g} "
                 f"(> feasibility_tol {self.feasibility_tol:g})",
                 step=step, state=x, min_h=_min(rows.h), status=_status(self.solver, solution, caught),
             )
-        return QPSolution(z[:m].copy(), z[m:].copy(), V, violation)
+        return QPSolution(z[:m], z[m:], V, violation)
 
     def _raise_failure(self, x, rows: CBFRows, A_u: np.ndarray, b: np.ndarray, step: int, status: str) -> None:
         """Tell an infeasible QP from a solver failure with a phase-1 LP, then raise."""
@@ -303,6 +312,12 @@ def phase1_margin(A_u: np.ndarray, b: np.ndarray, u_min: np.ndarray, u_max: np.n
     bounds = [(lo, hi) for lo, hi in zip(u_min, u_max)] + [(None, 1e6)]
     res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
     return float(-res.fun) if res.status == 0 else float("nan")
+
+
+def _inaccurate_but_usable(solution) -> bool:
+    """OSQP's "solved inaccurate": keep the point, the violation check below decides."""
+    info = (getattr(solution, "extras", None) or {}).get("info")
+    return info is not None and getattr(info, "status", "") == "solved inaccurate"
 
 
 def _min(h: np.ndarray) -> float:

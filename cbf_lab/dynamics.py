@@ -20,6 +20,7 @@ under constant acceleration within a step: p_{k+1} = p_k + v_k dt + a dt^2 / 2.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -47,6 +48,8 @@ class RobotModel:
 
     u_max: tuple[float, ...]
     name: ClassVar[str] = ""
+    #: True when f(x) = 0 (both of the paper's robots): L_f terms vanish.
+    drift_free: ClassVar[bool] = True
     n: ClassVar[int] = 0
     m: ClassVar[int] = 0
     state_names: ClassVar[tuple[str, ...]] = ()
@@ -194,15 +197,18 @@ class Unicycle(RobotModel):
     control_units: ClassVar[tuple[str, ...]] = ("m/s", "rad/s")
 
     def g(self, x: np.ndarray) -> np.ndarray:
-        c, s = np.cos(x[2]), np.sin(x[2])
-        return np.array([[c, 0.0], [s, 0.0], [0.0, 1.0]])
+        c, s = math.cos(x[2]), math.sin(x[2])
+        return np.array(((c, 0.0), (s, 0.0), (0.0, 1.0)))
 
     def pose(self, x: np.ndarray) -> tuple[np.ndarray, float]:
         return x[:2], float(x[2])
 
     def lie_g_h(self, x: np.ndarray, dh_dp: np.ndarray, dh_dtheta: np.ndarray) -> np.ndarray:
-        c, s = np.cos(x[2]), np.sin(x[2])
-        return np.column_stack((dh_dp[:, 0] * c + dh_dp[:, 1] * s, dh_dtheta))
+        c, s = math.cos(x[2]), math.sin(x[2])
+        out = np.empty((dh_dtheta.shape[0], 2))
+        out[:, 0] = dh_dp[:, 0] * c + dh_dp[:, 1] * s
+        out[:, 1] = dh_dtheta
+        return out
 
     def xdot(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         return np.array([u[0] * np.cos(x[2]), u[0] * np.sin(x[2]), u[1]])

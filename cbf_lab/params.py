@@ -72,6 +72,9 @@ class Params:
         Diagonal of the control weight R in 1/2 u^T R u.
     arrival_tolerance : float
         The robot has arrived when its reference point is this close to the goal, metres.
+    discrete_guard : float
+        Extra margin of the exact CBF against what one Euler step can lose, metres
+        (optional, default 0; see :class:`cbf_lab.exact_cbf.ExactCBF`).
     name : str
         Name of the parameter set.
     """
@@ -96,6 +99,7 @@ class Params:
     u_max: tuple[float, ...]
     R: tuple[float, ...]
     arrival_tolerance: float
+    discrete_guard: float = 0.0
     name: str = "custom"
 
     def __post_init__(self) -> None:
@@ -110,6 +114,8 @@ class Params:
                 raise ScenarioError(file, key, value, "must be a positive finite number")
         if self.M < 3:
             raise ScenarioError(file, "M", self.M, "an obstacle needs at least 3 collision points")
+        if self.discrete_guard < 0:
+            raise ScenarioError(file, "discrete_guard", self.discrete_guard, "must be >= 0 metres")
         if self.margin < 0:
             raise ScenarioError(file, "margin", self.margin, "must be >= 0 metres")
         if self.rows_per_obstacle < 0:
@@ -211,7 +217,7 @@ def params_from_mapping(data: Mapping[str, Any], model: str, file: str = "<dict>
                 )
             merged[key] = _coerce(file, f"{table}.{key}", value, str(_FIELDS[key].type))
             sources[key] = table
-    missing = [k for k in _FIELDS if k != "name" and k not in merged]
+    missing = [k for k, f in _FIELDS.items() if f.default is dataclasses.MISSING and k not in merged]
     if missing:
         raise ScenarioError(file, f"{model}.{missing[0]}" if len(missing) == 1 else f"[{', '.join(missing)}]",
                             None, f"missing; set it in [common] or [{model}]")
@@ -219,7 +225,8 @@ def params_from_mapping(data: Mapping[str, Any], model: str, file: str = "<dict>
     if not isinstance(name, str):
         raise ScenarioError(file, "name", name, "must be a string")
     params = Params.__new__(Params)
-    for key, value in {**merged, "name": name}.items():
+    defaults = {k: f.default for k, f in _FIELDS.items() if f.default is not dataclasses.MISSING}
+    for key, value in {**defaults, **merged, "name": name}.items():
         object.__setattr__(params, key, value)
     params.validate(file)
     return params

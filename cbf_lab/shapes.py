@@ -51,6 +51,11 @@ __all__ = [
 #: Points closer than this to a polygon's boundary (metres) count as on it.
 BOUNDARY_TOL = 1e-15
 
+#: Edge pairs tested at once by the polygon validation (bounds its memory).
+_PAIR_CHUNK = 200_000
+#: Rings with more vertices are first checked for simplicity by shapely (GEOS).
+_PAIR_CHECK_MAX = 64
+
 #: Sample modes of :meth:`Shape.sample_boundary`.
 SAMPLE_MODES = ("arc_length", "per_edge")
 
@@ -141,7 +146,7 @@ def _rectangles_sdf(
     s = np.where(r >= 0.0, 1.0, -1.0)
     d = np.abs(r) - halves[:, None, :]
     dpos = np.maximum(d, 0.0)
-    h_out = np.sqrt(dpos[..., 0] ** 2 + dpos[..., 1] ** 2)
+    h_out = np.hypot(dpos[..., 0], dpos[..., 1])
     outside = h_out > 0.0
     x_axis = d[..., 0] >= d[..., 1]
     h = np.where(outside, h_out, np.where(x_axis, d[..., 0], d[..., 1]))
@@ -152,46 +157,44 @@ def _rectangles_sdf(
 
 def _ring_edges(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start and end points, each (E, 2), of the edges of a closed ring of (E, 2) vertices."""
-    return vertices, np.roll(vertices, -1, axis=0)
+    return vertices, np.concatenate((vertices[1:], vertices[:1]))
 
 
-def _segment_offsets(
+def _edge_field(
     q: np.ndarray, a: np.ndarray, b: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Offsets from the closest point of every segment to every point.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Point-segment offsets and even-odd inside test of N points against E edges.
 
     Parameters
     ----------
-    q : (N, 2) points; a, b : (E, 2) segment start and end points (no zero-length segment).
+    q : numpy.ndarray, shape (N, 2)
+        Points, metres.
+    a, b : numpy.ndarray, shape (E, 2)
+        Start and end points of the edges of one or more closed rings (no zero-length
+        edge).
 
     Returns
     -------
-    d2 : (N, E) squared distances, metres^2.
-    diff : (N, E, 2) ``q - closest point``.
-    t : (N, E) parameter of the closest point along each segment, in [0, 1].
+    d2 : (N, E) squared distance from each point to each edge, metres^2.
+    dx, dy : (N, E) components of ``q - closest point of the edge``, metres.
+    t : (N, E) parameter of that closest point along the edge, in [0, 1].
+    inside : (N,) bool, even-odd rule: a ray from the point towards +x crosses an odd
+        number of edges. No division: the side of an edge is the sign of a cross product.
     """
-    e = b - a
-    L2 = e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1]
-    w = q[:, None, :] - a[None, :, :]
-    t = np.clip((w[..., 0] * e[:, 0] + w[..., 1] * e[:, 1]) / L2, 0.0, 1.0)
-    diff = w - t[..., None] * e
-    d2 = diff[..., 0] ** 2 + diff[..., 1] ** 2
-    return d2, diff, t
-
-
-def _inside_even_odd(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Even-odd crossing test of (N, 2) points against the edges (a, b) of one or more rings.
-
-    A ray from each point towards +x is intersected with every edge; the point is inside
-    when it crosses an odd number of edges. No division: the side of the edge is the sign
-    of a cross product. Returns a boolean (N,) array.
-    """
-    ay, by = a[:, 1], b[:, 1]
-    qx, qy = q[:, 0:1], q[:, 1:2]
-    straddle = (ay > qy) != (by > qy)
-    orient = (b[:, 0] - a[:, 0]) * (qy - ay) - (by - ay) * (qx - a[:, 0])
-    crosses = straddle & ((orient > 0.0) == (by > ay))
-    return (np.count_nonzero(crosses, axis=1) % 2) == 1
+    ax, ay = a[:, 0], a[:, 1]
+    ex, ey = b[:, 0] - ax, b[:, 1] - ay
+    qy = q[:, 1:2]
+    wx = q[:, 0:1] - ax
+    wy = qy - ay
+    t = np.minimum(np.maximum((wx * ex + wy * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+    dx = wx - t * ex
+    dy = wy - t * ey
+    d2 = dx * dx + dy * dy
+    up = b[:, 1] > ay
+    straddle = (ay > qy) != (b[:, 1] > qy)
+    crosses = straddle & ((ex * wy - ey * wx > 0.0) == up)
+    inside = (np.count_nonzero(crosses, axis=1) % 2) == 1
+    return d2, dx, dy, t, inside
 
 
 def _signed_distance_to_rings(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -202,9 +205,9 @@ def _signed_distance_to_rings(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np
     """
     if len(q) == 0:
         return np.zeros(0)
-    d2, _, _ = _segment_offsets(q, a, b)
+    d2, _, _, _, inside = _edge_field(q, a, b)
     dist = np.sqrt(d2.min(axis=1))
-    return np.where(_inside_even_odd(q, a, b), -dist, dist)
+    return np.where(inside, -dist, dist)
 
 
 def _sample_ring(vertices: np.ndarray, M: int, mode: str) -> np.ndarray:
@@ -575,7 +578,25 @@ class Circle(Shape):
         return self._ring(_check_count(resolution, "resolution"))
 
     def transformed(self, p: ArrayLike, theta: float) -> Circle:
-        """The circle with its centre moved to ``p + R(theta) c``; see :meth:`Shape.transformed`."""
+        """The circle placed in the world: centre ``p + R(theta) c``, same radius.
+
+        Parameters
+        ----------
+        p : array_like, shape (2,)
+            Position of the body origin in the world, metres.
+        theta : float
+            Heading, radians.
+
+        Returns
+        -------
+        Circle
+            The placed circle.
+
+        Raises
+        ------
+        ShapeError
+            If ``p`` is not a finite pair or ``theta`` is not finite.
+        """
         pv, th = _check_pose(p, theta)
         return Circle(self._radius, pv + _rotation(th) @ self._center)
 
@@ -638,6 +659,8 @@ class Rectangle(Shape):
         Returns
         -------
         Rectangle
+            Its :attr:`vertices` and :attr:`bounds` are exactly the given bounds (the
+            centre and half sizes are rounded to the nearest float).
 
         Raises
         ------
@@ -652,7 +675,10 @@ class Rectangle(Shape):
                 f"empty rectangle bounds (xmin, ymin, xmax, ymax) = {tuple(b.tolist())}: "
                 "need xmax > xmin and ymax > ymin"
             )
-        return cls(0.5 * (b[2] - b[0]), 0.5 * (b[3] - b[1]), (0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3])))
+        rect = cls(0.5 * (b[2] - b[0]), 0.5 * (b[3] - b[1]), (0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3])))
+        # keep the corners exactly as given (c +- half may differ from them by an ulp)
+        rect._vertices = _readonly([[b[0], b[1]], [b[2], b[1]], [b[2], b[3]], [b[0], b[3]]])
+        return rect
 
     @property
     def half_length(self) -> float:
@@ -734,13 +760,40 @@ class Rectangle(Shape):
         return _sample_ring(self._vertices, _check_count(M), _check_mode(mode))
 
     def outline(self, resolution: int = 128) -> np.ndarray:
-        """The 4 corners, CCW from ``c - (l_r, w_r)``, shape (4, 2); ``resolution`` is ignored."""
+        """The 4 corners, CCW from the corner ``c - (l_r, w_r)`` (a copy of :attr:`vertices`).
+
+        Parameters
+        ----------
+        resolution : int
+            Ignored (a polygonal shape's outline is its vertices).
+
+        Returns
+        -------
+        numpy.ndarray, shape (4, 2)
+            Body-frame vertices, metres, counter-clockwise, not closed.
+        """
         return self._vertices.copy()
 
     def transformed(self, p: ArrayLike, theta: float) -> Rectangle | Polygon:
-        """A Rectangle shifted by ``p`` if ``theta == 0`` exactly, else the rotated Polygon.
+        """The rectangle placed in the world: ``v_w = p + R(theta) v_b``.
 
-        See :meth:`Shape.transformed`.
+        Parameters
+        ----------
+        p : array_like, shape (2,)
+            Position of the body origin in the world, metres.
+        theta : float
+            Heading, radians.
+
+        Returns
+        -------
+        Rectangle or Polygon
+            A Rectangle centred at ``p + c`` if ``theta == 0`` exactly, else the rotated
+            rectangle as a Polygon (CCW from the image of the corner ``c - (l_r, w_r)``).
+
+        Raises
+        ------
+        ShapeError
+            If ``p`` is not a finite pair or ``theta`` is not finite.
         """
         pv, th = _check_pose(p, theta)
         if th == 0.0:
@@ -762,10 +815,9 @@ class Rectangle(Shape):
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
-        """``(cx - l_r, cy - w_r, cx + l_r, cy + w_r)``, metres."""
-        lo = self._center - self._half
-        hi = self._center + self._half
-        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+        """``(cx - l_r, cy - w_r, cx + l_r, cy + w_r)``, metres (from_bounds: as given)."""
+        v = self._vertices
+        return (float(v[0, 0]), float(v[0, 1]), float(v[2, 0]), float(v[2, 1]))
 
 
 class Polygon(Shape):
@@ -788,7 +840,10 @@ class Polygon(Shape):
 
     Notes
     -----
-    Edge ``i`` runs from vertex ``i`` to vertex ``(i + 1) % V``.
+    Edge ``i`` runs from vertex ``i`` to vertex ``(i + 1) % V``. Validation tolerances are
+    relative to the polygon's size (1e-12). Polygons with more than 64 vertices are checked
+    for simplicity by shapely first; the vectorised pairwise edge test, which names the
+    offending edges, runs only when that check fails (and always for smaller polygons).
     """
 
     def __init__(self, vertices: ArrayLike) -> None:
@@ -805,10 +860,9 @@ class Polygon(Shape):
         self._vertices = _readonly(vertices)
         a, b = _ring_edges(self._vertices)
         e = b - a
-        n = np.column_stack((e[:, 1], -e[:, 0]))
         self._a = a
-        self._b = _readonly(b)
-        self._normals = _readonly(n / np.hypot(n[:, 0], n[:, 1])[:, None])
+        self._b = b
+        self._normals = np.column_stack((e[:, 1], -e[:, 0])) / np.hypot(e[:, 0], e[:, 1])[:, None]
 
     def __repr__(self) -> str:
         return f"Polygon({np.array2string(self._vertices, separator=', ', precision=6)})"
@@ -846,17 +900,17 @@ class Polygon(Shape):
         N = len(q)
         if N == 0:
             return np.zeros(0), np.zeros((0, 2))
-        d2, diff, t = _segment_offsets(q, self._a, self._b)
+        d2, dx, dy, t, inside = _edge_field(q, self._a, self._b)
         rows = np.arange(N)
         k = np.argmin(d2, axis=1)
         dist = np.sqrt(d2[rows, k])
-        inside = _inside_even_odd(q, self._a, self._b)
         sign = np.where(inside, -1.0, 1.0)
         on = dist <= BOUNDARY_TOL
         h = np.where(on, 0.0, sign * dist)
         tk = t[rows, k]
         use_normal = on | ((tk > 0.0) & (tk < 1.0))
-        radial = sign[:, None] * diff[rows, k] / np.where(use_normal, 1.0, dist)[:, None]
+        scale = sign / np.where(use_normal, 1.0, dist)
+        radial = np.column_stack((dx[rows, k] * scale, dy[rows, k] * scale))
         grad = np.where(use_normal[:, None], self._normals[k], radial)
         return h, grad
 
@@ -883,11 +937,40 @@ class Polygon(Shape):
         return _sample_ring(self._vertices, _check_count(M), _check_mode(mode))
 
     def outline(self, resolution: int = 128) -> np.ndarray:
-        """The vertices, shape (V, 2), CCW; ``resolution`` is ignored."""
+        """The vertices (a copy of :attr:`vertices`).
+
+        Parameters
+        ----------
+        resolution : int
+            Ignored (a polygonal shape's outline is its vertices).
+
+        Returns
+        -------
+        numpy.ndarray, shape (V, 2)
+            Body-frame vertices, metres, counter-clockwise, not closed.
+        """
         return self._vertices.copy()
 
     def transformed(self, p: ArrayLike, theta: float) -> Polygon:
-        """The polygon with vertices ``p + R(theta) v``; see :meth:`Shape.transformed`."""
+        """The polygon placed in the world: vertices ``p + R(theta) v``.
+
+        Parameters
+        ----------
+        p : array_like, shape (2,)
+            Position of the body origin in the world, metres.
+        theta : float
+            Heading, radians.
+
+        Returns
+        -------
+        Polygon
+            The placed polygon (still CCW and simple, so not re-validated).
+
+        Raises
+        ------
+        ShapeError
+            If ``p`` is not a finite pair or ``theta`` is not finite.
+        """
         pv, th = _check_pose(p, theta)
         return Polygon._trusted(pv + self._vertices @ _rotation(th).T)
 
@@ -998,9 +1081,21 @@ def _check_simple(v: np.ndarray, a: np.ndarray, b: np.ndarray, e: np.ndarray, sc
         )
     if V < 4:
         return
-    i_idx, j_idx = np.triu_indices(V, k=2)
-    keep = ~((i_idx == 0) & (j_idx == V - 1))  # edges 0 and V-1 are adjacent
-    i_idx, j_idx = i_idx[keep], j_idx[keep]
+    if V > _PAIR_CHECK_MAX and shapely.LinearRing(v).is_simple:
+        return  # long rings: GEOS's O(V log V) test; the pairwise test only names the edges
+    i_all, j_all = np.triu_indices(V, k=2)
+    keep = ~((i_all == 0) & (j_all == V - 1))  # edges 0 and V-1 are adjacent
+    i_all, j_all = i_all[keep], j_all[keep]
+    for start in range(0, len(i_all), _PAIR_CHUNK):  # bounded memory for long rings
+        _check_edge_pairs(v, a, b, i_all[start : start + _PAIR_CHUNK], j_all[start : start + _PAIR_CHUNK], scale)
+
+
+def _check_edge_pairs(
+    v: np.ndarray, a: np.ndarray, b: np.ndarray, i_idx: np.ndarray, j_idx: np.ndarray, scale: float
+) -> None:
+    """Raise ShapeError if one of the edge pairs (i_idx[k], j_idx[k]) intersects or touches."""
+    V = len(v)
+    eps = 1e-12 * scale * scale
     p1, p2, p3, p4 = a[i_idx], b[i_idx], a[j_idx], b[j_idx]
 
     def orient(o: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -1064,6 +1159,12 @@ class Union(Shape):
             if not isinstance(part, Shape):
                 raise ShapeError(f"Union part {i} is not a Shape: {part!r}")
         self._parts = parts
+        self._rects: tuple[np.ndarray, np.ndarray] | None = None
+        if all(isinstance(part, Rectangle) for part in parts):  # batched fast path
+            self._rects = (
+                np.array([part.center for part in parts]),  # type: ignore[attr-defined]
+                np.array([(part.half_length, part.half_width) for part in parts]),  # type: ignore[attr-defined]
+            )
 
     @property
     def parts(self) -> tuple[Shape, ...]:
@@ -1099,11 +1200,14 @@ class Union(Shape):
         q = _as_points(points)
         if len(self._parts) == 1:
             return self._parts[0].sdf(q)
-        hs, gs = zip(*(part.sdf(q) for part in self._parts))
-        H = np.stack(hs)
+        if self._rects is not None:
+            H, G = _rectangles_sdf(q, *self._rects)
+        else:
+            hs, gs = zip(*(part.sdf(q) for part in self._parts))
+            H, G = np.stack(hs), np.stack(gs)
         k = np.argmin(H, axis=0)
         rows = np.arange(len(q))
-        return H[k, rows], np.stack(gs)[k, rows]
+        return H[k, rows], G[k, rows]
 
     def _outline_polygon(self) -> Polygon:
         geom = self.to_shapely()
@@ -1163,7 +1267,25 @@ class Union(Shape):
         return self._outline_polygon().vertices.copy()
 
     def transformed(self, p: ArrayLike, theta: float) -> Union:
-        """The Union of the transformed parts; see :meth:`Shape.transformed`."""
+        """The Union of the parts, each placed with ``p + R(theta) v``.
+
+        Parameters
+        ----------
+        p : array_like, shape (2,)
+            Position of the body origin in the world, metres.
+        theta : float
+            Heading, radians.
+
+        Returns
+        -------
+        Union
+            The placed union (rectangles become polygons unless ``theta == 0``).
+
+        Raises
+        ------
+        ShapeError
+            If ``p`` is not a finite pair or ``theta`` is not finite.
+        """
         pv, th = _check_pose(p, theta)
         return Union([part.transformed(pv, th) for part in self._parts])
 

@@ -3,7 +3,9 @@
 Per step k (t_k = k dt):
 
 1. move every obstacle's collision points to their world positions at t_k;
-2. build the CBF rows of all of them at once (:func:`cbf_lab.cbf.point_rows`);
+2. build the CBF rows of all of them at once: the paper's sampled points
+   (:class:`cbf_lab.cbf.SampledCBF`, ``params.cbf = "sampled"``) or the exact whole-body
+   rows (:class:`cbf_lab.exact_cbf.ExactCBF`, ``params.cbf = "exact"``);
 3. solve the CLF-CBF-QP of eq. (24) (:class:`cbf_lab.controller.CLFCBFQP`);
 4. advance the robot with u held over the step (forward Euler by default, see
    :mod:`cbf_lab.dynamics`) and stop when the reference point is within the arrival
@@ -21,63 +23,52 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cbf import CBFRows, point_rows, smallest_per_obstacle
+from .cbf import CBFRows, SampledCBF, smallest_per_obstacle
 from .clearance import clearance_many
 from .controller import CLFCBFQP
+from .dynamics import RobotModel
+from .exact_cbf import ExactCBF
 from .errors import InfeasibleQPError, SolverError, StateError
 from .params import Params
 from .record import Record
 from .scenario import Scenario
-from .shapes import Circle, Polygon, Shape
+from .shapes import Polygon, Shape
 
 
-@dataclass(frozen=True)
-class CollisionPoints:
-    """All collision points of all obstacles, in the obstacles' own frames.
-
-    Attributes
-    ----------
-    local : numpy.ndarray
-        (N, 2) points relative to their obstacle's reference point, metres.
-    owner : numpy.ndarray
-        (N,) int, obstacle index of each point.
-    offset : numpy.ndarray
-        (N,) subtracted from the RC-ESDF: a circle's radius when the point is its centre
-        (``exact_circles``), else 0; the safety margin is added on top.
-    """
-
-    local: np.ndarray
-    owner: np.ndarray
-    offset: np.ndarray
-
-
-def collision_points(scenario: Scenario, params: Params) -> CollisionPoints:
-    """Sample every obstacle as in Sec. II-D (Fig. 1): M points on its boundary.
+def make_cbf(scenario: Scenario, params: Params, model: RobotModel, robot: Shape) -> SampledCBF | ExactCBF:
+    """The row builder that ``params.cbf`` selects ("sampled": the paper's; "exact": whole-body).
 
     Parameters
     ----------
     scenario : Scenario
     params : Params
-        Uses ``M``, ``sampling``, ``exact_circles`` and ``margin``.
+    model : RobotModel
+    robot : Shape
+        Robot shape in its body frame.
 
     Returns
     -------
-    CollisionPoints
+    SampledCBF or ExactCBF
+        Either has ``rows(x, positions, velocities) -> CBFRows``, ``local`` and ``owner``.
     """
-    local, owner, offset = [], [], []
-    for i, obs in enumerate(scenario.obstacles):
-        if params.exact_circles and isinstance(obs.shape, Circle):
-            pts = np.asarray(obs.shape.center, dtype=float).reshape(1, 2)
-            off = np.array([obs.shape.radius])
-        else:
-            pts = obs.shape.sample_boundary(params.M, mode=params.sampling)
-            off = np.zeros(len(pts))
-        local.append(pts)
-        owner.append(np.full(len(pts), i))
-        offset.append(off + params.margin)
-    if not local:
-        return CollisionPoints(np.zeros((0, 2)), np.zeros(0, dtype=int), np.zeros(0))
-    return CollisionPoints(np.vstack(local), np.concatenate(owner), np.concatenate(offset))
+    shapes = [obs.shape for obs in scenario.obstacles]
+    if params.cbf == "exact":
+        return ExactCBF(model, robot, shapes, margin=params.margin, include_dh_dt=params.dh_dt,
+                        discrete_guard=params.discrete_guard)
+    return SampledCBF(model, robot, shapes, M=params.M, sampling=params.sampling,
+                      exact_circles=params.exact_circles, margin=params.margin, include_dh_dt=params.dh_dt)
+
+
+def collision_points(scenario: Scenario, params: Params) -> SampledCBF:
+    """The paper's collision points of a scenario (Sec. II-D, Fig. 1) as a :class:`SampledCBF`.
+
+    Its ``local`` (N, 2), ``owner`` (N,) and ``offset`` (N,) are the points in their
+    obstacles' frames, the obstacle of each point, and what is subtracted from its h.
+    """
+    model = scenario.robot_model(params)
+    return SampledCBF(model, scenario.robot_shape(params.robot_model), [o.shape for o in scenario.obstacles],
+                      M=params.M, sampling=params.sampling, exact_circles=params.exact_circles,
+                      margin=params.margin, include_dh_dt=params.dh_dt)
 
 
 def simulate(
@@ -86,6 +77,7 @@ def simulate(
     *,
     solver: str | None = None,
     raise_on_failure: bool = False,
+    feasibility_tol: float = 1e-6,
 ) -> Record:
     """Run the closed loop of a scenario under one parameter set.
 
@@ -100,6 +92,9 @@ def simulate(
     raise_on_failure : bool
         Re-raise an infeasible QP or a solver failure instead of recording it as the
         outcome (the record then ends at that step).
+    feasibility_tol : float
+        Largest accepted constraint violation of a QP solution (see
+        :class:`~cbf_lab.controller.CLFCBFQP`); ``inf`` to accept anything and only record it.
 
     Returns
     -------
@@ -111,16 +106,14 @@ def simulate(
     StateError
         If the state becomes NaN or infinite.
     """
-    if params.cbf != "sampled":
-        raise NotImplementedError(f"cbf method {params.cbf!r} is not available yet; use 'sampled'")
     model = scenario.robot_model(params)
     robot = scenario.robot_shape(params.robot_model)
     solver = solver or params.solver
     controller = CLFCBFQP(
         model, params.R, params.p, params.gamma_d, params.gamma_theta, params.alpha, solver=solver,
-        drop_degenerate_heading_row=params.drop_degenerate_heading_row,
+        drop_degenerate_heading_row=params.drop_degenerate_heading_row, feasibility_tol=feasibility_tol,
     )
-    cp = collision_points(scenario, params)
+    cbf = make_cbf(scenario, params, model, robot)
     n_steps, dt = params.n_steps, params.dt
     n_obs = len(scenario.obstacles)
     traj = [obs.trajectory(n_steps, dt) for obs in scenario.obstacles]
@@ -137,9 +130,7 @@ def simulate(
         outcome, outcome_step, n_steps = "arrived", 0, 0
     for k in range(n_steps):
         t0 = time.perf_counter()
-        q_w = cp.local + obs_pos[k][cp.owner]
-        v_w = obs_vel[k][cp.owner]
-        rows: CBFRows = point_rows(model, robot, x, q_w, v_w, cp.owner, cp.offset, include_dh_dt=params.dh_dt)
+        rows: CBFRows = cbf.rows(x, obs_pos[k], obs_vel[k])
         qp_rows = smallest_per_obstacle(rows, params.rows_per_obstacle)
         try:
             sol = controller.solve(x, goal, qp_rows, step=k)
@@ -179,7 +170,7 @@ def simulate(
         obstacle_position=obs_pos[:K].copy(), obstacle_velocity=obs_vel[:K].copy(),
         step_time=np.array(times), n_rows=np.array(n_rows, dtype=int), max_violation=np.array(violations),
         goal=goal.copy(), robot_vertices=robot_polygon_b.copy(), u_max=model.u_max_array.copy(),
-        collision_points=cp.local.copy(), collision_owner=cp.owner.copy(),
+        collision_points=cbf.local.copy(), collision_owner=cbf.owner.copy(),
         obstacle_names=[o.name for o in scenario.obstacles],
         obstacle_outlines=[o.shape.outline() for o in scenario.obstacles],
         control_names=list(model.control_names), control_units=list(model.control_units),

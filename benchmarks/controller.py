@@ -1,0 +1,77 @@
+"""Controller speed and accuracy for every installed qpsolvers backend.
+
+Runs S1 and S2 under the paper's parameter set once per backend and prints, per scenario,
+the median controller time per step (CBF row assembly + CLF rows + QP solve, as recorded by
+the simulation) and the largest constraint violation any step's solution left.
+
+    .venv/bin/python benchmarks/controller.py [--repeat N]
+
+Timings are wall-clock on whatever machine runs this; run it on an idle machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from cbf_lab import load_params, load_scenario, simulate
+from cbf_lab.controller import DEFAULT_SOLVER, available_solvers
+
+SCENARIOS = ("single_integrator", "unicycle")
+
+
+def bench_backend(solver: str, repeat: int) -> dict[str, tuple[float, float, str]]:
+    """Median step time (ms), max violation and outcome per scenario for one backend."""
+    out = {}
+    for key in SCENARIOS:
+        scenario = load_scenario(key)
+        params = load_params("paper", key)
+        times, viol, outcome = [], 0.0, ""
+        for _ in range(repeat):
+            rec = simulate(scenario, params, solver=solver, feasibility_tol=math.inf)
+            times.append(rec.step_time)
+            viol = max(viol, float(np.max(rec.max_violation, initial=0.0)))
+            outcome = rec.outcome
+        all_times = np.concatenate(times)
+        median = float(np.median(all_times)) * 1e3 if all_times.size else float("nan")
+        out[key] = (median, viol, outcome)
+    return out
+
+
+def bench_rerun(repeat: int) -> dict[str, float]:
+    """Median wall time of a whole-scenario rerun (what a slider move costs, minus drawing), s."""
+    out = {}
+    for key in SCENARIOS:
+        scenario = load_scenario(key)
+        params = load_params("paper", key)
+        walls = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            simulate(scenario, params)
+            walls.append(time.perf_counter() - t0)
+        out[key] = float(np.median(walls))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3, help="simulations per backend and scenario (default 3)")
+    args = parser.parse_args()
+    print(f"default backend: {DEFAULT_SOLVER}")
+    print("| backend | S1 median step (ms) | S1 max violation | S2 median step (ms) | S2 max violation | outcomes |")
+    print("|---|---|---|---|---|---|")
+    for solver in available_solvers():
+        r = bench_backend(solver, args.repeat)
+        s1, s2 = r["single_integrator"], r["unicycle"]
+        print(f"| {solver} | {s1[0]:.3f} | {s1[1]:.1e} | {s2[0]:.3f} | {s2[1]:.1e} | {s1[2]}, {s2[2]} |", flush=True)
+    rerun = bench_rerun(max(args.repeat, 5))
+    print()
+    print("whole-scenario rerun (simulate(), default backend, median wall): "
+          + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in rerun.items()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,196 @@
+"""Tests of cbf_lab.clearance: exact distance between placed shapes, and minus the
+penetration depth when they overlap."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+from cbf_lab.clearance import MIN_DEPTH, clearance, clearance_many
+from cbf_lab.errors import ShapeError
+from cbf_lab.shapes import Circle, Polygon, Rectangle, Shape, Union, paper_L
+
+
+def _rot(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def exact_shapely(a: Shape, b: Shape) -> float:
+    """Shapely distance on exact geometry (circles as points minus radius)."""
+    def geom(s: Shape) -> tuple[shapely.Geometry, float]:
+        if isinstance(s, Circle):
+            return shapely.Point(s.center), s.radius
+        return s.to_shapely(), 0.0
+
+    ga, ra = geom(a)
+    gb, rb = geom(b)
+    return float(shapely.distance(ga, gb)) - ra - rb
+
+
+# ---------------------------------------------------------------------------------------
+# disjoint shapes: exact distance
+# ---------------------------------------------------------------------------------------
+
+
+def test_disjoint_rectangles() -> None:
+    a = Rectangle.from_bounds(0, 0, 1, 1)
+    assert clearance(a, Rectangle.from_bounds(3, 0, 4, 1)) == pytest.approx(2.0, abs=1e-14)
+    assert clearance(a, Rectangle.from_bounds(2, 3, 3, 4)) == pytest.approx(np.hypot(1, 2), abs=1e-14)
+    rotated = Rectangle(0.5, 0.5).transformed((3.0, 0.5), np.pi / 4)  # a diamond, corner at x = 3 - sqrt(0.5)
+    assert clearance(a, rotated) == pytest.approx(2.0 - np.sqrt(0.5), abs=1e-14)
+
+
+def test_circle_polygon_distance_uses_the_exact_field() -> None:
+    square = Rectangle.from_bounds(0, 0, 1, 1)
+    assert clearance(Circle(0.5, (3.0, 0.5)), square) == pytest.approx(1.5, abs=1e-14)
+    # off a corner, in a direction between the buffered circle's vertices
+    c = Circle(0.5, (1.0 + 2.0 * np.cos(0.3), 1.0 + 2.0 * np.sin(0.3)))
+    assert abs(clearance(c, square) - 1.5) < 1e-14
+    assert abs(clearance(square, c) - 1.5) < 1e-14
+    # against the L as a union of rectangles and as a polygon
+    for model in ("union", "polygon"):
+        L = paper_L(model, reference=(0.0, 0.0))
+        assert abs(clearance(Circle(0.2, (1.8, 1.8)), L) - (np.hypot(0.3, 1.0) - 0.2)) < 1e-14
+        assert abs(clearance(Circle(0.2, (1.15, 1.15)), L) - 0.15) < 1e-14
+
+
+def test_circle_circle() -> None:
+    assert clearance(Circle(1.0), Circle(0.5, (3.0, 4.0))) == pytest.approx(3.5)
+    assert clearance(Circle(1.0), Circle(0.5, (1.0, 0.0))) == pytest.approx(-0.5)
+    assert clearance(Circle(1.0), Circle(0.5, (1.5, 0.0))) == 0.0
+
+
+def test_touching_is_zero() -> None:
+    a = Rectangle.from_bounds(0, 0, 1, 1)
+    assert clearance(a, Rectangle.from_bounds(1, 0.5, 2, 2)) == 0.0
+    assert clearance(a, Circle(0.5, (1.5, 0.5))) == 0.0
+    L = paper_L("union", reference=(0.0, 0.0))
+    assert clearance(L, Rectangle.from_bounds(0.8, 0.8, 2.0, 2.0)) == 0.0  # into the inner corner
+
+
+def test_random_disjoint_placements_match_shapely() -> None:
+    rng = np.random.default_rng(7)
+    body_shapes = [
+        paper_L("union"),
+        paper_L("polygon"),
+        Rectangle(1.0, 0.5),
+        Polygon([(0, 0), (3, 0), (3, 2), (2, 2), (2, 1), (1, 1), (1, 2), (0, 2)]),
+        Circle(0.85),
+    ]
+    n_checked = n_overlap = 0
+    for _ in range(300):
+        i, j = rng.integers(len(body_shapes), size=2)
+        a = body_shapes[i].transformed(rng.uniform(-3, 3, 2), rng.uniform(-np.pi, np.pi))
+        b = body_shapes[j].transformed(rng.uniform(-3, 3, 2), rng.uniform(-np.pi, np.pi))
+        ref = exact_shapely(a, b)
+        c = clearance(a, b)
+        assert c == pytest.approx(clearance(b, a), abs=1e-12)
+        if ref > 1e-9:
+            n_checked += 1
+            assert c == pytest.approx(ref, abs=1e-12)
+        elif ref < -1e-9 or (a.to_shapely().intersection(b.to_shapely()).area > 1e-9):
+            n_overlap += 1
+            assert c < 0
+    assert n_checked > 50 and n_overlap > 50
+
+
+# ---------------------------------------------------------------------------------------
+# overlapping shapes: minus the penetration depth
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("model", ["union", "polygon"])
+@pytest.mark.parametrize("theta", [0.0, 0.3, -1.1])
+def test_robot_corner_pushed_into_rectangle(model: str, theta: float) -> None:
+    obstacle = Rectangle.from_bounds(0.0, 0.0, 2.0, 1.0)
+    robot = paper_L(model)
+    corners = paper_L("polygon").vertices @ _rot(theta).T
+    # the robot's right-most convex corner, placed 0.05 m inside the obstacle's left edge
+    k = np.argmax(corners[:, 0])
+    p = np.array([0.05, 0.5]) - corners[k]
+    placed = robot.transformed(p, theta)
+    assert clearance(placed, obstacle) == pytest.approx(-0.05, abs=1e-3)
+    assert clearance(obstacle, placed) == pytest.approx(-0.05, abs=1e-3)
+    # and 0.05 m short of it: +0.05 exactly
+    clear = robot.transformed(p - (0.1, 0.0), theta)
+    assert clearance(clear, obstacle) == pytest.approx(0.05, abs=1e-12)
+
+
+def test_rotated_corner_depth_is_exact_at_the_vertex() -> None:
+    obstacle = Rectangle.from_bounds(0.0, 0.0, 2.0, 1.0)
+    robot = Rectangle(0.5, 0.5).transformed((-np.sqrt(0.5) + 0.05, 0.5), np.pi / 4)
+    assert clearance(robot, obstacle) == pytest.approx(-0.05, abs=1e-12)
+
+
+def test_crossing_plus_is_negative() -> None:
+    a = Rectangle(2.0, 0.2)
+    b = Rectangle(0.2, 2.0)
+    # no vertex of one lies inside the other, yet they overlap; the deepest boundary
+    # point is the middle of a long edge, 0.2 m deep
+    c = clearance(a, b)
+    assert c < 0
+    assert c == pytest.approx(-0.2, abs=1e-3)
+    c_rot = clearance(a.transformed((0.1, 0.0), 0.4), b)
+    assert c_rot < 0
+
+
+def test_thin_overlap_is_still_negative() -> None:
+    a = Rectangle(1.0, 1e-5)
+    b = Rectangle(1e-5, 1.0)
+    assert -1e-3 <= clearance(a, b) <= -MIN_DEPTH
+
+
+def test_circle_overlap_is_centre_based() -> None:
+    square = Rectangle.from_bounds(0, 0, 2, 2)
+    # centre inside: depth = r + distance of the centre to the boundary
+    assert clearance(Circle(0.3, (0.5, 1.0)), square) == pytest.approx(-0.8, abs=1e-14)
+    assert clearance(square, Circle(0.3, (2.1, 1.0))) == pytest.approx(-0.2, abs=1e-14)
+
+
+def test_shape_inside_another() -> None:
+    big = Rectangle.from_bounds(0, 0, 4, 4)
+    small = Rectangle.from_bounds(1.5, 1.0, 2.5, 2.0)
+    # the deepest point of the small one's boundary is the middle of its top edge, 2 m deep
+    assert clearance(big, small) == pytest.approx(-2.0, abs=1e-12)
+
+
+def test_union_overlap_uses_the_whole_union() -> None:
+    # two squares side by side make a 2 x 1 bar; the seam x = 1 is inside the bar
+    bar = Union([Rectangle.from_bounds(0, 0, 1, 1), Rectangle.from_bounds(1, 0, 2, 1)])
+    assert clearance(bar, Rectangle.from_bounds(0.5, 1.0, 1.5, 2.0)) == 0.0  # touches the top
+    # a post reaching down to y = 0.5 across the seam is 0.5 m deep in the bar, although it
+    # is only 0.1 m deep in either square (min of the parts' fields would say 0.1)
+    post = Rectangle.from_bounds(0.9, 0.5, 1.1, 2.0)
+    assert clearance(bar, post) == pytest.approx(-0.5, abs=1e-12)
+    assert clearance(post, bar) == pytest.approx(-0.5, abs=1e-12)
+    # disjoint: min over the parts
+    assert clearance(bar, Circle(0.5, (3.0, 0.5))) == pytest.approx(0.5)
+
+
+# ---------------------------------------------------------------------------------------
+# clearance_many, errors, speed
+# ---------------------------------------------------------------------------------------
+
+
+def test_clearance_many() -> None:
+    robot = paper_L("union").transformed((2.0, 2.0), 0.3)
+    obstacles = [
+        Circle(0.85, (3.0, 3.5)),
+        Rectangle.from_bounds(7.5, 10, 9.5, 11),
+        Rectangle.from_bounds(5, 3, 7, 4).transformed((0.0, 0.0), 0.0),
+        Rectangle(1.0, 0.5).transformed((2.5, 2.0), 0.2),  # overlapping
+    ]
+    out = clearance_many(robot, obstacles)
+    assert out.shape == (4,) and out.dtype == float
+    np.testing.assert_allclose(out[:3], [exact_shapely(robot, o) for o in obstacles[:3]], atol=1e-12)
+    assert out[3] < 0
+    assert clearance_many(robot, []).shape == (0,)
+
+
+def test_bad_arguments_raise() -> None:
+    with pytest.raises(ShapeError, match="must be a Shape"):
+        clearance(Circle(1.0), [(0, 0), (1, 0), (1, 1)])  # type: ignore[arg-type]
+    with pytest.raises(ShapeError, match=r"obstacles_world\[1\]"):
+        clearance_many(Circle(1.0), [Circle(1.0, (5, 5)), "box"])  # type: ignore[list-item]
