@@ -160,8 +160,19 @@ def _ring_edges(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return vertices, np.concatenate((vertices[1:], vertices[:1]))
 
 
+def _edge_data(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per-edge constants used by :func:`_edge_field`, for edges from a (E, 2) to b (E, 2).
+
+    Returns ``(ax, ay, by, ex, ey, inv_len2, up)``, each (E,): start point, end y, edge
+    vector, 1 / squared length (no zero-length edge allowed) and ``by > ay``.
+    """
+    ax, ay, by = a[:, 0].copy(), a[:, 1].copy(), b[:, 1].copy()
+    ex, ey = b[:, 0] - ax, by - ay
+    return ax, ay, by, ex, ey, 1.0 / (ex * ex + ey * ey), by > ay
+
+
 def _edge_field(
-    q: np.ndarray, a: np.ndarray, b: np.ndarray
+    q: np.ndarray, edges: tuple[np.ndarray, ...]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Point-segment offsets and even-odd inside test of N points against E edges.
 
@@ -169,9 +180,8 @@ def _edge_field(
     ----------
     q : numpy.ndarray, shape (N, 2)
         Points, metres.
-    a, b : numpy.ndarray, shape (E, 2)
-        Start and end points of the edges of one or more closed rings (no zero-length
-        edge).
+    edges : tuple
+        :func:`_edge_data` of the edges of one or more closed rings.
 
     Returns
     -------
@@ -181,20 +191,16 @@ def _edge_field(
     inside : (N,) bool, even-odd rule: a ray from the point towards +x crosses an odd
         number of edges. No division: the side of an edge is the sign of a cross product.
     """
-    ax, ay = a[:, 0], a[:, 1]
-    ex, ey = b[:, 0] - ax, b[:, 1] - ay
+    ax, ay, by, ex, ey, inv_len2, up = edges
     qy = q[:, 1:2]
     wx = q[:, 0:1] - ax
     wy = qy - ay
-    t = np.minimum(np.maximum((wx * ex + wy * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+    t = np.minimum(np.maximum((wx * ex + wy * ey) * inv_len2, 0.0), 1.0)
     dx = wx - t * ex
     dy = wy - t * ey
     d2 = dx * dx + dy * dy
-    up = b[:, 1] > ay
-    straddle = (ay > qy) != (b[:, 1] > qy)
-    crosses = straddle & ((ex * wy - ey * wx > 0.0) == up)
-    inside = (np.count_nonzero(crosses, axis=1) % 2) == 1
-    return d2, dx, dy, t, inside
+    crosses = ((ay > qy) != (by > qy)) & ((ex * wy - ey * wx > 0.0) == up)
+    return d2, dx, dy, t, np.logical_xor.reduce(crosses, axis=1)
 
 
 def _signed_distance_to_rings(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -205,7 +211,7 @@ def _signed_distance_to_rings(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np
     """
     if len(q) == 0:
         return np.zeros(0)
-    d2, _, _, _, inside = _edge_field(q, a, b)
+    d2, _, _, _, inside = _edge_field(q, _edge_data(a, b))
     dist = np.sqrt(d2.min(axis=1))
     return np.where(inside, -dist, dist)
 
@@ -252,7 +258,8 @@ def _clean_ring(vertices: np.ndarray, sin_tol: float = 1e-9) -> np.ndarray:
         straight = (np.abs(cross) <= sin_tol * len1 * len2) & (dot > 0.0)
         if not straight.any():
             break
-        # drop every other candidate of a run at once, so a run is never over-thinned
+        # per pass, drop only the first vertex of each run of consecutive candidates, so
+        # that a vertex is never judged against a neighbour dropped in the same pass
         idx = np.flatnonzero(straight)
         keep_run = np.zeros(len(v), dtype=bool)
         keep_run[idx[1:][np.diff(idx) == 1]] = True
@@ -860,8 +867,7 @@ class Polygon(Shape):
         self._vertices = _readonly(vertices)
         a, b = _ring_edges(self._vertices)
         e = b - a
-        self._a = a
-        self._b = b
+        self._edges = _edge_data(a, b)
         self._normals = np.column_stack((e[:, 1], -e[:, 0])) / np.hypot(e[:, 0], e[:, 1])[:, None]
 
     def __repr__(self) -> str:
@@ -900,7 +906,7 @@ class Polygon(Shape):
         N = len(q)
         if N == 0:
             return np.zeros(0), np.zeros((0, 2))
-        d2, dx, dy, t, inside = _edge_field(q, self._a, self._b)
+        d2, dx, dy, t, inside = _edge_field(q, self._edges)
         rows = np.arange(N)
         k = np.argmin(d2, axis=1)
         dist = np.sqrt(d2[rows, k])
