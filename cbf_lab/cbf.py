@@ -27,7 +27,7 @@ from .dynamics import RobotModel
 from .shapes import Circle, Shape
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class CBFRows:
     """The numbers one step of the QP needs from the CBFs (the controller sees nothing else).
 

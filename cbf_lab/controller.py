@@ -70,7 +70,7 @@ def available_solvers() -> list[str]:
     return sorted(qpsolvers.available_solvers)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class QPSolution:
     """One solve of eq. (24).
 
@@ -183,21 +183,23 @@ class CLFCBFQP:
         """
         m = self.model.m
         Vd, LfVd, LgVd = V_d(self.model, x, goal)
-        G = np.zeros((self.k, m + self.k))
-        G[0, :m] = LgVd
-        G[0, m] = -1.0
-        hv = np.empty(self.k)
-        hv[0] = -LfVd - self.gamma_d * Vd
         if not self.heading_clf:
-            return G, hv, np.array([Vd])
+            G = np.zeros((1, m + 1))
+            G[0, :m] = LgVd
+            G[0, m] = -1.0
+            return G, np.array((-LfVd - self.gamma_d * Vd,)), np.array((Vd,))
         Vt, LfVt, LgVt = V_theta(self.model, x, goal)
-        V = np.array([Vd, Vt])
-        if self.drop_degenerate_heading_row and not np.any(LgVt):
-            return G[:1], hv[:1], V
+        V = np.array((Vd, Vt))
+        if self.drop_degenerate_heading_row and not LgVt.any():
+            G = np.zeros((1, m + 2))
+            G[0, :m] = LgVd
+            G[0, m] = -1.0
+            return G, np.array((-LfVd - self.gamma_d * Vd,)), V
+        G = np.zeros((2, m + 2))
+        G[0, :m] = LgVd
         G[1, :m] = LgVt
-        G[1, m + 1] = -1.0
-        hv[1] = -LfVt - self.gamma_theta * Vt
-        return G, hv, V
+        G[0, m] = G[1, m + 1] = -1.0
+        return G, np.array((-LfVd - self.gamma_d * Vd, -LfVt - self.gamma_theta * Vt)), V
 
     def solve(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows, step: int = -1) -> QPSolution:
         """Solve eq. (24) at state x.

@@ -72,6 +72,9 @@ class Params:
         Diagonal of the control weight R in 1/2 u^T R u.
     arrival_tolerance : float
         The robot has arrived when its reference point is this close to the goal, metres.
+    heading_clf : bool
+        Include the heading CLF (24c) for a robot with a heading (optional, default true;
+        false shows why V_d alone cannot steer the unicycle).
     discrete_guard : float
         Extra margin of the exact CBF against what one Euler step can lose, metres
         (optional, default 0; see :class:`cbf_lab.exact_cbf.ExactCBF`).
@@ -100,6 +103,7 @@ class Params:
     R: tuple[float, ...]
     arrival_tolerance: float
     discrete_guard: float = 0.0
+    heading_clf: bool = True
     name: str = "custom"
 
     def __post_init__(self) -> None:

@@ -143,15 +143,20 @@ def _rectangles_sdf(
     h : (P, N) signed distances; grad : (P, N, 2) gradients.
     """
     r = q[None, :, :] - centers[:, None, :]
-    s = np.where(r >= 0.0, 1.0, -1.0)
     d = np.abs(r) - halves[:, None, :]
     dpos = np.maximum(d, 0.0)
-    h_out = np.hypot(dpos[..., 0], dpos[..., 1])
+    h_out = np.sqrt(np.einsum("pni,pni->pn", dpos, dpos))
+    dx, dy = d[..., 0], d[..., 1]
+    x_axis = dx >= dy  # inside: the nearer edge is an x-edge (ties toward x)
     outside = h_out > 0.0
-    x_axis = d[..., 0] >= d[..., 1]
-    h = np.where(outside, h_out, np.where(x_axis, d[..., 0], d[..., 1]))
-    g_in = np.stack((x_axis, ~x_axis), axis=-1)
-    grad = s * np.where(outside[..., None], dpos / np.where(outside, h_out, 1.0)[..., None], g_in)
+    h = np.where(outside, h_out, np.where(x_axis, dx, dy))
+    # outside: dpos / h_out; inside: the unit normal of the nearest edge; then the sign of r
+    # (copysign treats r = +0.0 as positive, matching sign(0) := +1).
+    grad = dpos / np.where(outside, h_out, 1.0)[..., None]
+    inside = ~outside
+    grad[..., 0] += inside & x_axis
+    grad[..., 1] += inside & ~x_axis
+    np.copysign(grad, r, out=grad)
     return h, grad
 
 
@@ -1211,6 +1216,9 @@ class Union(Shape):
         else:
             hs, gs = zip(*(part.sdf(q) for part in self._parts))
             H, G = np.stack(hs), np.stack(gs)
+        if H.shape[0] == 2:  # the paper's L: a cheaper select than argmin + fancy indexing
+            second = H[1] < H[0]
+            return np.where(second, H[1], H[0]), np.where(second[:, None], G[1], G[0])
         k = np.argmin(H, axis=0)
         rows = np.arange(len(q))
         return H[k, rows], G[k, rows]

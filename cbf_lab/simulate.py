@@ -111,6 +111,7 @@ def simulate(
     solver = solver or params.solver
     controller = CLFCBFQP(
         model, params.R, params.p, params.gamma_d, params.gamma_theta, params.alpha, solver=solver,
+        heading_clf=params.heading_clf and model.n == 3,
         drop_degenerate_heading_row=params.drop_degenerate_heading_row, feasibility_tol=feasibility_tol,
     )
     cbf = make_cbf(scenario, params, model, robot)

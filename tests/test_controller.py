@@ -125,6 +125,47 @@ def test_matches_a_second_backend(cases, backend):
             assert ja <= jb + 1e-5 * max(1.0, abs(jb)), (k, ja, jb)
 
 
+def test_matches_an_independent_formulation(cases):
+    """Eq. (24) assembled here from scratch (CLF terms by finite differences, the CBF rows as given)
+    and handed straight to quadprog: catches a wrong weight or a wrong row that both qpsolvers
+    backends of the controller would share."""
+    import quadprog
+
+    params, scenario, states = cases
+    ctrl = make_controller(params, scenario)
+    R = np.asarray(params.R)
+    u_max = np.asarray(params.u_max)
+    for k, x, rows in states:
+        terms = clf_terms(scenario.dynamics, x, scenario.goal)
+        nk = len(terms)
+        nz = 2 + nk
+        Gq = np.diag(np.concatenate((R, np.full(nk, 2.0 * params.p))))
+        cols, rhs = [], []
+        for i, (V, LgV) in enumerate(terms):  # delta_i - L_g V_i u >= gamma_i V_i
+            if i == 1 and params.drop_degenerate_heading_row and np.all(np.abs(LgV) < 1e-12):
+                continue
+            c = np.zeros(nz)
+            c[:2] = -LgV
+            c[2 + i] = 1.0
+            cols.append(c)
+            rhs.append((params.gamma_d if i == 0 else params.gamma_theta) * V)
+        for j in range(len(rows)):  # L_g h u >= -(L_f h + dh/dt + alpha h)
+            c = np.zeros(nz)
+            c[:2] = rows.Lgh[j]
+            cols.append(c)
+            rhs.append(-(rows.Lfh[j] + rows.dh_dt[j] + params.alpha * rows.h[j]))
+        for j in range(2):  # -u_max <= u_j <= u_max
+            for sign in (1.0, -1.0):
+                c = np.zeros(nz)
+                c[j] = sign
+                cols.append(c)
+                rhs.append(-u_max[j])
+        z = quadprog.solve_qp(Gq, np.zeros(nz), np.array(cols).T, np.array(rhs), 0)[0]
+        sol = ctrl.solve(x, scenario.goal, rows, step=k)
+        np.testing.assert_allclose(sol.u, z[:2], atol=1e-5, err_msg=f"step {k}")
+        np.testing.assert_allclose(sol.delta, z[2:], atol=1e-4 * (1 + np.abs(z[2:]).max()), err_msg=f"step {k}")
+
+
 # ---------------------------------------------------------------- failures
 def infeasible_rows():
     # Two rows u_x + alpha h >= 0 with h = -3 and alpha = 1: both demand u_x >= 3 > u_max = 2.
