@@ -21,6 +21,10 @@ from .scenario import Scenario, load_scenario
 from .simulate import simulate
 
 
+#: Collision points per obstacle for the C12 check (S1 rerun at each).
+C12_M = (4, 8, 16, 24)
+
+
 def _save(fig, path: Path) -> None:
     fig.savefig(path, dpi=120)
 
@@ -75,10 +79,12 @@ def reproduce(out: Path, params_name: str = "paper", solver: str | None = None) 
     _save(fig_cbf_controls(records["single_integrator"]), out / "fig3.png")
     _save(fig_snapshots(records["unicycle"]), out / "fig4.png")
     _save(fig_cbf_controls(records["unicycle"]), out / "fig5.png")
-    # C12: the same S1 with very sparse sampling.
-    sparse = simulate(s1, dataclasses.replace(p1, M=4, exact_circles=False), solver=solver)
-    c12 = {"M": 4, "min_h": float(sparse.min_h.min()), "min_clearance": float(sparse.clearance.min()),
-           "outcome": sparse.outcome}
+    # C12: S1 again with sparser sampling; exact clearance against the sampled h.
+    c12 = []
+    for M in C12_M:
+        run = simulate(s1, dataclasses.replace(p1, M=M), solver=solver)
+        c12.append({"M": M, "min_h": float(run.min_h.min()), "min_clearance": float(run.clearance.min()),
+                    "outcome": run.outcome})
     from .report import write_report
 
     write_report(out, records, {"c11_points": len(rect.sample_boundary(p1.M, mode=p1.sampling)), "c12": c12})

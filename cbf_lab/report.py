@@ -27,6 +27,11 @@ def _fmt(v: float | None, unit: str = "", digits: int = 3) -> str:
     return "n/a" if v is None else f"{v:.{digits}g}{unit}"
 
 
+def _md(text: str) -> str:
+    """A table cell: pipes escaped so |v| does not split the column."""
+    return str(text).replace("|", "\\|")
+
+
 def claims(records: dict[str, Record], extra: dict[str, Any] | None = None) -> list[dict[str, str]]:
     """Rows (id, paper, measured, verdict) for the claims this run can check.
 
@@ -78,10 +83,15 @@ def claims(records: dict[str, Record], extra: dict[str, Any] | None = None) -> l
                      "measured": f"fig1.png with {extra['c11_points']} points on the boundary",
                      "verdict": "reproduced" if extra["c11_points"] == ref["fig1"]["M"] else "differs"})
     if "c12" in extra:
-        c = extra["c12"]
+        runs = extra["c12"]
+        between = [c for c in runs if c["min_h"] >= 0 and c["min_clearance"] < -1e-3]
+        measured = "; ".join(f"M = {c['M']}: min h {c['min_h']:.3f} m, clearance {c['min_clearance']:.3f} m ({c['outcome']})"
+                             for c in runs)
         rows.append({"id": "C12", "paper": "sparse sampling can let the robot pass through a large obstacle",
-                     "measured": f"S1 with M = {c['M']}: min sampled h {c['min_h']:.3f} m, exact clearance {c['min_clearance']:.3f} m",
-                     "verdict": "shown (body overlaps the obstacle)" if c["min_clearance"] < 0 else "not shown at this M"})
+                     "measured": f"S1 rerun: {measured}",
+                     "verdict": (f"shown: at M = {', '.join(str(c['M']) for c in between)} every sampled h >= 0 "
+                                 "while the robot's body overlaps the obstacle" if between else
+                                 "not shown at these M")})
     return rows
 
 
@@ -106,7 +116,7 @@ def write_report(out: Path, records: dict[str, Record], extra: dict[str, Any] | 
         "| claim | paper | this run | verdict |",
         "|---|---|---|---|",
     ]
-    lines += [f"| {r['id']} | {r['paper']} | {r['measured']} | {r['verdict']} |" for r in rows]
+    lines += ["| " + " | ".join(_md(r[k]) for k in ("id", "paper", "measured", "verdict")) + " |" for r in rows]
     lines += ["", "Timing compares different hardware and solvers (the paper: qpOASES on an Intel i9-13900HX; "
               "here: the machine this ran on). Read it as an order of magnitude, not a benchmark.", ""]
     (out / "report.md").write_text("\n".join(lines))
