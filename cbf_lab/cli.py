@@ -32,10 +32,13 @@ def _save(fig, path: Path) -> None:
 def _progress(label: str, rec: Record) -> None:
     s = rec.summary()
     status = f"arrived at t = {s['arrival_time_s']:.1f} s" if s["arrived"] else f"{s['outcome']} at step {s['outcome_step']}"
-    min_h = s["min_h_overall"]
-    print(f"{label}: {status} ({s['steps']} steps), min h {min_h:.3f} m, "
-          f"min clearance {min(s['min_clearance'], default=float('nan')):.3f} m, "
-          f"median step {s['step_time_ms']['median']:.3f} ms [{rec.solver}]", flush=True)
+
+    def fmt(v: float | None, unit: str) -> str:
+        return "n/a" if v is None else f"{v:.3f} {unit}"
+
+    print(f"{label}: {status} ({s['steps']} steps), min h {fmt(s['min_h_overall'], 'm')}, "
+          f"min clearance {fmt(min(s['min_clearance'], default=None), 'm')}, "
+          f"median step {fmt(s['step_time_ms']['median'], 'ms')} [{rec.solver}]", flush=True)
 
 
 def run_scenario(scenario: Scenario, params_name: str, solver: str | None = None) -> Record:

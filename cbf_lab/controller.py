@@ -13,7 +13,8 @@ q = 0. (Erratum 8: the paper's R here is the control weight, not the rotation R(
 
 Backend choice
 --------------
-The backend is a parameter (``solver``); every qpsolvers backend installed works. The
+The backend is a parameter (``solver``); every installed qpsolvers backend works except
+those in :data:`UNSUPPORTED_BACKENDS` (proxqp), which raise a ValueError saying why. The
 default is ``daqp``, chosen by measurement with ``benchmarks/controller.py`` on this
 project's 2-core machine (median wall time per controller step, constraint assembly
 plus solve, and the largest constraint violation over S1 / S2):
@@ -60,14 +61,26 @@ BACKEND_OPTIONS: dict[str, dict] = {
 
 DEFAULT_SOLVER = "daqp"
 
+#: Installed backends that fail on this problem, with the reason (checked with the versions named).
+UNSUPPORTED_BACKENDS: dict[str, str] = {
+    "proxqp": (
+        "proxsuite 0.8 reports the first QP of both paper scenarios as primal infeasible or stops at "
+        "its iteration limit, although a phase-1 LP and five other backends show it is feasible "
+        "(slack bounds, tolerances and row scaling were tried)"
+    ),
+}
+
 #: The slacks are unbounded in eq. (24f); backends get this finite stand-in for infinity
 #: (proxqp reports a box with inf entries as primal infeasible; daqp treats |b| >= 1e30 as inf).
 SLACK_BOUND = 1e30
 
 
 def available_solvers() -> list[str]:
-    """The qpsolvers backends installed here, sorted by name."""
-    return sorted(qpsolvers.available_solvers)
+    """The qpsolvers backends installed here that solve this controller's QPs, sorted by name.
+
+    Installed backends listed in :data:`UNSUPPORTED_BACKENDS` are left out.
+    """
+    return sorted(s for s in qpsolvers.available_solvers if s not in UNSUPPORTED_BACKENDS)
 
 
 @dataclass(slots=True)
@@ -135,6 +148,11 @@ class CLFCBFQP:
         feasibility_tol: float = 1e-6,
         solver_options: dict | None = None,
     ) -> None:
+        if solver in UNSUPPORTED_BACKENDS:
+            raise ValueError(
+                f"QP backend {solver!r} is not supported: {UNSUPPORTED_BACKENDS[solver]}; "
+                f"use one of {', '.join(available_solvers())}"
+            )
         if solver not in qpsolvers.available_solvers:
             raise ValueError(
                 f"QP backend {solver!r} is not installed; installed backends: {', '.join(available_solvers())}"

@@ -95,6 +95,24 @@ def test_simulate_file_writes_its_files(tmp_path, capsys):
     assert capsys.readouterr().err == ""
 
 
+def test_simulate_file_with_an_infeasible_first_step(tmp_path, capsys):
+    """A run that is infeasible at step 0 is a recorded outcome, not bad input, and not a crash:
+    a 2 m x 4 m wall 0.05 m from the robot, closing at 50 m/s."""
+    text = (SCENARIOS_DIR / "single_integrator.toml").read_text()
+    text = text[: text.index("[[obstacles]]")].replace('name = "single_integrator"', 'name = "crush"', 1)
+    text += '[[obstacles]]\nname = "wall"\nshape = "rectangle"\ncenter = [2.55, 0.75]\nsize = [2.0, 4.0]\nvelocity = [-50.0, 0.0]\n'
+    src = tmp_path / "crush.toml"
+    src.write_text(text)
+    out = tmp_path / "o"
+    status = main(["simulate", str(src), "--out", str(out)])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
+    assert "infeasible" in captured.out
+    assert (out / "crush.npz").is_file()
+    with np.load(out / "crush.npz", allow_pickle=False) as data:
+        assert data["control"].shape == (0, 2)
+
+
 # ---------------------------------------------------------------- bad input
 def assert_one_error_line(capsys):
     err = capsys.readouterr().err

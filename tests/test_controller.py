@@ -9,7 +9,7 @@ import pytest
 import qpsolvers
 
 from cbf_lab.cbf import CBFRows, point_rows, smallest_per_obstacle
-from cbf_lab.controller import CLFCBFQP
+from cbf_lab.controller import CLFCBFQP, UNSUPPORTED_BACKENDS, available_solvers
 from cbf_lab.errors import InfeasibleQPError, SolverError
 from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
@@ -166,6 +166,22 @@ def test_matches_an_independent_formulation(cases):
         np.testing.assert_allclose(sol.delta, z[2:], atol=1e-4 * (1 + np.abs(z[2:]).max()), err_msg=f"step {k}")
 
 
+@pytest.mark.parametrize("backend", available_solvers())
+@pytest.mark.parametrize("model", MODELS)
+def test_every_installed_backend_solves_the_first_step(backend, model):
+    """The controller documents that every supported installed qpsolvers backend works."""
+    scenario, params = load_scenario(model), load_params("paper", model)
+    cp = collision_points(scenario, params)
+    x = scenario.initial_state()
+    pos = np.array([o.position for o in scenario.obstacles])
+    vel = np.array([o.velocity for o in scenario.obstacles])
+    rows = point_rows(scenario.robot_model(params), scenario.robot_shape(params.robot_model), x,
+                      cp.local + pos[cp.owner], vel[cp.owner], cp.owner, cp.offset)
+    ref = make_controller(params, scenario, solver="quadprog").solve(x, scenario.goal, rows)
+    sol = make_controller(params, scenario, solver=backend).solve(x, scenario.goal, rows)
+    np.testing.assert_allclose(sol.u, ref.u, atol=1e-3)
+
+
 # ---------------------------------------------------------------- failures
 def infeasible_rows():
     # Two rows u_x + alpha h >= 0 with h = -3 and alpha = 1: both demand u_x >= 3 > u_max = 2.
@@ -214,8 +230,20 @@ def test_unknown_solver_names_installed_backends():
         make_controller(params, scenario, solver="no_such_qp_backend")
     msg = str(info.value)
     assert "no_such_qp_backend" in msg
-    for name in qpsolvers.available_solvers:
+    for name in available_solvers():
         assert name in msg
+
+
+@pytest.mark.parametrize("backend", sorted(UNSUPPORTED_BACKENDS))
+def test_unsupported_backend_is_refused_with_the_reason(backend):
+    if backend not in qpsolvers.available_solvers:
+        pytest.skip(f"{backend} not installed")
+    scenario = load_scenario("single_integrator")
+    params = load_params("paper", "single_integrator")
+    with pytest.raises(ValueError, match="not supported") as info:
+        make_controller(params, scenario, solver=backend)
+    assert backend in str(info.value) and "daqp" in str(info.value)
+    assert backend not in available_solvers()
 
 
 @pytest.mark.parametrize(

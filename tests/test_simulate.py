@@ -165,6 +165,26 @@ def test_timed_out_is_recorded():
     assert rec.arrival_time is None
 
 
+def test_scenario_without_obstacles_arrives():
+    """No obstacles is a valid scenario (``obstacles`` is optional): the CLF alone drives to the goal."""
+    data = copy.deepcopy(tomllib.loads((SCENARIOS_DIR / "single_integrator.toml").read_text()))
+    data["obstacles"] = []
+    scenario = scenario_from_mapping(data, file="empty.toml")
+    assert scenario.obstacles == ()
+    rec = simulate(scenario, load_params("paper", "single_integrator"))
+    assert rec.outcome == "arrived"
+    K = rec.state.shape[0]
+    assert rec.min_h.shape == (K - 1, 0) and rec.clearance.shape == (K, 0)
+    assert np.all(np.abs(rec.control) <= 2.0 + 1e-9)
+    # Free space, R isotropic: wherever the box is not active, u points straight at the goal.
+    d = scenario.goal[:2] - rec.state[:-1]
+    free = np.all(np.abs(rec.control) < 2.0 - 1e-6, axis=1)
+    assert free.sum() >= 10
+    cross = d[free, 0] * rec.control[free, 1] - d[free, 1] * rec.control[free, 0]
+    along = np.einsum("ij,ij->i", d[free], rec.control[free])
+    assert np.all(np.abs(cross) <= 1e-6 * np.abs(along) + 1e-12) and np.all(along > 0)
+
+
 # ---------------------------------------------------------------- failures
 @pytest.mark.parametrize("model", MODELS)
 def test_nan_start_raises_state_error(model):
