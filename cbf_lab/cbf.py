@@ -149,6 +149,29 @@ def smallest_per_obstacle(rows: CBFRows, k: int) -> CBFRows:
     return rows.select(order[rank < k])
 
 
+def boundary_length(shape: Shape) -> tuple[float, int]:
+    """Perimeter of a shape's boundary and its number of edges.
+
+    Parameters
+    ----------
+    shape : Shape
+        A Circle (perimeter 2 pi r, no edges) or a polygonal shape (Rectangle, Polygon,
+        Union: the edges of its outline).
+
+    Returns
+    -------
+    perimeter : float
+        Metres.
+    edges : int
+        Number of edges (0 for a circle).
+    """
+    if isinstance(shape, Circle):
+        return 2.0 * math.pi * shape.radius, 0
+    ring = shape.outline()
+    e = np.roll(ring, -1, axis=0) - ring
+    return float(np.hypot(e[:, 0], e[:, 1]).sum()), len(ring)
+
+
 def concatenate(parts: list[CBFRows]) -> CBFRows:
     """Stack several sets of rows into one."""
     if len(parts) == 1:
@@ -183,6 +206,11 @@ class SampledCBF:
         Subtracted from every h, metres.
     include_dh_dt : bool
         Include the time-varying term.
+    spacing : float
+        When > 0, ignore ``M`` and give obstacle i ``M_i = max(3, ceil(perimeter_i /
+        spacing))`` points (circles too, perimeter 2 pi r), so every obstacle is sampled
+        about ``spacing`` metres apart; with ``"per_edge"`` M_i is rounded up to a multiple
+        of the obstacle's number of edges. 0 (default): M points on every obstacle.
 
     Attributes
     ----------
@@ -202,6 +230,29 @@ class SampledCBF:
     exact_circles: bool = False
     margin: float = 0.0
     include_dh_dt: bool = True
+    spacing: float = 0.0
+
+    def points_for(self, shape: Shape) -> int:
+        """Number of collision points on one obstacle: ``M``, or from ``spacing`` when > 0.
+
+        Parameters
+        ----------
+        shape : Shape
+            The obstacle's shape.
+
+        Returns
+        -------
+        int
+            ``M`` if ``spacing`` is 0, else ``max(3, ceil(perimeter / spacing))`` (rounded up
+            to a multiple of the number of edges for ``"per_edge"`` sampling).
+        """
+        if self.spacing <= 0:
+            return self.M
+        perimeter, edges = boundary_length(shape)
+        n = max(3, math.ceil(perimeter / self.spacing - 1e-9))
+        if self.sampling == "per_edge" and edges:
+            n = edges * math.ceil(n / edges)
+        return n
 
     def __post_init__(self) -> None:
         local, owner, offset = [], [], []
@@ -210,7 +261,7 @@ class SampledCBF:
                 pts = np.asarray(shape.center, dtype=float).reshape(1, 2)
                 off = np.array([shape.radius])
             else:
-                pts = shape.sample_boundary(self.M, mode=self.sampling)
+                pts = shape.sample_boundary(self.points_for(shape), mode=self.sampling)
                 off = np.zeros(len(pts))
             local.append(pts)
             owner.append(np.full(len(pts), i))

@@ -78,6 +78,10 @@ class Params:
     discrete_guard : float
         Extra margin of the exact CBF against what one Euler step can lose, metres
         (optional, default 0; see :class:`cbf_lab.exact_cbf.ExactCBF`).
+    spacing : float
+        Sampled CBF only: when > 0, sample each obstacle by spacing instead of a fixed
+        count, ``M_i = max(3, ceil(perimeter_i / spacing))`` points on obstacle i (circles
+        too), metres (optional, default 0: every obstacle gets ``M`` points).
     name : str
         Name of the parameter set.
     """
@@ -104,6 +108,7 @@ class Params:
     arrival_tolerance: float
     discrete_guard: float = 0.0
     heading_clf: bool = True
+    spacing: float = 0.0
     name: str = "custom"
 
     def __post_init__(self) -> None:
@@ -120,6 +125,9 @@ class Params:
             raise ScenarioError(file, "M", self.M, "an obstacle needs at least 3 collision points")
         if self.discrete_guard < 0:
             raise ScenarioError(file, "discrete_guard", self.discrete_guard, "must be >= 0 metres")
+        if not (self.spacing >= 0 and self.spacing < float("inf")):
+            raise ScenarioError(file, "spacing", self.spacing,
+                                "must be a finite number of metres >= 0 (0: use M points per obstacle)")
         if self.margin < 0:
             raise ScenarioError(file, "margin", self.margin, "must be >= 0 metres")
         if self.rows_per_obstacle < 0:

@@ -56,7 +56,8 @@ def make_cbf(scenario: Scenario, params: Params, model: RobotModel, robot: Shape
         return ExactCBF(model, robot, shapes, margin=params.margin, include_dh_dt=params.dh_dt,
                         discrete_guard=params.discrete_guard)
     return SampledCBF(model, robot, shapes, M=params.M, sampling=params.sampling,
-                      exact_circles=params.exact_circles, margin=params.margin, include_dh_dt=params.dh_dt)
+                      exact_circles=params.exact_circles, margin=params.margin, include_dh_dt=params.dh_dt,
+                      spacing=params.spacing)
 
 
 def collision_points(scenario: Scenario, params: Params) -> SampledCBF:
@@ -122,6 +123,8 @@ def simulate(
     obs_vel = np.stack([v for _, v in traj], axis=1) if n_obs else np.zeros((n_steps + 1, 0, 2))
 
     x = scenario.initial_state()
+    if not np.all(np.isfinite(x)):
+        raise StateError(f"start state is not finite: {x}; check the scenario's robot vertices and heading")
     goal = scenario.goal
     states = [x]
     controls, slacks, Vs, min_h, times, n_rows, violations = [], [], [], [], [], [], []
@@ -167,7 +170,7 @@ def simulate(
         solver=solver, t=np.round(np.arange(K) * dt, 12), state=state, pose=pose,
         control=np.array(controls).reshape(-1, model.m), slack=np.array(slacks).reshape(-1, controller.k),
         V_d=V[:, 0], V_theta=V[:, 1] if controller.k > 1 else np.full(V.shape[0], np.nan),
-        min_h=np.array(min_h).reshape(-1, n_obs), clearance=clearance,
+        min_h=np.array(min_h, dtype=float).reshape(len(min_h), n_obs), clearance=clearance,
         obstacle_position=obs_pos[:K].copy(), obstacle_velocity=obs_vel[:K].copy(),
         step_time=np.array(times), n_rows=np.array(n_rows, dtype=int), max_violation=np.array(violations),
         goal=goal.copy(), robot_vertices=robot_polygon_b.copy(), u_max=model.u_max_array.copy(),
