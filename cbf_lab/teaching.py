@@ -1,0 +1,1260 @@
+"""Helpers of the course notebooks 01, 02 and 04: small worlds, pictures, exercise checkers.
+
+Nothing here is a new method: every number comes from the library (the CBF rows of
+:func:`cbf_lab.cbf.point_rows`, the QP of :class:`cbf_lab.controller.CLFCBFQP`, the
+fields of :mod:`cbf_lab.shapes`, the CLFs of :mod:`cbf_lab.clf`). This module only puts
+those pieces into the shapes a lesson needs and draws them. Figures are
+:class:`matplotlib.figure.Figure` objects built without pyplot.
+
+Notebook 01 (CLF and CBF on a point robot)
+    :func:`point_robot_rows`, :func:`point_robot_run`, :func:`fig_safe_set`,
+    :func:`fig_control_plane`, :func:`point_robot_view` (widget callback),
+    :func:`point_robot_explorer`, :func:`check_lgh_exercise`.
+Notebook 02 (the RC-ESDF)
+    :func:`fig_sdf`, :func:`fig_map`, :func:`forward_difference_gradient`,
+    :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`, :func:`erratum4_table`,
+    :func:`max_sample_gap`, :func:`fig_sampling`, :func:`fig1_view` (widget callback),
+    :func:`fig1_explorer`.
+Notebook 04 (the CLFs)
+    :func:`central_difference_gradient`, :func:`clf_history`, :func:`fig_clf_history`,
+    :func:`fig_final_scenes`, :func:`fig_heading_levels`, :func:`check_heading_exercise`.
+All notebooks
+    :func:`format_table`, :func:`grid_points`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import ipywidgets as widgets
+import numpy as np
+import shapely
+from matplotlib.axes import Axes
+from matplotlib.colors import TwoSlopeNorm
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon as PolygonPatch
+from numpy.typing import ArrayLike
+
+from .cbf import CBFRows, point_rows
+from .clf import V_d, V_theta, heading_error
+from .controller import CLFCBFQP
+from .dynamics import SingleIntegrator, Unicycle
+from .errors import SolverError
+from .plotting import ROBOT_COLOR, draw_scene, fig1_collision_points
+from .record import Record
+from .shapes import Circle, Rectangle, Shape, rectangle_sdf_as_printed
+
+__all__ = [
+    "POINT_SCENE",
+    "point_robot_rows",
+    "point_robot_run",
+    "fig_safe_set",
+    "fig_control_plane",
+    "point_robot_view",
+    "point_robot_explorer",
+    "check_lgh_exercise",
+    "forward_difference_gradient",
+    "brute_force_sdf",
+    "rectangle_nonsmooth_distance",
+    "erratum4_table",
+    "fig_sdf",
+    "fig_map",
+    "max_sample_gap",
+    "fig_sampling",
+    "fig1_view",
+    "fig1_explorer",
+    "central_difference_gradient",
+    "clf_history",
+    "fig_clf_history",
+    "fig_final_scenes",
+    "fig_heading_levels",
+    "check_heading_exercise",
+    "format_table",
+    "grid_points",
+]
+
+#: The point-robot world of notebook 01: start, goal, obstacle centre (metres), radius (m).
+POINT_SCENE: dict[str, Any] = {
+    "start": (0.0, 0.0),
+    "goal": (6.0, 0.6),
+    "center": (3.0, 0.2),
+    "radius": 1.0,
+    "extent": (-1.0, 7.0, -2.5, 3.0),
+}
+
+#: Fill colours of the safe set {h >= 0} and of the obstacle {h < 0}.
+SAFE_COLOR = "#d8f0d8"
+UNSAFE_COLOR = "#9e9e9e"
+
+
+# ======================================================================================
+# small shared helpers
+# ======================================================================================
+
+
+def format_table(columns: Mapping[str, Sequence[Any]], decimals: int = 3) -> str:
+    """A plain-text table with every float rounded, for deterministic notebook output.
+
+    Parameters
+    ----------
+    columns : mapping of str to sequence
+        Column name -> values, all of the same length K. Floats (and numpy floats) are
+        printed with ``decimals`` decimals (negative zero printed as 0); anything else
+        with ``str``.
+    decimals : int
+        Decimals of the floats.
+
+    Returns
+    -------
+    str
+        K + 2 lines: header, rule, rows; columns right-aligned.
+    """
+
+    def cell(v: Any) -> str:
+        if isinstance(v, (float, np.floating)):
+            r = round(float(v), decimals)
+            return f"{0.0 if r == 0 else r:.{decimals}f}"
+        return str(v)
+
+    names = list(columns)
+    rows = [[cell(v) for v in columns[n]] for n in names]
+    lengths = {len(r) for r in rows}
+    if len(lengths) > 1:
+        raise ValueError(f"columns have different lengths: {sorted(lengths)}")
+    widths = [max(len(n), *(len(c) for c in r)) if r else len(n) for n, r in zip(names, rows)]
+    lines = ["  ".join(n.rjust(w) for n, w in zip(names, widths))]
+    lines.append("  ".join("-" * w for w in widths))
+    for i in range(len(rows[0]) if rows else 0):
+        lines.append("  ".join(r[i].rjust(w) for r, w in zip(rows, widths)))
+    return "\n".join(lines)
+
+
+def grid_points(extent: Sequence[float], resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A regular grid over a window, as used by every map of this module.
+
+    Parameters
+    ----------
+    extent : (xmin, xmax, ymin, ymax)
+        Window, metres.
+    resolution : int
+        Number of grid points along x, C; along y, R = round(C * height / width) (at least 2).
+
+    Returns
+    -------
+    X, Y : numpy.ndarray, shape (R, C)
+        Coordinates, metres (``numpy.meshgrid`` of two ``linspace`` including the window's edges).
+    points : numpy.ndarray, shape (R * C, 2)
+        The same points as rows (x, y), row-major: ``points[i * C + j] = (X[i, j], Y[i, j])``.
+    """
+    xmin, xmax, ymin, ymax = (float(v) for v in extent)
+    nx = int(resolution)
+    ny = max(2, int(round(resolution * (ymax - ymin) / (xmax - xmin))))
+    X, Y = np.meshgrid(np.linspace(xmin, xmax, nx), np.linspace(ymin, ymax, ny))
+    return X, Y, np.column_stack((X.ravel(), Y.ravel()))
+
+
+def _outline_patch(ax: Axes, vertices: np.ndarray, color: str = "black", lw: float = 1.5) -> None:
+    ax.add_patch(PolygonPatch(vertices, closed=True, fill=False, edgecolor=color, lw=lw))
+
+
+def _new_figure(ncols: int = 1, width: float = 6.4, height: float = 4.8) -> tuple[Figure, list[Axes]]:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    axes = fig.subplots(1, ncols, squeeze=False)[0]
+    return fig, list(axes)
+
+
+# ======================================================================================
+# notebook 01: a point robot and one disc
+# ======================================================================================
+
+
+def point_robot_rows(x: ArrayLike, center: ArrayLike, radius: float, u_max: float = 2.0) -> CBFRows:
+    """The CBF row of a point robot (single integrator) and one disc obstacle.
+
+    The point robot must keep ``h(x) = |x - c| - r >= 0``. In the paper's language: the
+    RC-ESDF of a point robot is ``|q_b|``, and a disc is handled exactly as one
+    collision point at its centre with the radius subtracted (the authors' circle
+    model, ``h = RC-ESDF(centre) - r``). The library computes exactly that with
+    :func:`cbf_lab.cbf.point_rows`, taking as "robot shape" the disc of radius ``r``
+    around the robot's point: ``Circle(r).sdf(q_b) = |q_b| - r``.
+
+    Parameters
+    ----------
+    x : array_like, shape (2,)
+        Robot position (x, y), metres.
+    center : array_like, shape (2,)
+        Obstacle centre c, metres (static).
+    radius : float
+        Obstacle radius r, metres, > 0.
+    u_max : float
+        Input bound of the model (only used to build it), m/s.
+
+    Returns
+    -------
+    CBFRows
+        One row: ``h`` (1,) in metres, ``Lgh`` (1, 2) = ((x - c) / |x - c|)^T,
+        ``Lfh`` = ``dh_dt`` = 0 (static obstacle, drift-free robot).
+    """
+    model = SingleIntegrator(u_max=(u_max, u_max))
+    c = np.asarray(center, dtype=float).reshape(1, 2)
+    return point_rows(model, Circle(radius), np.asarray(x, dtype=float), c, np.zeros((1, 2)),
+                      np.zeros(1, dtype=int))
+
+
+def _controller(alpha: float, gamma: float, u_max: float, R: Sequence[float], p: float) -> CLFCBFQP:
+    model = SingleIntegrator(u_max=(u_max, u_max))
+    return CLFCBFQP(model, R, p, gamma_d=gamma, gamma_theta=1.0, alpha=alpha)
+
+
+def point_robot_run(
+    start: ArrayLike,
+    goal: ArrayLike,
+    center: ArrayLike,
+    radius: float,
+    alpha: float = 1.0,
+    gamma: float = 1.0,
+    u_max: float = 2.0,
+    dt: float = 0.1,
+    t_max: float = 15.0,
+    R: Sequence[float] = (2.0, 2.0),
+    p: float = 1000.0,
+    tol: float = 0.05,
+) -> dict[str, Any]:
+    """Closed loop of the CLF-CBF-QP (eq. 24 without the heading CLF) for a point robot.
+
+    Each step builds the one CBF row with :func:`point_robot_rows`, solves the QP with
+    :class:`cbf_lab.controller.CLFCBFQP` and advances the single integrator with forward
+    Euler, ``x_{k+1} = x_k + dt u_k``. It stops on arrival (within ``tol`` of the goal),
+    at ``t_max`` or when the QP fails (then ``outcome`` says so).
+
+    Parameters
+    ----------
+    start, goal, center : array_like, shape (2,)
+        Start, goal and obstacle centre, metres.
+    radius : float
+        Obstacle radius, metres.
+    alpha : float
+        CBF gain, alpha(h) = alpha h, 1/s.
+    gamma : float
+        CLF gain, gamma(V) = gamma V, 1/s.
+    u_max : float
+        Box bound |u_x|, |u_y| <= u_max, m/s.
+    dt, t_max : float
+        Time step and horizon, s.
+    R : sequence of float, length 2
+        Diagonal of the control weight.
+    p : float
+        Slack weight.
+    tol : float
+        Arrival tolerance, metres.
+
+    Returns
+    -------
+    dict
+        ``t`` (K,) s; ``x`` (K, 2) m; ``h`` (K,) m, ``|x - c| - r`` at every state;
+        ``u`` (K-1, 2) m/s; ``V`` (K-1,) m^2; ``delta`` (K-1,) CLF slack, m^2/s;
+        ``outcome`` str ("arrived", "timed_out" or "infeasible"); ``arrived`` bool.
+    """
+    ctrl = _controller(alpha, gamma, u_max, R, p)
+    goal = np.asarray(goal, dtype=float)
+    center = np.asarray(center, dtype=float)
+    x = np.asarray(start, dtype=float).copy()
+    n_steps = int(round(t_max / dt))
+    xs, us, Vs, ds = [x], [], [], []
+    outcome = "timed_out"
+    if np.hypot(*(x - goal)) <= tol:
+        outcome, n_steps = "arrived", 0
+    for k in range(n_steps):
+        rows = point_robot_rows(x, center, radius, u_max)
+        try:
+            sol = ctrl.solve(x, goal, rows, step=k)
+        except SolverError:
+            outcome = "infeasible"
+            break
+        x = ctrl.model.step(x, sol.u, dt)
+        xs.append(x)
+        us.append(sol.u)
+        Vs.append(sol.V[0])
+        ds.append(sol.delta[0])
+        if np.hypot(*(x - goal)) <= tol:
+            outcome = "arrived"
+            break
+    X = np.array(xs)
+    h = np.hypot(X[:, 0] - center[0], X[:, 1] - center[1]) - radius
+    return {
+        "t": np.arange(len(X)) * dt,
+        "x": X,
+        "h": h,
+        "u": np.array(us).reshape(-1, 2),
+        "V": np.array(Vs),
+        "delta": np.array(ds),
+        "outcome": outcome,
+        "arrived": outcome == "arrived",
+    }
+
+
+def _draw_world(ax: Axes, center: ArrayLike, radius: float, extent: Sequence[float]) -> None:
+    """Safe set {h >= 0} (light green), obstacle {h < 0} (grey), h = 0 and h contours."""
+    X, Y, pts = grid_points(extent, 240)
+    h = (np.hypot(pts[:, 0] - center[0], pts[:, 1] - center[1]) - radius).reshape(X.shape)
+    ax.contourf(X, Y, h, levels=[h.min() - 1.0, 0.0, h.max() + 1.0], colors=[UNSAFE_COLOR, SAFE_COLOR])
+    cs = ax.contour(X, Y, h, levels=[0.5, 1.0, 2.0, 3.0], colors="tab:green", linewidths=0.6, alpha=0.7)
+    ax.clabel(cs, fmt="h = %.1f", fontsize=7)
+    ax.contour(X, Y, h, levels=[0.0], colors="black", linewidths=1.8)
+    ax.plot([], [], color="black", lw=1.8, label="h = 0 (boundary of C)")
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def fig_safe_set(
+    center: ArrayLike,
+    radius: float,
+    runs: Sequence[Mapping[str, Any]] = (),
+    labels: Sequence[str] = (),
+    goal: ArrayLike | None = None,
+    extent: Sequence[float] = POINT_SCENE["extent"],
+    title: str = "Safe set C = {h >= 0} of a point robot",
+) -> Figure:
+    """The safe set of a point robot and a disc, with closed-loop trajectories.
+
+    Parameters
+    ----------
+    center : array_like, shape (2,)
+        Disc centre, metres.
+    radius : float
+        Disc radius, metres.
+    runs : sequence of dict
+        Results of :func:`point_robot_run` (uses ``x`` (K, 2)), drawn as lines.
+    labels : sequence of str
+        One legend label per run.
+    goal : array_like, shape (2,), optional
+        Drawn as a silver dot.
+    extent : (xmin, xmax, ymin, ymax)
+        Plot window, metres.
+    title : str
+        Axes title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes: filled safe set (green) and obstacle (grey), the level set h = 0 in
+        black, contours h = 0.5, 1, 2, 3 m, one line per run.
+    """
+    fig, (ax,) = _new_figure(width=7.0, height=5.0)
+    _draw_world(ax, center, radius, extent)
+    colors = ("tab:blue", "tab:orange", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:cyan")
+    for i, run in enumerate(runs):
+        X = run["x"]
+        label = labels[i] if i < len(labels) else f"run {i}"
+        ax.plot(X[:, 0], X[:, 1], "-", color=colors[i % len(colors)], lw=1.8, label=label)
+        ax.plot(X[0, 0], X[0, 1], "o", color=colors[i % len(colors)], ms=4)
+    if goal is not None:
+        ax.plot(goal[0], goal[1], "o", color="silver", mec="black", ms=10, label="goal")
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=8)
+    return fig
+
+
+def _clip_halfplane(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
+    """Part of the convex polygon ``poly`` (K, 2) where ``a . u <= b`` (Sutherland-Hodgman)."""
+    if len(poly) == 0:
+        return poly
+    s = poly @ a - b  # (K,) signed: <= 0 inside
+    nxt = np.roll(np.arange(len(poly)), -1)
+    out: list[np.ndarray] = []
+    for i, j in zip(range(len(poly)), nxt):
+        if s[i] <= 0:
+            out.append(poly[i])
+        if (s[i] < 0 < s[j]) or (s[j] < 0 < s[i]):
+            t = s[i] / (s[i] - s[j])
+            out.append(poly[i] + t * (poly[j] - poly[i]))
+    return np.array(out).reshape(-1, 2)
+
+
+def _square(L: float) -> np.ndarray:
+    return np.array([[-L, -L], [L, -L], [L, L], [-L, L]], dtype=float)
+
+
+def _draw_line(ax: Axes, a: np.ndarray, b: float, L: float, **style: Any) -> None:
+    """The line a . u = b across the window [-L, L]^2 (nothing if a = 0)."""
+    n = float(np.hypot(*a))
+    if n < 1e-12:
+        ax.plot([], [], **style)
+        return
+    u0 = a * b / n**2
+    d = np.array([-a[1], a[0]]) / n
+    seg = u0 + np.outer([-4 * L, 4 * L], d)
+    ax.plot(seg[:, 0], seg[:, 1], **style)
+
+
+def _control_plane(
+    ax: Axes,
+    x: np.ndarray,
+    goal: np.ndarray,
+    center: np.ndarray,
+    radius: float,
+    alpha: float,
+    gamma: float,
+    u_max: float,
+    R: Sequence[float],
+    p: float,
+) -> dict[str, Any]:
+    """Draw the QP's constraints in the (u_x, u_y) plane; return the numbers drawn."""
+    rows = point_robot_rows(x, center, radius, u_max)
+    ctrl = _controller(alpha, gamma, u_max, R, p)
+    G, hc, V = ctrl.clf_rows(x, goal)
+    a_clf, b_clf = G[0, :2], float(hc[0])  # L_g V u <= -gamma V (slack 0)
+    a_cbf = -rows.Lgh[0]  # -L_g h u <= alpha h + L_f h + dh/dt
+    b_cbf = float(alpha * rows.h[0] + rows.Lfh[0] + rows.dh_dt[0])
+    L = 1.6 * u_max
+    view = _square(L)
+    box = _square(u_max)
+    cbf_region = _clip_halfplane(view, a_cbf, b_cbf)
+    clf_region = _clip_halfplane(view, a_clf, b_clf)
+    feasible = _clip_halfplane(_clip_halfplane(box, a_cbf, b_cbf), a_clf, b_clf)
+    if len(cbf_region) >= 3:
+        ax.add_patch(PolygonPatch(cbf_region, closed=True, facecolor="tab:green", alpha=0.12, lw=0,
+                                  label="CBF allows"))
+    if len(clf_region) >= 3:
+        ax.add_patch(PolygonPatch(clf_region, closed=True, facecolor="tab:blue", alpha=0.12, lw=0,
+                                  label="CLF allows (delta = 0)"))
+    if len(feasible) >= 3:
+        ax.add_patch(PolygonPatch(feasible, closed=True, facecolor="gold", alpha=0.6, edgecolor="goldenrod",
+                                  lw=1, label="feasible set (delta = 0)"))
+    ax.add_patch(PolygonPatch(box, closed=True, fill=False, edgecolor="black", ls="--", lw=1.2,
+                              label="input box U"))
+    _draw_line(ax, a_cbf, b_cbf, L, color="tab:green", lw=2, label="CBF: L_g h u = -alpha h")
+    _draw_line(ax, a_clf, b_clf, L, color="tab:blue", lw=2, label="CLF: L_g V u = -gamma V")
+    info: dict[str, Any] = {
+        "h": float(rows.h[0]), "Lgh": rows.Lgh[0].copy(), "V": float(V[0]), "LgV": a_clf.copy(),
+        "feasible_vertices": feasible, "u": None, "delta": None,
+    }
+    try:
+        sol = ctrl.solve(x, goal, rows)
+    except SolverError:
+        ax.text(0.5, 0.95, "QP infeasible: no u in U meets the CBF row", transform=ax.transAxes,
+                ha="center", va="top", color="tab:red", bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
+    else:
+        info["u"], info["delta"] = sol.u.copy(), float(sol.delta[0])
+        if sol.delta[0] > 1e-9:
+            _draw_line(ax, a_clf, b_clf + float(sol.delta[0]), L, color="tab:blue", lw=1.2, ls=":",
+                       label="CLF relaxed by the QP's delta")
+        ax.plot(*sol.u, "*", color="tab:red", ms=14, mec="black", label="chosen u*")
+    ax.plot(0, 0, "+", color="black", ms=8)
+    ax.set_xlim(-L, L)
+    ax.set_ylim(-L, L)
+    ax.set_aspect("equal")
+    ax.set_xlabel("u_x (m/s)")
+    ax.set_ylabel("u_y (m/s)")
+    ax.legend(loc="lower left", fontsize=7)
+    return info
+
+
+def fig_control_plane(
+    x: ArrayLike,
+    goal: ArrayLike = POINT_SCENE["goal"],
+    center: ArrayLike = POINT_SCENE["center"],
+    radius: float = POINT_SCENE["radius"],
+    alpha: float = 1.0,
+    gamma: float = 1.0,
+    u_max: float = 2.0,
+    R: Sequence[float] = (2.0, 2.0),
+    p: float = 1000.0,
+    title: str | None = None,
+) -> Figure:
+    """The QP's feasible set in the control plane (u_x, u_y) at one state.
+
+    Draws the CBF half-plane ``L_g h u >= -alpha h`` (green), the CLF half-plane with
+    zero slack ``L_g V u <= -gamma V`` (blue), the input box U (dashed), their
+    intersection (gold, may be empty) and the QP's answer u* (red star); when the QP
+    needs a slack delta > 0, the relaxed CLF line ``L_g V u = -gamma V + delta`` is dotted.
+
+    Parameters
+    ----------
+    x : array_like, shape (2,)
+        Robot position, metres.
+    goal, center : array_like, shape (2,)
+        Goal and obstacle centre, metres.
+    radius : float
+        Obstacle radius, metres.
+    alpha, gamma : float
+        CBF and CLF gains, 1/s.
+    u_max : float
+        Box bound, m/s.
+    R : sequence of float, length 2
+        Control weight diagonal.
+    p : float
+        Slack weight.
+    title : str or None
+        Axes title (a default quotes h, V and u*).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes with the labelled artists above. ``fig.qp_info`` holds the numbers:
+        ``h``, ``Lgh`` (2,), ``V``, ``LgV`` (2,), ``feasible_vertices`` (K, 2), ``u``
+        (2,) or None if infeasible, ``delta``.
+    """
+    fig, (ax,) = _new_figure(width=5.6, height=5.2)
+    info = _control_plane(ax, np.asarray(x, float), np.asarray(goal, float), np.asarray(center, float),
+                          radius, alpha, gamma, u_max, R, p)
+    ax.set_title(title or _plane_title(info))
+    fig.qp_info = info  # type: ignore[attr-defined]
+    return fig
+
+
+def _plane_title(info: Mapping[str, Any]) -> str:
+    u = info["u"]
+    us = "infeasible" if u is None else f"u* = ({u[0]:.2f}, {u[1]:.2f}) m/s, delta = {info['delta']:.3g}"
+    return f"Control plane: h = {info['h']:.2f} m, V = {info['V']:.2f} m^2\n{us}"
+
+
+def point_robot_view(
+    x: float,
+    y: float,
+    alpha: float = 1.0,
+    gamma: float = 1.0,
+    scene: Mapping[str, Any] = POINT_SCENE,
+) -> Figure:
+    """Widget callback of notebook 01: the world and the control plane for a robot at (x, y).
+
+    Left: the safe set, the robot at (x, y) with the CBF gradient ``dh/dx`` as an arrow,
+    and the closed loop started from there (:func:`point_robot_run`). Right: the control
+    plane of the first step (:func:`fig_control_plane`).
+
+    Parameters
+    ----------
+    x, y : float
+        Robot position, metres.
+    alpha, gamma : float
+        CBF and CLF gains, 1/s.
+    scene : mapping
+        ``goal``, ``center``, ``radius``, ``extent`` (default :data:`POINT_SCENE`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes; ``fig.qp_info`` as in :func:`fig_control_plane`, ``fig.run`` the closed loop.
+    """
+    goal = np.asarray(scene["goal"], float)
+    center = np.asarray(scene["center"], float)
+    radius = float(scene["radius"])
+    pos = np.array([x, y], dtype=float)
+    fig, (ax_w, ax_u) = _new_figure(2, width=12.0, height=5.0)
+    _draw_world(ax_w, center, radius, scene["extent"])
+    run = point_robot_run(pos, goal, center, radius, alpha=alpha, gamma=gamma)
+    ax_w.plot(run["x"][:, 0], run["x"][:, 1], "-", color=ROBOT_COLOR, lw=1.8, label="closed loop from here")
+    ax_w.plot(*pos, "o", color=ROBOT_COLOR, ms=8, label="robot")
+    ax_w.plot(*goal, "o", color="silver", mec="black", ms=10, label="goal")
+    rows = point_robot_rows(pos, center, radius)
+    ax_w.quiver(*pos, *rows.Lgh[0], angles="xy", scale_units="xy", scale=1.0, color="tab:green",
+                width=0.006, label="dh/dx")
+    ax_w.set_title(f"World: h = {rows.h[0]:.2f} m, alpha = {alpha:.2f}, gamma = {gamma:.2f}; "
+                   f"run {run['outcome']} at t = {run['t'][-1]:.1f} s", fontsize=9)
+    ax_w.legend(loc="upper left", fontsize=7)
+    info = _control_plane(ax_u, pos, goal, center, radius, alpha, gamma, 2.0, (2.0, 2.0), 1000.0)
+    ax_u.set_title(_plane_title(info), fontsize=9)
+    fig.suptitle("Point robot: where the robot is decides which controls are safe")
+    fig.qp_info = info  # type: ignore[attr-defined]
+    fig.run = run  # type: ignore[attr-defined]
+    return fig
+
+
+def point_robot_explorer(scene: Mapping[str, Any] = POINT_SCENE) -> widgets.interactive:
+    """Sliders x, y, alpha, gamma wired to :func:`point_robot_view` (continuous_update=False).
+
+    Parameters
+    ----------
+    scene : mapping
+        As in :func:`point_robot_view`.
+
+    Returns
+    -------
+    ipywidgets.interactive
+        Its ``children[:4]`` are the sliders (x, y, alpha, gamma); ``.result`` is the
+        current Figure. Setting a slider's ``value`` redraws (also without a browser).
+    """
+    xmin, xmax, ymin, ymax = scene["extent"]
+    sliders = {
+        "x": widgets.FloatSlider(value=3.0, min=xmin, max=xmax, step=0.1, description="x (m)",
+                                 continuous_update=False),
+        "y": widgets.FloatSlider(value=1.7, min=ymin, max=ymax, step=0.1, description="y (m)",
+                                 continuous_update=False),
+        "alpha": widgets.FloatLogSlider(value=1.0, base=10, min=-1, max=1, step=0.05, description="alpha (1/s)",
+                                        continuous_update=False),
+        "gamma": widgets.FloatLogSlider(value=1.0, base=10, min=-1, max=1, step=0.05, description="gamma (1/s)",
+                                        continuous_update=False),
+    }
+    return widgets.interactive(point_robot_view, scene=widgets.fixed(scene), **sliders)
+
+
+def _lgh_exercise_solution() -> np.ndarray:
+    rows = point_robot_rows((0.0, 0.0), (3.0, 4.0), 2.0)
+    return rows.Lgh[0].copy()
+
+
+def check_lgh_exercise(answer: ArrayLike | None, *, quiet: bool = False) -> bool | None:
+    """Check notebook 01's exercise: L_g h of the point robot at x = (0, 0), c = (3, 4), r = 2.
+
+    Parameters
+    ----------
+    answer : array_like of 2 numbers, or None
+        The student's ``[L_g h]_x, [L_g h]_y`` (dimensionless). None: not answered yet.
+    quiet : bool
+        Do not print the verdict.
+
+    Returns
+    -------
+    bool or None
+        None if not answered, True if within 1e-3 of the library's row, False otherwise.
+        The verdict (with a hint when wrong) is printed unless ``quiet``.
+    """
+    if answer is None:
+        verdict, msg = None, "not answered yet: set my_answer = [..., ...] and run this cell again"
+    else:
+        a = np.asarray(answer, dtype=float).ravel()
+        ref = _lgh_exercise_solution()
+        if a.shape != (2,):
+            verdict, msg = False, f"expected 2 numbers (one per control), got {a.size}"
+        elif np.allclose(a, ref, atol=1e-3):
+            verdict, msg = True, "correct: L_g h = (x - c)^T / |x - c| = [-0.6, -0.8]"
+        elif np.allclose(a, -ref, atol=1e-3):
+            verdict, msg = False, "sign: h = |x - c| - r grows when the robot moves AWAY from c"
+        elif np.allclose(a / max(np.hypot(*a), 1e-300), ref, atol=1e-3):
+            verdict, msg = False, "right direction, wrong length: the gradient of |x - c| is a unit vector"
+        else:
+            verdict, msg = False, "not yet: g(x) is the identity, so L_g h is the gradient of |x - c| - r"
+    if not quiet:
+        print(msg)
+    return verdict
+
+
+# ======================================================================================
+# notebook 02: the RC-ESDF
+# ======================================================================================
+
+FieldLike = Shape | Callable[[np.ndarray], Any]
+
+
+def _field_value(field: FieldLike, points: np.ndarray) -> np.ndarray:
+    out = field.sdf(points) if isinstance(field, Shape) else field(points)
+    return np.asarray(out[0] if isinstance(out, tuple) else out, dtype=float)
+
+
+def forward_difference_gradient(field: FieldLike, points: ArrayLike, step: float = 1e-6) -> np.ndarray:
+    """The paper's numerical gradient, eq. (23): ``(h(q + step e_i) - h(q)) / step``.
+
+    Parameters
+    ----------
+    field : Shape or callable
+        A shape (its ``sdf``) or a function of (N, 2) points returning h (N,) or (h, grad).
+    points : array_like, shape (N, 2)
+        Body-frame points, metres.
+    step : float
+        The small amount Delta q, metres (the authors' 1e-6).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 2)
+        Forward-difference estimate of dh/dq_b.
+    """
+    q = np.asarray(points, dtype=float)
+    h0 = _field_value(field, q)
+    grad = np.empty_like(q)
+    for i in range(2):
+        dq = np.zeros(2)
+        dq[i] = step
+        grad[:, i] = (_field_value(field, q + dq) - h0) / step
+    return grad
+
+
+def brute_force_sdf(shape: Shape, points: ArrayLike, n_boundary: int = 60_000) -> np.ndarray:
+    """Signed distance by brute force: nearest of ``n_boundary`` boundary samples, GEOS sign.
+
+    Independent of the closed forms of :mod:`cbf_lab.shapes`: the magnitude is the
+    smallest distance to ``n_boundary`` points spread evenly along the boundary (error
+    at most half their spacing), the sign comes from shapely's point-in-polygon test.
+
+    Parameters
+    ----------
+    shape : Shape
+        A polygonal shape or a circle.
+    points : array_like, shape (N, 2)
+        Points, metres.
+    n_boundary : int
+        Number of boundary samples.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        Signed distance, metres (negative inside).
+    """
+    q = np.asarray(points, dtype=float)
+    geom = shape.to_shapely()
+    ring = np.asarray(geom.exterior.coords)
+    seg = np.diff(ring, axis=0)
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate(([0.0], np.cumsum(lengths)))
+    s = np.linspace(0.0, cum[-1], n_boundary, endpoint=False)
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    samples = ring[k] + ((s - cum[k]) / lengths[k])[:, None] * seg[k]
+    dist = np.empty(len(q))
+    for start in range(0, len(q), 256):
+        block = q[start:start + 256]
+        d2 = ((block[:, None, :] - samples[None, :, :]) ** 2).sum(axis=2)
+        dist[start:start + 256] = np.sqrt(d2.min(axis=1))
+    inside = shapely.contains_xy(geom, q[:, 0], q[:, 1])
+    return np.where(inside, -dist, dist)
+
+
+def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) distance from points q (N, 2) to the nearest of the segments a[k]-b[k], (S, 2) each."""
+    e = b - a  # (S, 2)
+    w = q[:, None, :] - a[None, :, :]  # (N, S, 2)
+    len2 = (e * e).sum(axis=1)
+    t = np.clip((w * e).sum(axis=2) / np.where(len2 > 0.0, len2, 1.0), 0.0, 1.0)  # a point-segment: t = 0
+    d = w - t[..., None] * e
+    return np.sqrt((d * d).sum(axis=2)).min(axis=1)
+
+
+def rectangle_nonsmooth_distance(points: ArrayLike, half_length: float, half_width: float) -> np.ndarray:
+    """Distance to the set where a centred rectangle's field is not differentiable.
+
+    That set (erratum 5) is the four corners and the medial axis inside the rectangle:
+    for ``l_r >= w_r`` the four diagonals from the corners to ``(+-(l_r - w_r), 0)`` and
+    the segment between those two points (a square's axis is its two diagonals).
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        Body-frame points, metres.
+    half_length, half_width : float
+        ``l_r`` and ``w_r``, metres.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        Distance, metres.
+    """
+    q = np.asarray(points, dtype=float)
+    l, w = float(half_length), float(half_width)
+    swap = w > l
+    if swap:  # the axis of a tall rectangle is that of the wide one, turned by 90 degrees
+        q, l, w = q[:, ::-1], w, l
+    m = l - w
+    corners = np.array([[l, w], [-l, w], [-l, -w], [l, -w]])
+    ends = np.array([[m, 0.0], [-m, 0.0], [-m, 0.0], [m, 0.0]])
+    a = np.vstack((corners, [[-m, 0.0]]))
+    b = np.vstack((ends, [[m, 0.0]]))
+    return _segment_distance(q, a, b)
+
+
+def erratum4_table(points: ArrayLike, half_length: float, half_width: float) -> dict[str, np.ndarray]:
+    """Eq. (22) as printed, the corrected closed form and a brute-force distance, at points.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        Body-frame points, metres (the rectangle is centred at the origin).
+    half_length, half_width : float
+        ``l_r``, ``w_r``, metres.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        ``x``, ``y`` (N,) the points; ``printed`` (N,) :func:`cbf_lab.shapes.rectangle_sdf_as_printed`;
+        ``correct`` (N,) :meth:`cbf_lab.shapes.Rectangle.sdf`; ``brute_force`` (N,)
+        :func:`brute_force_sdf`. All metres (the printed value mixes m and m^2).
+    """
+    q = np.asarray(points, dtype=float)
+    rect = Rectangle(half_length, half_width)
+    return {
+        "x": q[:, 0].copy(),
+        "y": q[:, 1].copy(),
+        "printed": rectangle_sdf_as_printed(q, half_length, half_width),
+        "correct": rect.sdf(q)[0],
+        "brute_force": brute_force_sdf(rect, q),
+    }
+
+
+def _outlines_of(field: FieldLike) -> list[np.ndarray]:
+    if not isinstance(field, Shape):
+        return []
+    return [field.outline()]
+
+
+def _draw_sdf(ax: Axes, field: FieldLike, extent: Sequence[float], title: str, *, resolution: int,
+              arrows: int, vlim: float | None, outlines: Sequence[np.ndarray]) -> Any:
+    X, Y, pts = grid_points(extent, resolution)
+    if isinstance(field, Shape):
+        h, grad = field.sdf(pts)
+    else:
+        h = _field_value(field, pts)
+        grad = forward_difference_gradient(field, pts)
+    H = h.reshape(X.shape)
+    lim = vlim if vlim is not None else float(np.max(np.abs(H)))
+    norm = TwoSlopeNorm(vmin=-lim, vcenter=0.0, vmax=lim) if H.min() < 0 < H.max() else None
+    im = ax.pcolormesh(X, Y, H, cmap="RdBu", norm=norm, shading="auto",
+                       vmin=None if norm else -lim, vmax=None if norm else lim)
+    ax.contour(X, Y, H, levels=np.arange(-2.0, 4.01, 0.25), colors="black", linewidths=0.3, alpha=0.5)
+    ax.contour(X, Y, H, levels=[0.0], colors="black", linewidths=2.0)
+    ax.plot([], [], color="black", lw=2.0, label="h = 0")
+    for v in outlines:
+        _outline_patch(ax, v, color="gold", lw=1.2)
+    ny, nx = X.shape
+    si = max(1, ny // arrows)
+    sj = max(1, nx // arrows)
+    G = grad.reshape(ny, nx, 2)
+    ax.quiver(X[::si, ::sj], Y[::si, ::sj], G[::si, ::sj, 0], G[::si, ::sj, 1], color="black",
+              angles="xy", scale=arrows * 1.6, width=0.004, alpha=0.8)
+    ax.set_aspect("equal")
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_xlabel("q_b,x (m)")
+    ax.set_ylabel("q_b,y (m)")
+    ax.set_title(title, fontsize=10)
+    return im
+
+
+def fig_sdf(
+    fields: FieldLike | Sequence[FieldLike],
+    extent: Sequence[float],
+    titles: str | Sequence[str],
+    suptitle: str | None = None,
+    *,
+    resolution: int = 161,
+    arrows: int = 14,
+    vlim: float | None = None,
+    outlines: Sequence[np.ndarray] | None = None,
+) -> Figure:
+    """Heat map(s) of RC-ESDF fields with the zero level set and gradient arrows.
+
+    Parameters
+    ----------
+    fields : Shape or callable, or a sequence of them
+        One panel per field. A Shape shows its closed-form ``sdf`` and gradient; a callable
+        of (N, 2) points returning h (N,) gets its gradient by :func:`forward_difference_gradient`.
+    extent : (xmin, xmax, ymin, ymax)
+        Body-frame window, metres (the same for all panels).
+    titles : str or sequence of str
+        Panel titles.
+    suptitle : str or None
+        Figure title.
+    resolution : int
+        Grid points along x.
+    arrows : int
+        About this many arrows along each axis (the grid subsampled).
+    vlim : float or None
+        Colour limit |h| <= vlim (default: the largest |h| of each panel).
+    outlines : sequence of (V, 2) arrays, or None
+        Outlines drawn in gold on every panel (default: each Shape's own outline).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes per field plus a colour bar each ("h (m)").
+    """
+    many = isinstance(fields, (list, tuple))
+    fl = list(fields) if many else [fields]
+    tl = [titles] if isinstance(titles, str) else list(titles)
+    if len(tl) != len(fl):
+        raise ValueError(f"{len(fl)} fields but {len(tl)} titles")
+    n = len(fl)
+    aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
+    fig, axes = _new_figure(n, width=4.8 * n, height=4.8 * aspect + 0.9)
+    for ax, field, title in zip(axes, fl, tl):
+        im = _draw_sdf(ax, field, extent, title, resolution=resolution, arrows=arrows, vlim=vlim,
+                       outlines=_outlines_of(field) if outlines is None else outlines)
+        fig.colorbar(im, ax=ax, label="h (m)", shrink=0.85)
+    if suptitle:
+        fig.suptitle(suptitle)
+    return fig
+
+
+def fig_map(
+    values: Callable[[np.ndarray], np.ndarray],
+    extent: Sequence[float],
+    title: str,
+    label: str,
+    *,
+    log: bool = False,
+    floor: float = 1e-16,
+    cmap: str = "viridis",
+    resolution: int = 241,
+    outlines: Sequence[np.ndarray] = (),
+    levels: Sequence[float] | None = None,
+    xlabel: str = "q_b,x (m)",
+    ylabel: str = "q_b,y (m)",
+) -> Figure:
+    """A scalar map over a window: e.g. a disagreement, a difference of fields, a CLF.
+
+    Parameters
+    ----------
+    values : callable
+        Function of (N, 2) points returning (N,) values.
+    extent : (xmin, xmax, ymin, ymax)
+        Window, metres.
+    title, label : str
+        Axes title and colour-bar label (with units).
+    log : bool
+        Show log10(max(|value|, floor)).
+    floor : float
+        Smallest magnitude shown when ``log``.
+    cmap : str
+        Matplotlib colour map.
+    resolution : int
+        Grid points along x.
+    outlines : sequence of (V, 2) arrays
+        Drawn in white over the map.
+    levels : sequence of float or None
+        Contour lines of the (unlogged) values, labelled.
+    xlabel, ylabel : str
+        Axis labels.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes and a colour bar; ``fig.values`` is the (R, C) array shown before the log.
+    """
+    X, Y, pts = grid_points(extent, resolution)
+    V = np.asarray(values(pts), dtype=float).reshape(X.shape)
+    shown = np.log10(np.maximum(np.abs(V), floor)) if log else V
+    aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
+    fig, (ax,) = _new_figure(width=6.4, height=6.4 * aspect * 0.85 + 0.8)
+    im = ax.pcolormesh(X, Y, shown, cmap=cmap, shading="auto")
+    fig.colorbar(im, ax=ax, label=f"log10 {label}" if log else label, shrink=0.85)
+    if levels is not None:
+        cs = ax.contour(X, Y, V, levels=list(levels), colors="white", linewidths=0.8)
+        ax.clabel(cs, fontsize=7, fmt="%g")
+    for v in outlines:
+        _outline_patch(ax, v, color="white", lw=1.2)
+    ax.set_aspect("equal")
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    fig.values = V  # type: ignore[attr-defined]
+    return fig
+
+
+def max_sample_gap(points: ArrayLike) -> float:
+    """Largest distance between consecutive collision points around a closed ring.
+
+    Parameters
+    ----------
+    points : array_like, shape (M, 2)
+        Collision points in boundary order (as :meth:`Shape.sample_boundary` returns them), metres.
+
+    Returns
+    -------
+    float
+        Largest straight-line gap, metres (the last point pairs with the first).
+    """
+    q = np.asarray(points, dtype=float)
+    d = np.roll(q, -1, axis=0) - q
+    return float(np.hypot(d[:, 0], d[:, 1]).max())
+
+
+def fig_sampling(
+    shape: Shape,
+    settings: Sequence[tuple[int, str]] = ((8, "arc_length"), (24, "arc_length"), (20, "per_edge")),
+    suptitle: str = "Fig. 1 variants: the same obstacle sampled three ways",
+) -> Figure:
+    """One panel per (M, sampling): the obstacle and its collision points, with the largest gap.
+
+    Parameters
+    ----------
+    shape : Shape
+        Obstacle in its own frame.
+    settings : sequence of (int, str)
+        (M, mode) per panel, mode as in :meth:`Shape.sample_boundary`.
+    suptitle : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes per setting; each title gives M, the mode and the largest gap in metres.
+    """
+    n = len(settings)
+    fig, axes = _new_figure(n, width=4.2 * n, height=3.6)
+    outline = shape.outline()
+    xmin, ymin, xmax, ymax = shape.bounds
+    pad = 0.2 * max(xmax - xmin, ymax - ymin)
+    for ax, (M, mode) in zip(axes, settings):
+        ax.add_patch(PolygonPatch(outline, closed=True, facecolor="black", alpha=0.25, edgecolor="black"))
+        pts = shape.sample_boundary(M, mode=mode)
+        ax.plot(pts[:, 0], pts[:, 1], "o", color=ROBOT_COLOR, ms=5, label="collision points")
+        ax.set_title(f"M = {M}, {mode}: largest gap {max_sample_gap(pts):.2f} m", fontsize=10)
+        ax.set_aspect("equal")
+        ax.set_xlim(xmin - pad, xmax + pad)
+        ax.set_ylim(ymin - pad, ymax + pad)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    fig.suptitle(suptitle)
+    return fig
+
+
+def fig1_view(shape: Shape, M: int = 24) -> Figure:
+    """Widget callback of notebook 02: Fig. 1 of the paper for M collision points.
+
+    Parameters
+    ----------
+    shape : Shape
+        The obstacle in its own frame (notebook 02: the S1 rectangle).
+    M : int
+        Number of collision points, >= 3 (arc-length sampling).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        :func:`cbf_lab.plotting.fig1_collision_points`, titled with M and the largest gap.
+    """
+    pts = shape.sample_boundary(int(M))
+    title = f"Fig. 1: M = {int(M)} collision points, largest gap {max_sample_gap(pts):.2f} m"
+    return fig1_collision_points(shape, M=int(M), title=title)
+
+
+def fig1_explorer(shape: Shape) -> widgets.interactive:
+    """A slider for M (4 to 64, continuous_update=False) wired to :func:`fig1_view`.
+
+    Parameters
+    ----------
+    shape : Shape
+        The obstacle in its own frame.
+
+    Returns
+    -------
+    ipywidgets.interactive
+        ``children[0]`` is the M slider; ``.result`` the current Figure.
+    """
+    slider = widgets.IntSlider(value=24, min=4, max=64, step=1, description="M", continuous_update=False)
+    return widgets.interactive(fig1_view, shape=widgets.fixed(shape), M=slider)
+
+
+# ======================================================================================
+# notebook 04: the CLFs
+# ======================================================================================
+
+
+def central_difference_gradient(fun: Callable[[np.ndarray], float], x: ArrayLike, step: float = 1e-6) -> np.ndarray:
+    """Central-difference gradient ``(f(x + s e_i) - f(x - s e_i)) / 2s`` of a scalar function.
+
+    Parameters
+    ----------
+    fun : callable
+        f(x) -> float for an (n,) state.
+    x : array_like, shape (n,)
+        Where to differentiate.
+    step : float
+        s, in the units of x.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        df/dx.
+    """
+    x = np.asarray(x, dtype=float)
+    E = np.eye(x.size) * step
+    return np.array([(fun(x + e) - fun(x - e)) / (2.0 * step) for e in E])
+
+
+def clf_history(record: Record) -> dict[str, np.ndarray]:
+    """V_d, V_theta and the lateral error e at every recorded state of a unicycle run.
+
+    Computed from the states with :func:`cbf_lab.clf.V_d` and :func:`cbf_lab.clf.V_theta`,
+    so it is defined also for a run that did not use the heading CLF (whose
+    ``record.V_theta`` is NaN).
+
+    Parameters
+    ----------
+    record : Record
+        A unicycle run.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        ``t`` (K,) s; ``V_d`` (K,) m^2; ``V_theta`` (K,) m^2; ``e`` (K,) m.
+    """
+    model = Unicycle(u_max=tuple(float(v) for v in record.u_max))
+    goal = record.goal
+    Vd = np.array([V_d(model, x, goal)[0] for x in record.state])
+    Vt = np.array([V_theta(model, x, goal)[0] for x in record.state])
+    e = np.array([heading_error(x, goal) for x in record.state])
+    return {"t": record.t.copy(), "V_d": Vd, "V_theta": Vt, "e": e}
+
+
+def fig_clf_history(records: Sequence[Record], labels: Sequence[str],
+                    title: str = "The two CLFs over time") -> Figure:
+    """V_d (left) and V_theta (right) over time for several unicycle runs, log scale.
+
+    Parameters
+    ----------
+    records : sequence of Record
+        Unicycle runs.
+    labels : sequence of str
+        One legend label per run.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes, one line per run in each (values below 1e-8 m^2 drawn at 1e-8).
+    """
+    fig, (ax_d, ax_t) = _new_figure(2, width=11.0, height=4.0)
+    for rec, label in zip(records, labels):
+        hist = clf_history(rec)
+        ax_d.semilogy(hist["t"], np.maximum(hist["V_d"], 1e-8), label=label)
+        ax_t.semilogy(hist["t"], np.maximum(hist["V_theta"], 1e-8), label=label)
+    for ax, name in ((ax_d, "V_d = |p - p_d|^2"), (ax_t, "V_theta = e^2")):
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(f"{name} (m^2)")
+        ax.set_title(name)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    return fig
+
+
+def fig_final_scenes(records: Sequence[Record], titles: Sequence[str], suptitle: str) -> Figure:
+    """Side-by-side scenes (:func:`cbf_lab.plotting.draw_scene`) at the last state of each run.
+
+    Parameters
+    ----------
+    records : sequence of Record
+    titles : sequence of str
+        Panel titles.
+    suptitle : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes per record, same limits, trajectories drawn in full.
+    """
+    n = len(records)
+    fig, axes = _new_figure(n, width=5.5 * n, height=5.0)
+    pts = np.vstack([np.vstack((r.pose[:, :2], r.goal[None, :2], r.obstacle_position.reshape(-1, 2)))
+                     for r in records])
+    lo, hi = pts.min(axis=0) - 1.5, pts.max(axis=0) + 1.5
+    for ax, rec, title in zip(axes, records, titles):
+        draw_scene(ax, rec, rec.t.size - 1)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(title, fontsize=10)
+        ax.legend(loc="upper left", fontsize=7)
+    fig.suptitle(suptitle)
+    return fig
+
+
+def fig_heading_levels(goal: ArrayLike, thetas: Sequence[float], extent: Sequence[float],
+                       levels: Sequence[float] = (0.25, 1.0, 4.0, 9.0, 16.0)) -> Figure:
+    """Level sets of V_theta over the robot's position (x, y), one panel per fixed heading.
+
+    ``V_theta = e^2`` with ``e = cos(theta)(y_d - y) - sin(theta)(x_d - x)``: for a fixed
+    heading the level sets are pairs of lines parallel to the heading, at distance
+    ``sqrt(level)`` from the line through the goal along the heading (where V_theta = 0).
+
+    Parameters
+    ----------
+    goal : array_like, shape (2,)
+        Goal position, metres.
+    thetas : sequence of float
+        Headings, radians.
+    extent : (xmin, xmax, ymin, ymax)
+        Window, metres.
+    levels : sequence of float
+        Contour levels, m^2.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes per heading: filled V_theta, labelled contours, the zero line, heading arrows;
+        ``fig.values`` is the list of (R, C) V_theta arrays shown, m^2.
+    """
+    goal = np.asarray(goal, dtype=float)
+    X, Y, pts = grid_points(extent, 161)
+    n = len(thetas)
+    fig, axes = _new_figure(n, width=4.6 * n, height=4.4)
+    shown: list[np.ndarray] = []
+    for ax, th in zip(axes, thetas):
+        e = math.cos(th) * (goal[1] - pts[:, 1]) - math.sin(th) * (goal[0] - pts[:, 0])  # eq. (13)
+        V = (e * e).reshape(X.shape)
+        im = ax.pcolormesh(X, Y, V, cmap="magma_r", shading="auto", vmin=0.0, vmax=max(levels) * 1.5)
+        cs = ax.contour(X, Y, V, levels=list(levels), colors="black", linewidths=0.7)
+        ax.clabel(cs, fontsize=7, fmt="%g")
+        d = np.array([math.cos(th), math.sin(th)])
+        line = goal + np.outer([-30.0, 30.0], d)
+        ax.plot(line[:, 0], line[:, 1], "--", color="tab:blue", lw=1.5, label="V_theta = 0")
+        gx, gy = np.meshgrid(np.linspace(extent[0], extent[1], 6)[1:-1], np.linspace(extent[2], extent[3], 6)[1:-1])
+        ax.quiver(gx, gy, np.full(gx.shape, d[0]), np.full(gx.shape, d[1]), color="tab:green",
+                  angles="xy", scale=12, width=0.008, label="heading")
+        ax.plot(*goal, "o", color="silver", mec="black", ms=10, label="goal")
+        ax.set_xlim(extent[0], extent[1])
+        ax.set_ylim(extent[2], extent[3])
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(f"theta = {math.degrees(th):.0f} deg", fontsize=10)
+        ax.legend(loc="lower right", fontsize=7)
+        fig.colorbar(im, ax=ax, label="V_theta (m^2)", shrink=0.8)
+        shown.append(V)
+    fig.values = shown  # type: ignore[attr-defined]
+    fig.suptitle("Eq. (13): level sets of V_theta over the position, for fixed headings")
+    return fig
+
+
+def _heading_exercise_solution() -> np.ndarray:
+    model = Unicycle(u_max=(2.0, 1.0))
+    return V_theta(model, np.array([0.0, 0.0, 0.0]), np.array([3.0, 4.0]))[2].copy()
+
+
+def check_heading_exercise(answer: ArrayLike | None, *, quiet: bool = False) -> bool | None:
+    """Check notebook 04's exercise: L_g V_theta of the unicycle at (0, 0, 0) with goal (3, 4).
+
+    Parameters
+    ----------
+    answer : array_like of 2 numbers, or None
+        The student's ``[dV_theta/dt per unit v, per unit omega]``, m and m^2/rad. None: not
+        answered yet.
+    quiet : bool
+        Do not print the verdict.
+
+    Returns
+    -------
+    bool or None
+        None if not answered, True if within 1e-3 of the library's row, False otherwise;
+        the verdict (with a hint, e.g. when the answer is the paper's printed row) is printed
+        unless ``quiet``.
+    """
+    if answer is None:
+        verdict, msg = None, "not answered yet: set my_answer = [..., ...] and run this cell again"
+    else:
+        a = np.asarray(answer, dtype=float).ravel()
+        ref = _heading_exercise_solution()
+        e = 4.0
+        if a.shape != (2,):
+            verdict, msg = False, f"expected 2 numbers (one per control v, omega), got {a.size}"
+        elif np.allclose(a, ref, atol=1e-3):
+            verdict, msg = True, "correct: L_g V_theta = [0, 2 e (-sin(theta)(y_d - y) - cos(theta)(x_d - x))] = [0, -24]"
+        elif np.allclose(a, ref / (2 * e), atol=1e-3):
+            verdict, msg = False, "that is the paper's printed row (erratum 3): it misses the factor 2 e = 8"
+        elif np.allclose(a, 2 * ref, atol=1e-3):
+            verdict, msg = False, "a factor 2 too many: that is the printed gradient of eq. (14) (erratum 2)"
+        elif abs(a[0]) > 1e-3:
+            verdict, msg = False, "the first entry: V_theta does not change when the robot drives along its own x axis"
+        else:
+            verdict, msg = False, "not yet: chain rule, dV_theta/dtheta = 2 e de/dtheta, then multiply by g(x)"
+    if not quiet:
+        print(msg)
+    return verdict

@@ -1,0 +1,381 @@
+"""cbf_lab.teaching: the helpers of notebooks 01, 02 and 04, checked against independent numbers."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+from scipy.optimize import minimize
+
+from cbf_lab import clf, load_params, load_scenario, simulate, teaching
+from cbf_lab.dynamics import Unicycle
+from cbf_lab.shapes import Circle, Polygon, Rectangle, rectangle_sdf_as_printed
+
+S = teaching.POINT_SCENE
+START, GOAL, CENTER, RADIUS = (np.asarray(S[k], dtype=float) for k in ("start", "goal", "center", "radius"))
+
+
+def legend_labels(ax) -> set[str]:
+    legend = ax.get_legend()
+    return {t.get_text() for t in legend.get_texts()} if legend is not None else set()
+
+
+def shoelace(v: np.ndarray) -> float:
+    x, y = v[:, 0], v[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)))
+
+
+@pytest.fixture(scope="module")
+def s2_runs():
+    scenario = load_scenario("unicycle")
+    params = load_params("paper", "unicycle")
+    return simulate(scenario, params), simulate(scenario, dataclasses.replace(params, heading_clf=False))
+
+
+# ------------------------------------------------------------------ shared
+def test_format_table_rounds_and_aligns() -> None:
+    text = teaching.format_table({"a": [1.23456, -0.0001], "name": ["x", "yy"]}, decimals=2)
+    lines = text.splitlines()
+    assert len(lines) == 4
+    assert lines[2].split() == ["1.23", "x"]
+    assert lines[3].split() == ["0.00", "yy"]  # negative zero printed as 0.00
+    assert len({len(line) for line in lines}) == 1  # aligned
+    with pytest.raises(ValueError):
+        teaching.format_table({"a": [1.0], "b": [1.0, 2.0]})
+
+
+def test_grid_points() -> None:
+    X, Y, pts = teaching.grid_points((-1.0, 3.0, 0.0, 2.0), 5)
+    assert X.shape == (max(2, round(5 * 2 / 4)), 5)
+    assert np.allclose(X[0], [-1, 0, 1, 2, 3]) and np.allclose(Y[:, 0], np.linspace(0, 2, X.shape[0]))
+    assert np.allclose(pts[1 * 5 + 3], (X[1, 3], Y[1, 3]))
+
+
+# ------------------------------------------------------------------ notebook 01
+@pytest.mark.parametrize("seed", range(5))
+def test_point_robot_rows_is_the_disc_cbf(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x, c = rng.uniform(-5, 5, 2), rng.uniform(-5, 5, 2)
+    r = float(rng.uniform(0.1, 2.0))
+    rows = teaching.point_robot_rows(x, c, r)
+    d = x - c
+    assert rows.h.shape == (1,) and rows.Lgh.shape == (1, 2)
+    assert rows.h[0] == pytest.approx(math.hypot(*d) - r, abs=1e-12)
+    assert np.allclose(rows.Lgh[0], d / math.hypot(*d), atol=1e-12)
+    assert rows.Lfh[0] == 0.0 and rows.dh_dt[0] == 0.0
+    # L_g h of the single integrator is the gradient of h: finite differences of |x - c| - r
+    h = lambda y: math.hypot(*(y - c)) - r  # noqa: E731
+    fd = np.array([(h(x + e) - h(x - e)) / 2e-6 for e in np.eye(2) * 1e-6])
+    assert np.allclose(rows.Lgh[0], fd, atol=1e-6)
+
+
+def test_point_robot_run_is_safe_and_arrives() -> None:
+    run = teaching.point_robot_run(START, GOAL, CENTER, RADIUS, alpha=1.0, gamma=1.0)
+    K = len(run["t"])
+    assert run["x"].shape == (K, 2) and run["h"].shape == (K,)
+    assert run["u"].shape == (K - 1, 2) and run["V"].shape == (K - 1,) and run["delta"].shape == (K - 1,)
+    assert run["arrived"] and run["outcome"] == "arrived"
+    assert np.hypot(*(run["x"][-1] - GOAL)) <= 0.05
+    assert np.all(run["h"] >= -1e-9)
+    assert np.allclose(run["h"], np.hypot(*(run["x"] - CENTER).T) - RADIUS)
+    assert np.all(np.abs(run["u"]) <= 2.0 + 1e-9)
+    # forward Euler of the single integrator
+    assert np.allclose(np.diff(run["x"], axis=0), 0.1 * run["u"])
+    # V is V_d at each state where a control was computed
+    assert np.allclose(run["V"], np.sum((run["x"][:-1] - GOAL) ** 2, axis=1))
+    # convex h and alpha dt <= 1: h_{k+1} >= (1 - alpha dt) h_k
+    assert np.all(run["h"][1:] >= 0.9 * run["h"][:-1] - 1e-9)
+
+
+@pytest.mark.parametrize("alpha", [0.2, 2.0, 10.0])
+def test_point_robot_run_safe_for_any_alpha_with_alpha_dt_le_1(alpha: float) -> None:
+    run = teaching.point_robot_run(START, GOAL, CENTER, RADIUS, alpha=alpha)
+    assert run["h"].min() >= -1e-9
+
+
+def test_point_robot_run_smaller_alpha_keeps_further_away() -> None:
+    mins = [teaching.point_robot_run(START, GOAL, CENTER, RADIUS, alpha=a)["h"].min() for a in (0.2, 1.0, 5.0)]
+    assert mins[0] > mins[1] > mins[2] > 0
+
+
+def test_point_robot_run_reports_infeasible_start_inside() -> None:
+    run = teaching.point_robot_run(CENTER + (0.5, 0.0), GOAL, CENTER, RADIUS, alpha=10.0)
+    assert run["outcome"] == "infeasible" and not run["arrived"]
+    assert len(run["t"]) == 1 and run["u"].shape == (0, 2)
+
+
+def test_point_robot_run_already_at_goal() -> None:
+    run = teaching.point_robot_run(GOAL, GOAL, CENTER, RADIUS)
+    assert run["arrived"] and run["u"].shape == (0, 2)
+
+
+def test_fig_safe_set_draws_runs() -> None:
+    runs = [teaching.point_robot_run(START, GOAL, CENTER, RADIUS, alpha=a) for a in (0.5, 2.0)]
+    fig = teaching.fig_safe_set(CENTER, RADIUS, runs, ["a", "b"], goal=GOAL, title="T")
+    assert isinstance(fig, Figure) and len(fig.axes) == 1
+    ax = fig.axes[0]
+    assert ax.get_title() == "T" and ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
+    assert {"a", "b", "goal", "h = 0 (boundary of C)"} <= legend_labels(ax)
+    line = next(ln for ln in ax.get_lines() if ln.get_label() == "a")
+    assert np.allclose(line.get_xydata(), runs[0]["x"])
+
+
+def _qp_reference(x, alpha=1.0, gamma=1.0, u_max=2.0, p=1000.0):
+    """The QP solved independently (scipy SLSQP) from the hand formulas of h and V."""
+    d = x - CENTER
+    h, Lgh = math.hypot(*d) - RADIUS, d / math.hypot(*d)
+    V, LgV = float(np.sum((x - GOAL) ** 2)), 2 * (x - GOAL)
+    cons = [
+        {"type": "ineq", "fun": lambda z: Lgh @ z[:2] + alpha * h},
+        {"type": "ineq", "fun": lambda z: z[2] - LgV @ z[:2] - gamma * V},
+    ]
+    res = minimize(lambda z: z[0] ** 2 + z[1] ** 2 + p * z[2] ** 2, np.array([0.0, 0.0, 50.0]), method="SLSQP",
+                   bounds=[(-u_max, u_max)] * 2 + [(None, None)], constraints=cons,
+                   options={"ftol": 1e-14, "maxiter": 500})
+    return res.x, (h, Lgh, V, LgV)
+
+
+@pytest.mark.parametrize("x", [(3.05, 1.66), (0.0, 0.0), (4.5, -1.0)])
+def test_fig_control_plane_numbers_and_artists(x) -> None:
+    x = np.asarray(x, dtype=float)
+    fig = teaching.fig_control_plane(x)
+    info = fig.qp_info
+    z_ref, (h, Lgh, V, LgV) = _qp_reference(x)
+    assert info["h"] == pytest.approx(h) and np.allclose(info["Lgh"], Lgh)
+    assert info["V"] == pytest.approx(V) and np.allclose(info["LgV"], LgV)
+    assert np.allclose(info["u"], z_ref[:2], atol=1e-4)
+    assert info["delta"] == pytest.approx(z_ref[2], abs=1e-4)
+    ax = fig.axes[0]
+    labels = legend_labels(ax)
+    assert {"CBF: L_g h u = -alpha h", "CLF: L_g V u = -gamma V", "input box U", "chosen u*"} <= labels
+    star = next(ln for ln in ax.get_lines() if ln.get_label() == "chosen u*")
+    assert np.allclose(star.get_xydata()[0], info["u"])
+    assert ax.get_xlabel() == "u_x (m/s)" and ax.get_ylabel() == "u_y (m/s)"
+    # the feasible polygon: box & CBF & CLF (zero slack), checked by counting grid points
+    g = np.linspace(-2, 2, 401)
+    U = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    ok = (U @ Lgh >= -h) & (U @ LgV <= -V)
+    area_grid = ok.mean() * 16.0
+    verts = info["feasible_vertices"]
+    area_poly = shoelace(verts) if len(verts) >= 3 else 0.0
+    assert area_poly == pytest.approx(area_grid, abs=0.05)
+    assert ("feasible set (delta = 0)" in labels) == (len(verts) >= 3)
+
+
+def test_fig_control_plane_start_needs_slack_and_mid_does_not() -> None:
+    start = teaching.fig_control_plane(START).qp_info
+    mid = teaching.fig_control_plane((3.05, 1.66)).qp_info
+    assert len(start["feasible_vertices"]) == 0 and start["delta"] > 1.0
+    assert len(mid["feasible_vertices"]) >= 3 and mid["delta"] < 1e-3
+
+
+def test_fig_control_plane_infeasible_inside() -> None:
+    fig = teaching.fig_control_plane(CENTER + (0.2, 0.0), alpha=10.0)
+    assert fig.qp_info["u"] is None
+    assert any("infeasible" in t.get_text() for t in fig.axes[0].texts)
+
+
+def test_point_robot_view_two_panels() -> None:
+    fig = teaching.point_robot_view(3.0, 1.7, alpha=1.0, gamma=1.0)
+    assert isinstance(fig, Figure) and len(fig.axes) == 2
+    assert fig.run["arrived"] and np.allclose(fig.run["x"][0], (3.0, 1.7))
+    assert fig.qp_info["h"] == pytest.approx(math.hypot(3.0 - 3.0, 1.7 - 0.2) - 1.0)
+
+
+def test_point_robot_explorer_headless() -> None:
+    w = teaching.point_robot_explorer()
+    sliders = w.children[:4]
+    assert [s.description for s in sliders] == ["x (m)", "y (m)", "alpha (1/s)", "gamma (1/s)"]
+    assert all(s.continuous_update is False for s in sliders)
+    first = w.result
+    assert isinstance(first, Figure)
+    sliders[0].value = 1.0
+    second = w.result
+    assert second is not first
+    assert np.allclose(second.run["x"][0], (1.0, sliders[1].value))
+    assert not np.allclose(second.qp_info["u"], first.qp_info["u"])
+    sliders[2].value = 5.0
+    assert w.result is not second and w.result.axes[0].get_title().count("alpha = 5.00") == 1
+
+
+def test_check_lgh_exercise(capsys) -> None:
+    assert teaching.check_lgh_exercise(None) is None
+    assert "not answered yet" in capsys.readouterr().out
+    assert teaching.check_lgh_exercise([-0.6, -0.8]) is True
+    assert "correct" in capsys.readouterr().out
+    assert teaching.check_lgh_exercise([0.6, 0.8]) is False
+    assert "sign" in capsys.readouterr().out
+    assert teaching.check_lgh_exercise([-3.0, -4.0]) is False
+    assert "length" in capsys.readouterr().out
+    assert teaching.check_lgh_exercise([1.0]) is False
+    assert "expected 2 numbers" in capsys.readouterr().out
+    assert teaching.check_lgh_exercise([0.0, 1.0], quiet=True) is False
+    assert capsys.readouterr().out == ""
+
+
+# ------------------------------------------------------------------ notebook 02
+def test_forward_difference_gradient() -> None:
+    pts = np.array([[0.3, -1.2], [2.0, 5.0]])
+    lin = lambda q: 3.0 * q[:, 0] - 2.0 * q[:, 1]  # noqa: E731
+    assert np.allclose(teaching.forward_difference_gradient(lin, pts), [[3.0, -2.0]] * 2, atol=1e-8)
+    circle = Circle(0.5)
+    q = np.array([[1.0, 1.0], [-2.0, 0.5]])
+    assert np.allclose(teaching.forward_difference_gradient(circle, q), q / np.hypot(*q.T)[:, None], atol=1e-5)
+    # a callable returning (h, grad) works too
+    assert np.allclose(teaching.forward_difference_gradient(circle.sdf, q),
+                       teaching.forward_difference_gradient(circle, q))
+
+
+def test_brute_force_sdf() -> None:
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-2, 2, size=(300, 2))
+    circle = Circle(0.7, (0.1, -0.2))
+    assert np.allclose(teaching.brute_force_sdf(circle, q), np.hypot(*(q - (0.1, -0.2)).T) - 0.7, atol=2e-3)
+    rect = Rectangle(1.0, 0.5)
+    pts = np.array([[3.0, 0.0], [0.0, -2.0], [2.0, 1.5], [0.5, 0.2], [0.0, 0.0]])
+    expected = [2.0, 1.5, math.hypot(1.0, 1.0), -0.3, -0.5]
+    assert np.allclose(teaching.brute_force_sdf(rect, pts), expected, atol=1e-4)
+
+
+def test_rectangle_nonsmooth_distance() -> None:
+    on = np.array([[1.0, 0.5], [-1.0, -0.5], [0.75, 0.25], [0.0, 0.0], [-0.5, 0.0], [0.5, 0.0]])
+    assert np.allclose(teaching.rectangle_nonsmooth_distance(on, 1.0, 0.5), 0.0, atol=1e-15)
+    assert teaching.rectangle_nonsmooth_distance([[0.0, 0.3]], 1.0, 0.5)[0] == pytest.approx(0.3)
+    assert teaching.rectangle_nonsmooth_distance([[2.0, 0.5]], 1.0, 0.5)[0] == pytest.approx(1.0)
+    # a tall rectangle is the wide one turned; a square's axis is its two diagonals
+    assert teaching.rectangle_nonsmooth_distance([[0.3, 0.0]], 0.5, 1.0)[0] == pytest.approx(0.3)
+    assert teaching.rectangle_nonsmooth_distance([[0.2, 0.2], [0.3, 0.0]], 1.0, 1.0) == pytest.approx(
+        [0.0, 0.3 / math.sqrt(2)])
+
+
+def test_erratum4_table() -> None:
+    pts = np.array([[3.0, 0.0], [-3.0, 0.0], [0.5, 0.2]])
+    tab = teaching.erratum4_table(pts, 1.0, 0.5)
+    assert set(tab) == {"x", "y", "printed", "correct", "brute_force"}
+    assert np.allclose(tab["printed"], [4.0, -0.5, -0.3])
+    assert np.allclose(tab["printed"], rectangle_sdf_as_printed(pts, 1.0, 0.5))
+    assert np.allclose(tab["correct"], [2.0, 2.0, -0.3])
+    assert np.allclose(tab["brute_force"], tab["correct"], atol=1e-4)
+
+
+def test_fig_sdf_panels_and_errors() -> None:
+    rect = Rectangle(1.0, 0.5)
+    fig = teaching.fig_sdf(rect, (-2, 2, -1.5, 1.5), "one", resolution=41, arrows=5)
+    assert isinstance(fig, Figure) and len(fig.axes) == 2  # the map and its colour bar
+    assert fig.axes[0].get_title() == "one" and fig.axes[0].get_xlabel() == "q_b,x (m)"
+    printed = lambda q: rectangle_sdf_as_printed(q, 1.0, 0.5)  # noqa: E731
+    fig2 = teaching.fig_sdf([rect, printed], (-2, 2, -1.5, 1.5), ["a", "b"], suptitle="S", resolution=41, vlim=2.0)
+    assert len(fig2.axes) == 4 and fig2.get_suptitle() == "S"
+    mesh = fig2.axes[0].collections[0]
+    X, Y, pts = teaching.grid_points((-2, 2, -1.5, 1.5), 41)
+    assert np.allclose(np.asarray(mesh.get_array()).ravel(), rect.sdf(pts)[0])
+    with pytest.raises(ValueError):
+        teaching.fig_sdf([rect, rect], (-1, 1, -1, 1), ["only one"])
+
+
+def test_fig_map_values_and_log() -> None:
+    f = lambda q: q[:, 0] ** 2 + q[:, 1]  # noqa: E731
+    fig = teaching.fig_map(f, (-1, 1, -1, 1), "T", "v (m)", resolution=21, levels=[0.0, 0.5])
+    X, Y, pts = teaching.grid_points((-1, 1, -1, 1), 21)
+    assert np.allclose(fig.values, f(pts).reshape(X.shape))
+    assert fig.axes[0].get_title() == "T" and len(fig.axes) == 2
+    flog = teaching.fig_map(lambda q: np.zeros(len(q)), (-1, 1, -1, 1), "L", "d", log=True, resolution=11)
+    assert np.allclose(np.asarray(flog.axes[0].collections[0].get_array()), -16.0)
+
+
+def test_max_sample_gap() -> None:
+    assert teaching.max_sample_gap([[0, 0], [1, 0], [1, 1], [0, 1]]) == pytest.approx(1.0)
+    rect = Polygon([[-1.0, -0.5], [1.0, -0.5], [1.0, 0.5], [-1.0, 0.5]])
+    assert teaching.max_sample_gap(rect.sample_boundary(24)) == pytest.approx(0.25)
+    assert teaching.max_sample_gap(rect.sample_boundary(20, mode="per_edge")) == pytest.approx(0.4)
+
+
+def test_fig_sampling_titles_give_gaps() -> None:
+    rect = Polygon([[-1.0, -0.5], [1.0, -0.5], [1.0, 0.5], [-1.0, 0.5]])
+    fig = teaching.fig_sampling(rect)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles == ["M = 8, arc_length: largest gap 0.75 m", "M = 24, arc_length: largest gap 0.25 m",
+                      "M = 20, per_edge: largest gap 0.40 m"]
+    assert [len(ax.get_lines()[0].get_xdata()) for ax in fig.axes] == [8, 24, 20]
+
+
+def test_fig1_view_and_explorer_headless() -> None:
+    rect = load_scenario("single_integrator").obstacles[1].shape
+    fig = teaching.fig1_view(rect, 24)
+    ax = fig.axes[0]
+    assert ax.get_title().startswith("Fig. 1: M = 24") and "0.25 m" in ax.get_title()
+    pts = next(ln for ln in ax.get_lines() if "collision points" in ln.get_label())
+    assert np.allclose(pts.get_xydata(), rect.sample_boundary(24))
+    w = teaching.fig1_explorer(rect)
+    slider = w.children[0]
+    assert slider.description == "M" and slider.continuous_update is False and slider.value == 24
+    first = w.result
+    slider.value = 8
+    assert w.result is not first and w.result.axes[0].get_title().startswith("Fig. 1: M = 8 ")
+
+
+# ------------------------------------------------------------------ notebook 04
+def test_central_difference_gradient() -> None:
+    f = lambda x: x[0] ** 2 + 3 * x[0] * x[1] - x[2]  # noqa: E731
+    x = np.array([1.0, -2.0, 0.5])
+    assert np.allclose(teaching.central_difference_gradient(f, x), [2 - 6, 3, -1], atol=1e-7)
+
+
+def test_clf_history_matches_the_record(s2_runs) -> None:
+    full, vd_only = s2_runs
+    hist = teaching.clf_history(full)
+    K = full.t.size
+    assert all(hist[k].shape == (K,) for k in ("t", "V_d", "V_theta", "e"))
+    # the record stores the CLF values at the states where a control was computed (0 .. K-2)
+    assert np.allclose(hist["V_d"][:-1], full.V_d)
+    assert np.allclose(hist["V_theta"][:-1], full.V_theta)
+    assert np.allclose(hist["e"] ** 2, hist["V_theta"])
+    d = full.goal[:2] - full.state[:, :2]
+    th = full.state[:, 2]
+    assert np.allclose(hist["e"], np.cos(th) * d[:, 1] - np.sin(th) * d[:, 0])
+    h2 = teaching.clf_history(vd_only)
+    assert np.all(np.isnan(vd_only.V_theta)) and np.all(np.isfinite(h2["V_theta"]))
+
+
+def test_fig_clf_history(s2_runs) -> None:
+    fig = teaching.fig_clf_history(list(s2_runs), ["full", "V_d"])
+    assert len(fig.axes) == 2
+    for ax in fig.axes:
+        assert ax.get_yscale() == "log" and ax.get_xlabel() == "t (s)"
+        assert {"full", "V_d"} <= legend_labels(ax)
+
+
+def test_fig_final_scenes(s2_runs) -> None:
+    fig = teaching.fig_final_scenes(list(s2_runs), ["a", "b"], "S")
+    assert [ax.get_title() for ax in fig.axes] == ["a", "b"] and fig.get_suptitle() == "S"
+    traj = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "robot trajectory")
+    assert np.allclose(traj.get_xydata(), s2_runs[0].pose[:, :2])
+
+
+def test_fig_heading_levels_matches_clf() -> None:
+    goal = np.array([12.0, 10.0])
+    extent = (7.0, 17.0, 5.0, 15.0)
+    fig = teaching.fig_heading_levels(goal, [0.0, 0.7], extent)
+    assert len(fig.values) == 2 and len(fig.axes) == 4
+    X, Y, pts = teaching.grid_points(extent, 161)
+    uni = Unicycle(u_max=(2.0, 1.0))
+    for V, th in zip(fig.values, [0.0, 0.7]):
+        for idx in (0, 1234, 9999, len(pts) - 1):
+            x = np.array([pts[idx, 0], pts[idx, 1], th])
+            assert V.ravel()[idx] == pytest.approx(clf.V_theta(uni, x, goal)[0], abs=1e-9)
+
+
+def test_check_heading_exercise(capsys) -> None:
+    assert teaching.check_heading_exercise(None) is None
+    assert "not answered yet" in capsys.readouterr().out
+    # independent: e = 4, de/dtheta = -3, L_g V_theta = [0, 2 e de/dtheta]
+    assert teaching.check_heading_exercise([0.0, -24.0]) is True
+    assert teaching.check_heading_exercise([0.0, -3.0]) is False
+    assert "erratum 3" in capsys.readouterr().out.splitlines()[-1]
+    assert teaching.check_heading_exercise([0.0, -48.0]) is False
+    assert "erratum 2" in capsys.readouterr().out
+    assert teaching.check_heading_exercise([1.0, -24.0]) is False
+    assert teaching.check_heading_exercise([1.0, 2.0, 3.0], quiet=True) is False
