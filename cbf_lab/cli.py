@@ -109,6 +109,51 @@ def simulate_file(path: Path, out: Path, params_name: str = "paper", solver: str
     return rec
 
 
+def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | None = None,
+              n_jobs: int | None = None, scheduler: str | None = None, t_max: float | None = None,
+              params_name: str = "paper", progress: bool = True):
+    """``study sampling``: run the sampling study and write study.md, study.json, study.png.
+
+    Parameters
+    ----------
+    kind : {"sampling"}
+        Which study.
+    out : pathlib.Path
+        Output folder (created if needed).
+    seeds : pathlib.Path or None
+        Seed-set file (default ``data/study/seeds.toml``).
+    methods : str or None
+        Comma-separated method names (default :data:`cbf_lab.study.DEFAULT_METHODS`).
+    n_jobs : int or None
+        Local worker processes (default: all cores).
+    scheduler : str or None
+        Dask scheduler address; runs on that cluster instead of locally.
+    t_max : float or None
+        Horizon in seconds (default the parameter set's).
+    params_name : str
+        Parameter set (default ``"paper"``).
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    cbf_lab.study.StudyResult
+    """
+    from .study import DEFAULT_METHODS, sampling_study
+
+    if kind != "sampling":  # argparse's choices already refuse it; kept for direct calls
+        raise ValueError(f"unknown study {kind!r}; the only study is 'sampling'")
+    names = DEFAULT_METHODS if methods is None else tuple(m.strip() for m in methods.split(",") if m.strip())
+    result = sampling_study(seeds, methods=names, client=scheduler, n_jobs=n_jobs, progress=progress,
+                            params=params_name, t_max=t_max)
+    paths = result.save(out)
+    print(result.table_markdown())
+    print(f"wrote {', '.join(p.name for p in paths.values())} to {out} "
+          f"({result.meta['scenarios']} scenarios x {len(result.methods)} methods, "
+          f"{result.meta['backend']}, {result.meta['wall_time_s']:.1f} s)")
+    return result
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m cbf_lab``."""
     parser = argparse.ArgumentParser(prog="python -m cbf_lab", description=__doc__.splitlines()[0])
@@ -122,6 +167,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", type=Path, required=True, help="output folder")
     sp.add_argument("--params", default="paper", help="parameter set: paper (default), authors, or a .toml path")
     sp.add_argument("--solver", default=None, help="qpsolvers backend")
+    st = sub.add_parser("study", help="run a study over the seeded random scenarios (issue 4)")
+    st.add_argument("kind", choices=["sampling"], help="sampling: sampled CBF at several M vs the exact CBF")
+    st.add_argument("--out", type=Path, required=True, help="output folder for study.md, study.json, study.png")
+    st.add_argument("--seeds", type=Path, default=None, help="seed-set file (default: data/study/seeds.toml)")
+    st.add_argument("--methods", default=None,
+                    help="comma-separated methods, e.g. M8,M24,spacing0.1,exact (default: all of the study)")
+    st.add_argument("--n-jobs", type=int, default=None, help="local worker processes (default: all cores)")
+    st.add_argument("--scheduler", default=None, help="Dask scheduler address, e.g. tcp://host:8786")
+    st.add_argument("--t-max", type=float, default=None, help="horizon in seconds (default: the parameter set's)")
+    st.add_argument("--params", default="paper", help="parameter set: paper (default), authors, or a .toml path")
+    st.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
@@ -133,6 +189,9 @@ def main(argv: list[str] | None = None) -> int:
             reproduce(args.out, args.params, args.solver)
         elif args.command == "simulate":
             simulate_file(args.scenario, args.out, args.params, args.solver)
+        elif args.command == "study":
+            run_study(args.kind, args.out, args.seeds, args.methods, args.n_jobs, args.scheduler, args.t_max,
+                      args.params, not args.no_progress)
     except (CbfLabError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

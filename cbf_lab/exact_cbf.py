@@ -37,16 +37,75 @@ CBF conditions (one per row, each a valid CBF on its own smooth piece) keep ever
 Per-part rows matter for a union: a CBF on min(h_1, h_2) has a kink where the parts meet
 and its first-order condition lets an obstacle's corner slide into the notch of the L.
 
-Near contact several vertices tie (an edge of the robot parallel to an edge of the
-obstacle: both end vertices of one edge are at the same distance). Every tied row is in
-the QP at once, so the constraint set is the intersection of their half-planes: a little
-conservative, never unsafe. The field gradient of a vertex that sits exactly on the
-medial axis of a shape (equidistant from two edges) switches between the two normals;
-the row set is still correct on either side, but the QP can chatter there.
+Near contact: ties
+------------------
+Near contact several rows tie (an edge of the robot parallel to an edge of the obstacle:
+both end vertices of one edge are at the same distance). Every tied row is in the QP at
+once, so the constraint set is the intersection of their half-planes: a little
+conservative, never unsafe. Where a point sits exactly on a corner or on the medial axis of
+a shape (equidistant from two edges), the closed-form gradient takes one of the two
+normals (the x-edge of a rectangle on a tie); the true field is the larger of the two
+one-sided linear pieces there, so one normal is a lower bound: safe, but it can forbid a
+motion that is in fact free, and the QP can chatter between the two.
 
-In discrete time (forward Euler at dt = 0.1 s) the continuous-time guarantee can be
-broken by up to O(dt^2) per step; :class:`ExactCBF` offers a ``discrete_guard`` that
-adds the step's worst-case second-order motion to the margin (see its docstring).
+One such tie costs liveness, not safety: two edges pressed flush (h = 0 along a segment),
+with an obstacle vertex on the line of the robot's edge. Sliding the robot along the
+contact brings that vertex straight at the robot's corner, its row sees h -> 0 and the
+class-K condition makes the approach asymptotic, so a pressed robot cannot slide off the
+end of the obstacle's edge (corner meets corner and stops). S1 under ``cbf = "exact"``
+ends this way: the robot is pinned flush under the moving rectangle and carried down.
+
+Discrete time: the guard
+------------------------
+The guarantee above is in continuous time. The simulation takes forward-Euler steps of
+dt = 0.1 s, and the QP only sees each row's linearisation. Note that the discrete-time
+CBF condition on the *linearised* step adds nothing: for a drift-free robot,
+``h_k + dt (L_g h u + dh/dt) >= (1 - alpha dt) h_k`` is exactly the row
+``L_g h u + dh/dt + alpha h_k >= 0``. What a step loses is the curvature of each row
+along it, ``e = h_k + dt (L_g h u + dh/dt) - h_{k+1}``. An Euler step is itself a rigid
+motion: p moves on a straight line along the old heading while theta turns uniformly by
+dt omega, and the obstacles translate. Along it:
+
+* single integrator (translation only): every row is the signed distance field of a
+  convex set (a rectangle of the L, a rectangle or circle obstacle) at an affine function
+  of the translation, hence convex along the step, and its linear prediction is a lower
+  bound: e <= 0, nothing is lost (tests/test_exact_cbf.py checks this; a non-convex
+  obstacle or robot part would lose this property).
+* unicycle, rows (b): the robot vertex moves on ``p(s) + R(theta(s)) v_b``, bent off its
+  tangent by the centripetal term, so ``e <= dt^2 omega^2 |v_b| / 2`` (at most 5.4 mm per
+  step for the paper's L, whose farthest vertex is 1.084 m from p, at 1 rad/s).
+* unicycle, rows (a): the obstacle point seen from the body, ``R(theta)^T (y - p)``,
+  turns about p at its own distance ``|y - p|`` (for a circle that is the centre, r further
+  out) and the turn also bends the relative translation, so
+  ``e <= dt^2 (omega^2 |y - p| / 2 + omega |v_rel|)``, v_rel the point's velocity
+  relative to p: a longer lever and a turn-and-slide term.
+
+Measured over the 30 unicycle runs of the study, the largest one-step loss near contact
+(h < 0.2 m) was 10.6 mm (turning in place at 1 rad/s beside a moving circle of radius
+0.88 m: lever and slide together); over the 30
+single-integrator runs it was 0.
+
+A loss e per step lets ``h_{k+1} >= (1 - alpha dt) h_k - e`` sink to ``-e / (alpha dt)``
+when it repeats, so a margin ``g = e / (alpha dt)`` on every row keeps h >= 0.
+:func:`discrete_guard_margin` sizes it from the centripetal term at contact,
+``g = dt omega_max^2 (r_max + r_c) / (2 alpha)`` (r_c the largest circle radius): 5.4 cm
+for the paper's unicycle without circles, up to 10.3 cm beside a 1 m circle, and 0 for
+the single integrator. It leaves out the turn-and-slide term (bounded with the largest
+speeds, about 2.7 m/s, that would be about 0.3 m: far too conservative), so it is a
+sizing, not a proof. ``Params.discrete_guard`` (ExactCBF's ``discrete_guard``) adds a
+guard to every row; it is an option (default 0) because it keeps the robot that much
+further from the obstacles. Measured on the 60-scenario study (:mod:`cbf_lab.study`,
+``data/study/results/study.md``): without a guard one unicycle run (seed 5) reaches
+-5.4 mm, a circle's centre row of the L's horizontal rectangle while the robot backs off at
+0.1-0.56 m/s and turns at 0.8-0.94 rad/s (six steps in a row lose 2.2-7.5 mm each);
+with the sized guard no run goes below 0, and neither does it with a fixed 1 cm guard
+(worst +5.1 mm) on that set.
+
+Other discrete-time leaks are not covered: a row whose closest feature switches within a
+step (only through a non-convex obstacle or part), and thin shapes crossing "like a plus
+sign" within one step with no vertex inside the other (impossible here: a step moves a
+point at most about 0.4 m relative to an obstacle, less than the thinnest part or
+obstacle, 0.6 m).
 """
 
 from __future__ import annotations
@@ -98,7 +157,10 @@ def robot_vertex_rows(
     Returns
     -------
     CBFRows
-        V rows.
+        V rows, one per vertex in the order given: h (V,) metres, minus ``offset``;
+        L_f h (V,) (0 for a drift-free robot); L_g h (V, m); dh/dt (V,) m/s; obstacle (V,).
+        Exact where sdf_O is differentiable (away from its corners and medial axis); there
+        the closed-form one-sided gradient of :meth:`Shape.sdf` is used.
     """
     p, theta = model.pose(x)
     c, s = math.cos(theta), math.sin(theta)
@@ -115,6 +177,61 @@ def robot_vertex_rows(
     else:
         dh_dt = np.zeros_like(h)
     return CBFRows(h - offset, Lfh, Lgh, dh_dt, np.full(h.shape[0], obstacle))
+
+
+def discrete_guard_margin(
+    model: RobotModel, robot: Shape, dt: float, alpha: float, obstacles: list[Shape] | None = None
+) -> float:
+    """A margin sized to cover what a forward-Euler step loses against the linearised rows.
+
+    ``g = dt omega_max^2 D / (2 alpha)`` for a robot that turns, with ``D = r_max + r_c``:
+    ``r_max`` the robot's farthest point from its reference point and ``r_c`` the largest
+    circle radius among ``obstacles`` (a circle's row is its centre, that much further out).
+    It sizes the centripetal loss at contact (module docstring, "Discrete time: the
+    guard"); it is an estimate, not a bound (the turn-and-slide term is left out). 0 for a
+    robot that only translates, which loses nothing.
+
+    Parameters
+    ----------
+    model : RobotModel
+        Robot dynamics; a model with a heading state (n = 3) turns at most at
+        ``u_max[1]`` rad/s.
+    robot : Shape
+        Robot shape in its body frame (origin at the reference point), metres.
+    dt : float
+        Time step, s.
+    alpha : float
+        Class-K gain of the CBF rows, 1/s.
+    obstacles : list of Shape, optional
+        Obstacle shapes; only their circles' radii matter.
+
+    Returns
+    -------
+    float
+        The guard, metres (>= 0): 0.054 m for the paper's L, unicycle, dt = 0.1 s,
+        alpha = 1 and no circle.
+
+    Raises
+    ------
+    ValueError
+        If ``dt`` or ``alpha`` is not a positive finite number.
+    """
+    for name, value in (("dt", dt), ("alpha", alpha)):
+        if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    if model.n < 3:
+        return 0.0
+    parts = list(robot.parts) if isinstance(robot, Union) else [robot]
+    r_max = 0.0
+    for part in parts:
+        if isinstance(part, Circle):
+            r_max = max(r_max, float(np.hypot(*part.center)) + part.radius)
+        else:
+            v = np.asarray(part.vertices)
+            r_max = max(r_max, float(np.hypot(v[:, 0], v[:, 1]).max()))
+    r_c = max((o.radius for o in obstacles or [] if isinstance(o, Circle)), default=0.0)
+    w_max = float(model.u_max[1])
+    return dt * w_max * w_max * (r_max + r_c) / (2.0 * alpha)
 
 
 @dataclass
@@ -135,9 +252,9 @@ class ExactCBF:
         Include the time-varying terms.
     discrete_guard : float
         Extra margin in metres added to every row to cover what one forward-Euler step
-        can lose against the continuous-time condition (0: none). A value sized from the
-        step and the speeds is ``dt * (v_max_robot + v_max_obstacle)`` scaled by a factor
-        (see the study in :mod:`cbf_lab.study`).
+        can lose against the continuous-time condition (0: none). The value sized from
+        the step and the turn rate is :func:`discrete_guard_margin` (see the module
+        docstring, "Discrete time: the guard").
     """
 
     model: RobotModel
@@ -168,7 +285,25 @@ class ExactCBF:
         self.offset = (np.concatenate(offset) if offset else np.zeros(0)) + self.margin + self.discrete_guard
 
     def rows(self, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> CBFRows:
-        """All rows at state x with the obstacles at ``positions`` (n_obs, 2), moving at ``velocities``."""
+        """All rows (a) and (b) of every part and obstacle at one instant.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            (n,) robot state.
+        positions : numpy.ndarray
+            (n_obs, 2) obstacle reference points, metres.
+        velocities : numpy.ndarray
+            (n_obs, 2) their velocities, m/s.
+
+        Returns
+        -------
+        CBFRows
+            Per part: the rows (a) of every obstacle (its vertices, or a circle's centre),
+            then the rows (b) of the part's vertices in each polygonal obstacle's field.
+            For disjoint shapes, the smallest h of an obstacle's rows is the exact clearance
+            (minus margin and guard).
+        """
         q_w = self.local + positions[self.owner]
         v_w = velocities[self.owner]
         out = []
