@@ -2,7 +2,9 @@
 
 Runs S1 and S2 under the paper's parameter set once per backend and prints, per scenario,
 the median controller time per step (CBF row assembly + CLF rows + QP solve, as recorded by
-the simulation) and the largest constraint violation any step's solution left.
+the simulation) and the largest constraint violation any step's solution left. Then the
+step time of the exact whole-body CBF beside the sampled one, and the wall time of a whole
+scenario rerun as a notebook slider triggers it (``cbf_lab.widgets.rerun``, no drawing).
 
     .venv/bin/python benchmarks/controller.py [--repeat N]
 
@@ -12,6 +14,7 @@ Timings are wall-clock on whatever machine runs this; run it on an idle machine.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import time
 
@@ -23,12 +26,12 @@ from cbf_lab.controller import DEFAULT_SOLVER, available_solvers
 SCENARIOS = ("single_integrator", "unicycle")
 
 
-def bench_backend(solver: str, repeat: int) -> dict[str, tuple[float, float, str]]:
-    """Median step time (ms), max violation and outcome per scenario for one backend."""
+def bench_backend(solver: str, repeat: int, cbf: str = "sampled") -> dict[str, tuple[float, float, str]]:
+    """Median step time (ms), max violation and outcome per scenario for one backend and CBF method."""
     out = {}
     for key in SCENARIOS:
         scenario = load_scenario(key)
-        params = load_params("paper", key)
+        params = dataclasses.replace(load_params("paper", key), cbf=cbf)
         times, viol, outcome = [], 0.0, ""
         for _ in range(repeat):
             rec = simulate(scenario, params, solver=solver, feasibility_tol=math.inf)
@@ -42,15 +45,17 @@ def bench_backend(solver: str, repeat: int) -> dict[str, tuple[float, float, str
 
 
 def bench_rerun(repeat: int) -> dict[str, float]:
-    """Median wall time of a whole-scenario rerun (what a slider move costs, minus drawing), s."""
+    """Median wall time of a whole-scenario rerun: the widgets' slider callback minus drawing, s."""
+    from cbf_lab.widgets import rerun
+
     out = {}
     for key in SCENARIOS:
         scenario = load_scenario(key)
         params = load_params("paper", key)
         walls = []
-        for _ in range(repeat):
+        for i in range(repeat):
             t0 = time.perf_counter()
-            simulate(scenario, params)
+            rerun(scenario, params, alpha=1.0 + 0.01 * i)  # a slider move: a new alpha each time
             walls.append(time.perf_counter() - t0)
         out[key] = float(np.median(walls))
     return out
@@ -67,9 +72,15 @@ def main() -> None:
         r = bench_backend(solver, args.repeat)
         s1, s2 = r["single_integrator"], r["unicycle"]
         print(f"| {solver} | {s1[0]:.3f} | {s1[1]:.1e} | {s2[0]:.3f} | {s2[1]:.1e} | {s1[2]}, {s2[2]} |", flush=True)
+    print()
+    print("CBF method (default backend): median step (ms) and rows per step")
+    for cbf in ("sampled", "exact"):
+        r = bench_backend(DEFAULT_SOLVER, args.repeat, cbf=cbf)
+        print(f"  {cbf:8s} S1 {r['single_integrator'][0]:.3f} ms ({r['single_integrator'][2]}), "
+              f"S2 {r['unicycle'][0]:.3f} ms ({r['unicycle'][2]})", flush=True)
     rerun = bench_rerun(max(args.repeat, 5))
     print()
-    print("whole-scenario rerun (simulate(), default backend, median wall): "
+    print("whole-scenario rerun (widgets.rerun, default backend, median wall): "
           + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in rerun.items()))
 
 
