@@ -106,9 +106,50 @@ def point_rows(
     c, s = math.cos(theta), math.sin(theta)
     d = q_w - p
     R = np.array(((c, -s), (s, c)))
-    q_b = d @ R  # eq. (15), row form
-    h, grad_b = robot_shape.sdf(q_b)
-    dh_dqw = grad_b @ R.T  # eq. (20)
+    h, grad_b = robot_shape.sdf(d @ R)  # q_b of eq. (15), row form
+    return rows_from_body_gradient(model, x, d, h, grad_b, c, s, v_w, obstacle, offset, include_dh_dt)
+
+
+def rows_from_body_gradient(
+    model: RobotModel,
+    x: np.ndarray,
+    d: np.ndarray,
+    h: np.ndarray,
+    grad_b: np.ndarray,
+    c: float,
+    s: float,
+    v_w: np.ndarray,
+    obstacle: np.ndarray,
+    offset: np.ndarray | float = 0.0,
+    include_dh_dt: bool = True,
+) -> CBFRows:
+    """The chain rule of eqs. (19)-(20) for points whose RC-ESDF is already evaluated.
+
+    Parameters
+    ----------
+    model : RobotModel
+    x : numpy.ndarray
+        (n,) robot state.
+    d : numpy.ndarray
+        (N, 2) q_w - p, metres.
+    h, grad_b : numpy.ndarray
+        (N,) RC-ESDF values and (N, 2) their body-frame gradients dh/dq_b.
+    c, s : float
+        cos(theta), sin(theta) of the robot's heading.
+    v_w : numpy.ndarray
+        (N, 2) point velocities, m/s.
+    obstacle : numpy.ndarray
+        (N,) owner obstacle of each row.
+    offset : float or numpy.ndarray
+        Subtracted from h, metres.
+    include_dh_dt : bool
+        Include dh/dt = dh/dq_w . v_w.
+
+    Returns
+    -------
+    CBFRows
+    """
+    dh_dqw = grad_b @ np.array(((c, s), (-s, c)))  # eq. (20): R dh/dq_b, row form
     # eq. (19): dh/dtheta = (R'(theta)^T (q_w - p)) . dh/dq_b, with R' = [[-s, -c], [c, -s]]
     dqb_dth = d @ np.array(((-s, -c), (c, -s)))
     dh_dtheta = dqb_dth[:, 0] * grad_b[:, 0] + dqb_dth[:, 1] * grad_b[:, 1]

@@ -117,7 +117,7 @@ import numpy as np
 
 from .cbf import CBFRows, concatenate, point_rows
 from .dynamics import RobotModel
-from .shapes import Circle, Shape, Union
+from .shapes import Circle, Polygon, Rectangle, Shape, Union, _box_field
 
 
 def robot_vertex_rows(
@@ -269,7 +269,7 @@ class ExactCBF:
         self.part_vertices = [part.vertices for part in self.parts]
         # Rows (a): each obstacle's vertices (or a circle's centre with offset r).
         local, owner, offset = [], [], []
-        self._vertex_obstacles = []
+        polygonal = []
         for i, shape in enumerate(self.obstacles):
             if isinstance(shape, Circle):
                 local.append(np.asarray(shape.center, dtype=float).reshape(1, 2))
@@ -278,11 +278,46 @@ class ExactCBF:
                 verts = shape.vertices
                 local.append(verts)
                 offset.append(np.zeros(len(verts)))
-                self._vertex_obstacles.append(i)
+                polygonal.append(i)
             owner.append(np.full(len(local[-1]), i))
         self.local = np.vstack(local) if local else np.zeros((0, 2))
         self.owner = np.concatenate(owner) if owner else np.zeros(0, dtype=int)
         self.offset = (np.concatenate(offset) if offset else np.zeros(0)) + self.margin + self.discrete_guard
+        # Fast path, same numbers: when the robot is a union of axis-aligned rectangles (the
+        # paper's L) and every obstacle is a circle or a rectangle (at any fixed angle: the
+        # obstacles translate only), all rows (a) and (b) are one pass of the closed-form
+        # box field over row-wise (point, box) pairs. Otherwise the general path below.
+        robot_boxes = _boxes(self.parts)
+        obstacle_boxes = {i: _box(self.obstacles[i]) for i in polygonal}
+        self._fast = robot_boxes is not None and all(b is not None for b in obstacle_boxes.values())
+        self._robot_vertices = np.vstack(self.part_vertices)
+        self._polygonal = polygonal
+        if self._fast:
+            self._build_fast_path(robot_boxes, obstacle_boxes)
+
+    def _build_fast_path(self, robot_boxes, obstacle_boxes) -> None:
+        """Row-wise (point, box) tables for :meth:`rows` (see the comment in __post_init__)."""
+        centers, halves = robot_boxes
+        P, Na = len(centers), len(self.local)
+        box_ids = np.array(sorted(obstacle_boxes), dtype=int)
+        V = len(self._robot_vertices)
+        self._na = P * Na
+        self._a_local = np.tile(self.local, (P, 1))
+        self._a_centers = np.repeat(centers, Na, axis=0)
+        self._b_vertices = np.tile(self._robot_vertices, (len(box_ids), 1))
+        self._b_owner = np.repeat(box_ids, V)
+        boxes = [obstacle_boxes[i] for i in box_ids]
+        self._b_centers_local = np.array([b[0] for b in boxes]).reshape(-1, 2).repeat(V, axis=0)
+        self._b_cos = np.array([math.cos(b[2]) for b in boxes]).repeat(V)
+        self._b_sin = np.array([math.sin(b[2]) for b in boxes]).repeat(V)
+        self._halves = np.vstack((np.repeat(halves, Na, axis=0),
+                                  np.array([b[1] for b in boxes]).reshape(-1, 2).repeat(V, axis=0)))
+        self._row_owner = np.concatenate((np.tile(self.owner, P), self._b_owner))
+        self._a_owner = self._row_owner[: self._na]
+        extra = self.margin + self.discrete_guard
+        self._row_offset = np.concatenate((np.tile(self.offset, P), np.full(len(self._b_owner), extra)))
+        # sigma = -1: an obstacle point in the robot's field; +1: a robot vertex in an obstacle's
+        self._sigma = np.concatenate((np.full(self._na, -1.0), np.ones(len(self._b_owner))))
 
     def rows(self, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> CBFRows:
         """All rows (a) and (b) of every part and obstacle at one instant.
@@ -299,18 +334,92 @@ class ExactCBF:
         Returns
         -------
         CBFRows
-            Per part: the rows (a) of every obstacle (its vertices, or a circle's centre),
-            then the rows (b) of the part's vertices in each polygonal obstacle's field.
+            The rows (a) of every part (each obstacle's vertices, or a circle's centre),
+            then the rows (b) of every part's vertices in each polygonal obstacle's field.
             For disjoint shapes, the smallest h of an obstacle's rows is the exact clearance
             (minus margin and guard).
         """
+        if self._fast:
+            return self._fast_rows(x, positions, velocities)
         q_w = self.local + positions[self.owner]
         v_w = velocities[self.owner]
-        out = []
         extra = self.margin + self.discrete_guard
-        for part, verts in zip(self.parts, self.part_vertices):
-            out.append(point_rows(self.model, part, x, q_w, v_w, self.owner, self.offset, self.include_dh_dt))
-            for i in self._vertex_obstacles:
-                out.append(robot_vertex_rows(self.model, x, verts, self.obstacles[i], positions[i], velocities[i],
-                                             i, extra, self.include_dh_dt))
+        out = [point_rows(self.model, part, x, q_w, v_w, self.owner, self.offset, self.include_dh_dt)
+               for part in self.parts]
+        for i in self._polygonal:
+            out.append(robot_vertex_rows(self.model, x, self._robot_vertices, self.obstacles[i], positions[i],
+                                         velocities[i], i, extra, self.include_dh_dt))
         return concatenate(out)
+
+    def _fast_rows(self, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> CBFRows:
+        """The rows of :meth:`rows` in one pass (robot of boxes, obstacles boxes or circles).
+
+        Every row is a point measured in a box field, the box at a centre c and turned by
+        an angle (the robot's theta for (a), the obstacle box's fixed angle phi for (b)):
+        rel = R(angle)^T (point - c), h = box field at rel, g = R(angle) grad (world axes).
+        Both kinds then share one chain rule with the lever r = point - p:
+        (a) an obstacle point in a robot part's field, sigma = -1 (eqs. 19-20);
+        (b) a robot vertex in an obstacle box's field, sigma = +1 (:func:`robot_vertex_rows`):
+
+            dh/dp = sigma g,   dh/dtheta = sigma (r x g),   dh/dt = -sigma g . v_o
+        """
+        p, theta = self.model.pose(x)
+        c, s = math.cos(theta), math.sin(theta)
+        na = self._na
+        n = len(self._sigma)
+        lever = np.empty((n, 2))
+        lever[:na] = self._a_local + positions[self._a_owner] - p  # q_w - p
+        lever[na:] = self._b_vertices @ np.array(((c, s), (-s, c)))  # R v_b
+        # box frame of every row: (a) the part's box turned with the robot; (b) the obstacle box
+        diff = lever.copy()
+        diff[:na] -= self._a_centers @ np.array(((c, s), (-s, c)))  # minus R c_part
+        diff[na:] += p - self._b_centers_local - positions[self._b_owner]
+        cr = np.empty(n)
+        sr = np.empty(n)
+        cr[:na], sr[:na] = c, s
+        cr[na:], sr[na:] = self._b_cos, self._b_sin
+        rel = np.empty((n, 2))
+        rel[:, 0] = cr * diff[:, 0] + sr * diff[:, 1]
+        rel[:, 1] = cr * diff[:, 1] - sr * diff[:, 0]
+        h, gb = _box_field(rel, self._halves)
+        g = np.empty((n, 2))
+        g[:, 0] = cr * gb[:, 0] - sr * gb[:, 1]
+        g[:, 1] = sr * gb[:, 0] + cr * gb[:, 1]
+        sigma = self._sigma
+        dh_dp = g * sigma[:, None]
+        dh_dtheta = sigma * (lever[:, 0] * g[:, 1] - lever[:, 1] * g[:, 0])
+        Lgh = self.model.lie_g_h(x, dh_dp, dh_dtheta)
+        if self.model.drift_free:
+            Lfh = np.zeros_like(h)
+        else:
+            Lfh = np.column_stack((dh_dp, dh_dtheta))[:, : self.model.n] @ self.model.f(x)
+        if self.include_dh_dt:
+            v = velocities[self._row_owner]
+            dh_dt = -sigma * (g[:, 0] * v[:, 0] + g[:, 1] * v[:, 1])
+        else:
+            dh_dt = np.zeros_like(h)
+        return CBFRows(h - self._row_offset, Lfh, Lgh, dh_dt, self._row_owner)
+
+
+def _box(shape: Shape) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(centre, half sizes, angle) if ``shape`` is a rectangle (a Rectangle, or a 4-vertex
+    Polygon with right angles and equal opposite edges, at any fixed angle), else None."""
+    if isinstance(shape, Rectangle):
+        return np.asarray(shape.center, dtype=float), np.array((shape.half_length, shape.half_width)), 0.0
+    if isinstance(shape, Polygon) and len(shape.vertices) == 4:
+        v = np.asarray(shape.vertices, dtype=float)
+        e = np.roll(v, -1, axis=0) - v
+        lengths = np.hypot(e[:, 0], e[:, 1])
+        scale = float(lengths.max())
+        right = np.abs(np.einsum("ij,ij->i", e, np.roll(e, -1, axis=0))) <= 1e-12 * scale * scale
+        if right.all() and abs(lengths[0] - lengths[2]) <= 1e-12 * scale and abs(lengths[1] - lengths[3]) <= 1e-12 * scale:
+            return v.mean(axis=0), np.array((lengths[0], lengths[1])) / 2.0, math.atan2(e[0, 1], e[0, 0])
+    return None
+
+
+def _boxes(parts: list[Shape]) -> tuple[np.ndarray, np.ndarray] | None:
+    """Centres (P, 2) and half sizes (P, 2) if every robot part is an axis-aligned Rectangle, else None."""
+    if not all(isinstance(part, Rectangle) for part in parts):
+        return None
+    return (np.array([part.center for part in parts], dtype=float),
+            np.array([(part.half_length, part.half_width) for part in parts], dtype=float))

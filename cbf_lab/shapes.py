@@ -129,6 +129,35 @@ def _check_mode(mode: object) -> str:
     return str(mode)
 
 
+def _box_field(r: np.ndarray, halves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form field of axis-aligned boxes at relative positions r = q - centre.
+
+    Parameters
+    ----------
+    r : (..., 2) points relative to their box's centre; halves : (..., 2) half sizes,
+        broadcastable against r.
+
+    Returns
+    -------
+    h : (...) signed distances; grad : (..., 2) gradients dh/dq.
+    """
+    d = np.abs(r) - halves
+    dpos = np.maximum(d, 0.0)
+    h_out = np.sqrt(np.einsum("...i,...i->...", dpos, dpos))
+    dx, dy = d[..., 0], d[..., 1]
+    x_axis = dx >= dy  # inside: the nearer edge is an x-edge (ties toward x)
+    outside = h_out > 0.0
+    h = np.where(outside, h_out, np.where(x_axis, dx, dy))
+    # outside: dpos / h_out; inside: the unit normal of the nearest edge; then the sign of r
+    # (copysign treats r = +0.0 as positive, matching sign(0) := +1).
+    grad = dpos / np.where(outside, h_out, 1.0)[..., None]
+    inside = ~outside
+    grad[..., 0] += inside & x_axis
+    grad[..., 1] += inside & ~x_axis
+    np.copysign(grad, r, out=grad)
+    return h, grad
+
+
 def _rectangles_sdf(
     q: np.ndarray, centers: np.ndarray, halves: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -142,22 +171,7 @@ def _rectangles_sdf(
     -------
     h : (P, N) signed distances; grad : (P, N, 2) gradients.
     """
-    r = q[None, :, :] - centers[:, None, :]
-    d = np.abs(r) - halves[:, None, :]
-    dpos = np.maximum(d, 0.0)
-    h_out = np.sqrt(np.einsum("pni,pni->pn", dpos, dpos))
-    dx, dy = d[..., 0], d[..., 1]
-    x_axis = dx >= dy  # inside: the nearer edge is an x-edge (ties toward x)
-    outside = h_out > 0.0
-    h = np.where(outside, h_out, np.where(x_axis, dx, dy))
-    # outside: dpos / h_out; inside: the unit normal of the nearest edge; then the sign of r
-    # (copysign treats r = +0.0 as positive, matching sign(0) := +1).
-    grad = dpos / np.where(outside, h_out, 1.0)[..., None]
-    inside = ~outside
-    grad[..., 0] += inside & x_axis
-    grad[..., 1] += inside & ~x_axis
-    np.copysign(grad, r, out=grad)
-    return h, grad
+    return _box_field(q[None, :, :] - centers[:, None, :], halves[:, None, :])
 
 
 def _ring_edges(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from cbf_lab import load_params, simulate
+from cbf_lab import load_params, load_scenario, simulate
 from cbf_lab.cbf import SampledCBF
 from cbf_lab.clearance import clearance
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
@@ -260,3 +260,52 @@ def test_discrete_guard_margin():
             discrete_guard_margin(MODELS["unicycle"], L, bad, 1.0)
     with pytest.raises(ValueError, match="alpha must be"):
         discrete_guard_margin(MODELS["unicycle"], L, 0.1, 0.0)
+
+
+# ---------------------------------------------------------------- the one-pass fast path
+def _fast_and_general(scenario, margin=0.05, guard=0.01):
+    from cbf_lab.exact_cbf import ExactCBF
+
+    params = load_params("paper", scenario.dynamics)
+    model = scenario.robot_model(params)
+    shapes = [o.shape for o in scenario.obstacles]
+    fast = ExactCBF(model, scenario.robot_shape("union"), shapes, margin=margin, discrete_guard=guard)
+    general = ExactCBF(model, scenario.robot_shape("union"), shapes, margin=margin, discrete_guard=guard)
+    general._fast = False
+    return model, fast, general
+
+
+@pytest.mark.parametrize("name", ["single_integrator", "unicycle"])
+def test_fast_path_equals_general_rows(name):
+    """S1/S2 (L of rectangles, axis-aligned box obstacles, a circle) take the one-pass path,
+    and it gives the same rows as the general per-part, per-obstacle path."""
+    scenario = load_scenario(name)
+    model, fast, general = _fast_and_general(scenario)
+    assert fast._fast
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        x = scenario.initial_state() + rng.normal(0.0, 2.0, model.n)
+        pos = np.array([o.position for o in scenario.obstacles]) + rng.normal(0.0, 1.0, (len(scenario.obstacles), 2))
+        vel = rng.normal(0.0, 1.0, (len(scenario.obstacles), 2))
+        a, b = fast.rows(x, pos, vel), general.rows(x, pos, vel)
+        assert len(a) == len(b)
+        ka, kb = np.lexsort((a.h, a.obstacle)), np.lexsort((b.h, b.obstacle))
+        np.testing.assert_array_equal(a.obstacle[ka], b.obstacle[kb])
+        np.testing.assert_allclose(a.h[ka], b.h[kb], atol=1e-12)
+        np.testing.assert_allclose(a.Lgh[ka], b.Lgh[kb], atol=1e-12)
+        np.testing.assert_allclose(a.dh_dt[ka], b.dh_dt[kb], atol=1e-12)
+
+
+def test_fast_path_takes_turned_rectangles():
+    """A rectangle obstacle at a fixed angle is a box for the fast path too."""
+    from cbf_lab.exact_cbf import _box
+    from cbf_lab.shapes import Polygon
+
+    a = 0.4
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    box = np.array([[-1.0, -0.5], [1.0, -0.5], [1.0, 0.5], [-1.0, 0.5]]) @ R.T
+    centre, halves, angle = _box(Polygon(box))
+    np.testing.assert_allclose(centre, 0.0, atol=1e-12)
+    np.testing.assert_allclose(halves, [1.0, 0.5])
+    assert angle == pytest.approx(a)
+    assert _box(Polygon([[0.0, 0.0], [2.0, 0.0], [2.5, 1.0], [0.5, 1.0]])) is None  # a parallelogram
