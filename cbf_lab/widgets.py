@@ -1,0 +1,395 @@
+"""Explorer panels of the notebooks: change a parameter, rerun the scenario, redraw it.
+
+Every callback behind a widget is a plain function that can be called and tested without
+a browser:
+
+- :func:`with_obstacle_speed` returns a copy of a scenario whose obstacles move faster or
+  slower (same paths, same stop lines);
+- :func:`rerun` builds the modified :class:`~cbf_lab.params.Params` (with
+  :func:`dataclasses.replace`, which validates) and the modified scenario, then simulates;
+  it draws nothing;
+- :func:`sweep` is the static counterpart of a slider: one :func:`rerun` per value;
+- :func:`outcome_text` and :func:`draw` turn a record into a sentence and a figure (the
+  scene, the CBF values and the controls), for any outcome: a run that timed out or ended
+  in an infeasible QP is drawn up to its last step and the title says what happened;
+- :func:`scenario_panel` wires sliders to :func:`rerun` and :func:`draw` with
+  :func:`ipywidgets.interactive_output` (sliders with ``continuous_update=False``, so a
+  run starts when the slider is released, not on every pixel of the drag).
+
+Nothing here uses pyplot: figures are :class:`matplotlib.figure.Figure` objects.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import ipywidgets as widgets
+import numpy as np
+from IPython.display import display
+from matplotlib.figure import Figure
+
+from .params import Params
+from .plotting import draw_scene, plot_cbf, plot_controls
+from .record import Record
+from .scenario import Scenario
+from .simulate import simulate
+
+__all__ = [
+    "SLIDERS", "ScenarioPanel", "draw", "make_slider", "min_clearance", "outcome_text", "rerun",
+    "scenario_panel", "sweep", "with_obstacle_speed",
+]
+
+#: Names :func:`scenario_panel` knows how to make a control for, in display order.
+SLIDERS = ("alpha", "gamma_d", "p", "M", "obstacle_speed_scale", "dh_dt")
+
+
+def with_obstacle_speed(scenario: Scenario, scale: float) -> Scenario:
+    """A copy of ``scenario`` whose obstacles run along the same paths ``scale`` times as fast.
+
+    Every obstacle's velocity is multiplied by ``scale`` and its acceleration by
+    ``scale**2`` (so a curved path stays the same curve, only traversed faster); positions,
+    shapes and stop rules are unchanged. Static obstacles stay static.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The original scenario (not modified: scenarios are frozen).
+    scale : float
+        Speed factor, >= 0 (0 freezes every obstacle at its start position).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ValueError
+        If ``scale`` is negative or not finite.
+    """
+    scale = float(scale)
+    if not (np.isfinite(scale) and scale >= 0):
+        raise ValueError(f"obstacle speed scale must be a finite number >= 0, got {scale!r}")
+    obstacles = tuple(
+        dataclasses.replace(o, velocity=o.velocity * scale, acceleration=o.acceleration * scale**2)
+        for o in scenario.obstacles
+    )
+    return dataclasses.replace(scenario, obstacles=obstacles)
+
+
+def rerun(
+    scenario: Scenario,
+    params: Params,
+    *,
+    alpha: float | None = None,
+    gamma_d: float | None = None,
+    p: float | None = None,
+    M: int | None = None,
+    obstacle_speed_scale: float | None = None,
+    dh_dt: bool | None = None,
+    solver: str | None = None,
+    **overrides: Any,
+) -> Record:
+    """Simulate ``scenario`` again with some parameters changed (the panels' callback; draws nothing).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to run.
+    params : Params
+        The parameter set to start from (not modified).
+    alpha, gamma_d, p : float or None
+        New CBF gain, distance-CLF gain and slack weight (None: keep ``params``' value).
+    M : int or None
+        Collision points per obstacle.
+    obstacle_speed_scale : float or None
+        Multiply every obstacle's speed (see :func:`with_obstacle_speed`); None or 1 keeps it.
+    dh_dt : bool or None
+        False drops the time-varying term dh/dt of eq. (17).
+    solver : str or None
+        qpsolvers backend (None: ``params.solver``).
+    **overrides
+        Any other field of :class:`~cbf_lab.params.Params` (e.g. ``cbf="exact"``).
+
+    Returns
+    -------
+    Record
+        The run, whatever its outcome ("arrived", "timed_out", "infeasible", "solver_failure").
+        Unless ``name`` is overridden, its parameter-set name says what changed, e.g.
+        ``"paper + dh_dt=False, obstacle speed x1.5"`` (figure titles show it).
+
+    Raises
+    ------
+    cbf_lab.errors.ScenarioError
+        If a new value is invalid (``dataclasses.replace`` validates the parameters).
+    TypeError
+        If an override names no field of Params.
+    """
+    changes = {k: v for k, v in (("alpha", alpha), ("gamma_d", gamma_d), ("p", p), ("M", M), ("dh_dt", dh_dt))
+               if v is not None}
+    if "M" in changes:
+        changes["M"] = int(changes["M"])
+    for key in ("alpha", "gamma_d", "p"):
+        if key in changes:
+            changes[key] = float(changes[key])
+    if "dh_dt" in changes:
+        changes["dh_dt"] = bool(changes["dh_dt"])
+    changes.update(overrides)
+    changed = [f"{k}={_fmt(v)}" for k, v in changes.items() if k != "name" and getattr(params, k, v) != v]
+    if obstacle_speed_scale is not None and float(obstacle_speed_scale) != 1.0:
+        scenario = with_obstacle_speed(scenario, obstacle_speed_scale)
+        changed.append(f"obstacle speed x{_fmt(float(obstacle_speed_scale))}")
+    if changed and "name" not in changes:
+        changes["name"] = f"{params.name} + {', '.join(changed)}"
+    new_params = dataclasses.replace(params, **changes) if changes else params
+    return simulate(scenario, new_params, solver=solver)
+
+
+def _fmt(value: Any) -> str:
+    """Short text of a parameter value for a run's name (floats with 3 significant digits)."""
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+def sweep(scenario: Scenario, params: Params, name: str, values: Iterable[Any], **fixed: Any) -> list[Record]:
+    """One :func:`rerun` per value of one parameter: the static figure behind a slider.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    params : Params
+    name : str
+        A keyword of :func:`rerun` (``"alpha"``, ``"M"``, ``"obstacle_speed_scale"``, ...).
+    values : iterable
+        The values to try, in order.
+    **fixed
+        Further keywords passed to every :func:`rerun` (e.g. ``dh_dt=False``).
+
+    Returns
+    -------
+    list of Record
+        One record per value, in the order of ``values``.
+    """
+    return [rerun(scenario, params, **{name: v}, **fixed) for v in values]
+
+
+def min_clearance(record: Record) -> float:
+    """Smallest exact robot-obstacle clearance over the whole run and all obstacles.
+
+    Parameters
+    ----------
+    record : Record
+        A run (its ``clearance`` is computed from the shapes, not from the sampled points).
+
+    Returns
+    -------
+    float
+        Metres; negative means the robot's polygon overlapped an obstacle's shape, by that
+        depth (inf for a scenario without obstacles).
+    """
+    return float(np.min(record.clearance)) if record.clearance.size else float("inf")
+
+
+def outcome_text(record: Record) -> str:
+    """One sentence on how a run ended, with its smallest exact clearance.
+
+    Parameters
+    ----------
+    record : Record
+
+    Returns
+    -------
+    str
+        E.g. ``"arrived at t = 13.5 s; min clearance 0.470 m"`` or
+        ``"QP infeasible at t = 5.8 s (step 58); min clearance -0.133 m: COLLISION"``.
+    """
+    t_end = record.outcome_step * float(record.params.get("dt", 0.1))
+    if record.outcome == "arrived":
+        head = f"arrived at t = {record.arrival_time:.1f} s"
+    elif record.outcome == "timed_out":
+        head = f"timed out at t = {t_end:.1f} s, goal not reached"
+    elif record.outcome == "infeasible":
+        head = f"QP infeasible at t = {t_end:.1f} s (step {record.outcome_step})"
+    else:
+        head = f"QP solver failed at t = {t_end:.1f} s (step {record.outcome_step})"
+    gap = min_clearance(record)
+    # round first, then add 0.0, so that a touch at -1e-12 m prints as 0.000, not -0.000
+    tail = f"; min clearance {round(gap, 3) + 0.0:.3f} m" + (": COLLISION" if gap < 0 else "")
+    return head + tail
+
+
+def draw(record: Record, k: int | None = None, *, title: str | None = None) -> Figure:
+    """The explorer's figure: scene at one state, CBF values over time, controls over time.
+
+    Parameters
+    ----------
+    record : Record
+        A run of any outcome; one that stopped early is drawn up to its last state.
+    k : int or None
+        Recorded state shown in the scene panel (None: the last one). The CBF and control
+        panels mark its time with a vertical line.
+    title : str or None
+        First line of the figure title (None: the scenario's title), followed by the
+        parameter-set name; the second line is always the outcome (:func:`outcome_text`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    last = record.t.size - 1
+    k = last if k is None else int(np.clip(k, 0, last))
+    fig = Figure(figsize=(14.0, 4.2), layout="constrained")
+    ax_s, ax_h, ax_u = fig.subplots(1, 3, width_ratios=(1.2, 1.0, 1.0))
+    draw_scene(ax_s, record, k)
+    pts = [record.pose[:, :2], record.goal[None, :2]]
+    for i, outline in enumerate(record.obstacle_outlines):
+        pts += [record.obstacle_position[:, i] + outline.min(axis=0), record.obstacle_position[:, i] + outline.max(axis=0)]
+    allp = np.vstack(pts)
+    lo, hi = allp.min(axis=0) - 1.0, allp.max(axis=0) + 1.0
+    ax_s.set_xlim(lo[0], hi[0])
+    ax_s.set_ylim(lo[1], hi[1])
+    ax_s.set_aspect("equal")
+    ax_s.set_xlabel("x (m)")
+    ax_s.set_ylabel("y (m)")
+    ax_s.set_title(f"scene at t = {record.t[k]:.1f} s")
+    ax_s.legend(loc="lower right", fontsize=7)
+    plot_cbf(ax_h, record)
+    ax_h.set_title("smallest CBF value per obstacle")
+    plot_controls(ax_u, record)
+    ax_u.set_title("controls")
+    for ax in (ax_h, ax_u):
+        ax.axvline(record.t[k], color="grey", lw=0.8, ls=":")
+        ax.set_xlim(0.0, max(float(record.t[-1]), float(record.params.get("dt", 0.1))))
+    name = record.params.get("name", "custom")
+    fig.suptitle(f"{title or record.title} [{name} parameters]\n{outcome_text(record)}")
+    return fig
+
+
+def make_slider(name: str, value: Any) -> widgets.ValueWidget:
+    """The control :func:`scenario_panel` uses for one parameter, starting at ``value``.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`SLIDERS`.
+    value : float, int or bool
+        Initial value (for ``p``, a slack weight between 1 and 1e5, on a log slider).
+
+    Returns
+    -------
+    ipywidgets.ValueWidget
+        A slider (``continuous_update=False``) or, for ``dh_dt``, a checkbox.
+
+    Raises
+    ------
+    ValueError
+        For a name not in :data:`SLIDERS`.
+    """
+    style = {"description_width": "11em"}
+    layout = widgets.Layout(width="30em")
+    common = dict(continuous_update=False, style=style, layout=layout)
+    if name == "alpha":
+        return widgets.FloatSlider(value=value, min=0.1, max=5.0, step=0.1, description="alpha (1/s)", **common)
+    if name == "gamma_d":
+        return widgets.FloatSlider(value=value, min=0.1, max=3.0, step=0.05, description="gamma_d (1/s)", **common)
+    if name == "p":
+        return widgets.FloatLogSlider(value=value, base=10, min=0, max=5, step=0.25, description="slack weight p",
+                                      readout_format=".3g", **common)
+    if name == "M":
+        return widgets.IntSlider(value=int(value), min=4, max=64, step=1, description="M (points/obstacle)", **common)
+    if name == "obstacle_speed_scale":
+        return widgets.FloatSlider(value=value, min=0.0, max=3.0, step=0.1, description="obstacle speed (x)",
+                                   **common)
+    if name == "dh_dt":
+        return widgets.Checkbox(value=bool(value), description="include dh/dt", style=style, layout=layout)
+    raise ValueError(f"no slider for {name!r}; known: {', '.join(SLIDERS)}")
+
+
+class ScenarioPanel(widgets.VBox):
+    """The widget :func:`scenario_panel` returns: sliders above an Output with the figure.
+
+    Attributes
+    ----------
+    controls : dict of str to ipywidgets.ValueWidget
+        The sliders, by parameter name (set ``.value`` to rerun).
+    output : ipywidgets.Output
+        Where the figure is displayed.
+    record : Record or None
+        The run of the current slider values.
+    figure : matplotlib.figure.Figure or None
+        Its figure.
+    runs : int
+        How many times the callback ran.
+    """
+
+    def __init__(self, controls: dict[str, widgets.ValueWidget], **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.controls = controls
+        self.output: widgets.Output | None = None
+        self.record: Record | None = None
+        self.figure: Figure | None = None
+        self.runs = 0
+
+
+def scenario_panel(
+    scenario: Scenario,
+    params: Params,
+    sliders: Sequence[str] = ("alpha", "gamma_d", "p", "M", "obstacle_speed_scale"),
+    *,
+    focus: str = "end",
+    title: str | None = None,
+    **fixed: Any,
+) -> ScenarioPanel:
+    """An explorer: sliders for some parameters; each release reruns the scenario and redraws it.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    params : Params
+        Starting values of the sliders (``obstacle_speed_scale`` starts at 1).
+    sliders : sequence of str
+        Which controls to show, from :data:`SLIDERS`.
+    focus : {"end", "closest"}
+        State drawn in the scene panel: the last one, or the one with the smallest exact
+        clearance (where a collision is deepest).
+    title : str or None
+        Title of the figure (None: the scenario's title).
+    **fixed
+        Further keywords for every :func:`rerun` (e.g. ``dh_dt=False``).
+
+    Returns
+    -------
+    ScenarioPanel
+        A VBox of the sliders and an Output widget; its ``record`` and ``figure`` hold the
+        latest run. Built with :func:`ipywidgets.interactive_output`, which calls the
+        callback once now and again on every change of a slider's value.
+
+    Raises
+    ------
+    ValueError
+        For an unknown slider name or focus.
+    """
+    if focus not in ("end", "closest"):
+        raise ValueError(f"focus must be 'end' or 'closest', got {focus!r}")
+    start = {"obstacle_speed_scale": 1.0}
+    controls = {}
+    for name in sliders:
+        if name not in SLIDERS:
+            raise ValueError(f"no slider for {name!r}; known: {', '.join(SLIDERS)}")
+        value = start[name] if name in start else getattr(params, name)
+        controls[name] = make_slider(name, value)
+    panel = ScenarioPanel(controls)
+
+    def callback(**values: Any) -> None:
+        record = rerun(scenario, params, **values, **fixed)
+        k = None
+        if focus == "closest" and record.clearance.size:
+            k = int(np.argmin(record.clearance.min(axis=1)))
+        fig = draw(record, k, title=title)
+        panel.record, panel.figure = record, fig
+        panel.runs += 1
+        display(fig)
+
+    panel.output = widgets.interactive_output(callback, controls)
+    panel.children = (widgets.VBox(list(controls.values())), panel.output)
+    return panel

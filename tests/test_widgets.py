@@ -1,0 +1,248 @@
+"""The notebooks' explorer panels (cbf_lab.widgets), headless.
+
+In plain pytest (no kernel) ipywidgets.interactive_output calls the callback once when the
+panel is built and again on every change of a control's value (tooling-notes.md), so a
+panel's behaviour is tested by setting ``.value`` and looking at what the callback produced.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import ipywidgets as widgets
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from cbf_lab.errors import ScenarioError
+from cbf_lab.params import load_params
+from cbf_lab.record import Record
+from cbf_lab.scenario import load_scenario
+from cbf_lab.widgets import (
+    SLIDERS,
+    ScenarioPanel,
+    draw,
+    make_slider,
+    min_clearance,
+    outcome_text,
+    rerun,
+    scenario_panel,
+    sweep,
+    with_obstacle_speed,
+)
+
+
+@pytest.fixture(scope="module")
+def s1():
+    return load_scenario("single_integrator"), load_params("paper", "single_integrator")
+
+
+@pytest.fixture(scope="module")
+def crossing():
+    return load_scenario("crossing"), load_params("paper", "single_integrator")
+
+
+# ---------------------------------------------------------------------------- scenario edits
+def test_with_obstacle_speed_scales_velocity_and_keeps_the_rest(s1) -> None:
+    scenario, _ = s1
+    fast = with_obstacle_speed(scenario, 2.0)
+    assert fast is not scenario
+    for old, new in zip(scenario.obstacles, fast.obstacles):
+        np.testing.assert_array_equal(new.velocity, 2.0 * old.velocity)
+        np.testing.assert_array_equal(new.position, old.position)
+        assert new.shape is old.shape and new.stop == old.stop
+    # the original is untouched
+    np.testing.assert_array_equal(scenario.obstacles[1].velocity, [0.0, -0.7])
+    frozen = with_obstacle_speed(scenario, 0.0)
+    assert all(o.is_static for o in frozen.obstacles)
+
+
+def test_with_obstacle_speed_scales_acceleration_quadratically(s1) -> None:
+    scenario, _ = s1
+    moving = dataclasses.replace(scenario.obstacles[1], acceleration=np.array([0.1, 0.2]))
+    scenario = dataclasses.replace(scenario, obstacles=(scenario.obstacles[0], moving))
+    fast = with_obstacle_speed(scenario, 3.0)
+    np.testing.assert_allclose(fast.obstacles[1].acceleration, [0.9, 1.8])
+    # same path, three times as fast: position at t/3 equals the original's at t
+    slow_pos, _ = scenario.obstacles[1].trajectory(30, 0.1)
+    fast_pos, _ = fast.obstacles[1].trajectory(10, 0.1)
+    np.testing.assert_allclose(fast_pos[-1], slow_pos[-1], atol=1e-9)
+
+
+@pytest.mark.parametrize("scale", [-1.0, float("nan"), float("inf")])
+def test_with_obstacle_speed_rejects_bad_scale(s1, scale) -> None:
+    with pytest.raises(ValueError, match="speed scale"):
+        with_obstacle_speed(s1[0], scale)
+
+
+# ---------------------------------------------------------------------------- rerun
+def test_rerun_without_changes_is_simulate(s1) -> None:
+    from cbf_lab.simulate import simulate
+
+    scenario, params = s1
+    a, b = rerun(scenario, params), simulate(scenario, params)
+    np.testing.assert_array_equal(a.pose, b.pose)
+    assert a.outcome == b.outcome == "arrived"
+
+
+def test_rerun_applies_every_parameter(s1) -> None:
+    scenario, params = s1
+    rec = rerun(scenario, params, alpha=2.0, gamma_d=0.5, p=100.0, M=12, dh_dt=True, obstacle_speed_scale=0.5)
+    assert (rec.params["alpha"], rec.params["gamma_d"], rec.params["p"], rec.params["M"]) == (2.0, 0.5, 100.0, 12)
+    assert isinstance(rec.params["M"], int)
+    np.testing.assert_allclose(rec.obstacle_velocity[0, 1], [0.0, -0.35])
+    assert rec.collision_points.shape == (24, 2)  # 12 per obstacle
+    assert params.alpha == 1.0  # the input set is not modified
+
+
+def test_rerun_names_what_changed(s1) -> None:
+    scenario, params = s1
+    assert rerun(scenario, params).params["name"] == "paper"
+    assert rerun(scenario, params, alpha=1.0, M=24, obstacle_speed_scale=1.0).params["name"] == "paper"
+    rec = rerun(scenario, params, alpha=2.5, dh_dt=False, obstacle_speed_scale=1.5)
+    assert rec.params["name"] == "paper + alpha=2.5, dh_dt=False, obstacle speed x1.5"
+    assert rerun(scenario, params, M=8, name="sparse").params["name"] == "sparse"
+
+
+def test_rerun_overrides_other_fields_and_validates(s1) -> None:
+    scenario, params = s1
+    rec = rerun(scenario, params, t_max=1.0)
+    assert rec.params["t_max"] == 1.0 and rec.outcome == "timed_out" and rec.steps == 10
+    with pytest.raises(ScenarioError, match="alpha"):
+        rerun(scenario, params, alpha=-1.0)
+    with pytest.raises(TypeError):
+        rerun(scenario, params, no_such_field=1)
+
+
+def test_rerun_without_dh_dt_collides_on_s1(s1) -> None:
+    """The notebook-03 claim: S1 without dh/dt overlaps the moving rectangle, then the QP is infeasible."""
+    scenario, params = s1
+    rec = rerun(scenario, params, dh_dt=False)
+    assert rec.outcome == "infeasible"
+    assert rec.clearance[:, 1].min() < -0.1
+    assert rerun(scenario, params).clearance.min() > 0.4
+
+
+def test_sweep_and_min_clearance(crossing) -> None:
+    scenario, params = crossing
+    with_term = sweep(scenario, params, "obstacle_speed_scale", [0.5, 1.5])
+    without = sweep(scenario, params, "obstacle_speed_scale", [0.5, 1.5], dh_dt=False)
+    assert [r.params["dh_dt"] for r in without] == [False, False]
+    np.testing.assert_allclose([r.obstacle_velocity[0, 0, 1] for r in with_term], [-0.5, -1.5])
+    assert all(min_clearance(r) > 0 for r in with_term)
+    assert min_clearance(without[0]) > 0 > min_clearance(without[1])
+
+
+# ---------------------------------------------------------------------------- drawing
+def test_outcome_text_for_each_outcome(s1) -> None:
+    scenario, params = s1
+    assert outcome_text(rerun(scenario, params)).startswith("arrived at t = 13.5 s; min clearance 0.47")
+    timed = outcome_text(rerun(scenario, params, t_max=1.0))
+    assert timed.startswith("timed out at t = 1.0 s")
+    bad = outcome_text(rerun(scenario, params, dh_dt=False))
+    assert bad.startswith("QP infeasible at t = 5.8 s (step 58)") and bad.endswith("COLLISION")
+
+
+@pytest.mark.parametrize("change", [{}, {"t_max": 1.0}, {"dh_dt": False}])
+def test_draw_any_outcome(s1, change) -> None:
+    scenario, params = s1
+    rec = rerun(scenario, params, **change)
+    fig = draw(rec)
+    assert isinstance(fig, Figure)
+    assert len(fig.axes) == 3
+    assert outcome_text(rec) in fig.get_suptitle()
+    for ax in fig.axes:
+        assert ax.get_xlabel() and ax.get_ylabel() and ax.get_title()
+    fig.canvas.draw()  # renders without error
+
+
+def test_draw_a_run_that_failed_at_the_first_step(s1) -> None:
+    """A record with no control step (infeasible at step 0) still draws, titled with the outcome."""
+    scenario, params = s1
+    rec = rerun(scenario, params, dh_dt=False)
+    empty = dataclasses.replace(
+        rec, t=rec.t[:1], state=rec.state[:1], pose=rec.pose[:1], control=rec.control[:0], slack=rec.slack[:0],
+        V_d=rec.V_d[:0], V_theta=rec.V_theta[:0], min_h=rec.min_h[:0], clearance=rec.clearance[:1],
+        obstacle_position=rec.obstacle_position[:1], obstacle_velocity=rec.obstacle_velocity[:1],
+        step_time=rec.step_time[:0], n_rows=rec.n_rows[:0], max_violation=rec.max_violation[:0], outcome_step=0,
+    )
+    fig = draw(empty)
+    assert "QP infeasible at t = 0.0 s (step 0)" in fig.get_suptitle()
+    fig.canvas.draw()
+
+
+def test_draw_state_marker_and_title(s1) -> None:
+    scenario, params = s1
+    rec = rerun(scenario, params)
+    fig = draw(rec, 23, title="Fig. 2 explorer")
+    assert fig.axes[0].get_title() == "scene at t = 2.3 s"
+    assert fig.get_suptitle().startswith("Fig. 2 explorer [paper parameters]\narrived at t = 13.5 s")
+    assert fig.axes[0].get_xlabel() == "x (m)"
+
+
+# ---------------------------------------------------------------------------- panel
+def test_make_slider_kinds() -> None:
+    for name in SLIDERS:
+        w = make_slider(name, 1 if name != "dh_dt" else True)
+        assert isinstance(w, widgets.ValueWidget)
+        if name != "dh_dt":
+            assert w.continuous_update is False
+    assert isinstance(make_slider("M", 24), widgets.IntSlider)
+    assert isinstance(make_slider("p", 1000.0), widgets.FloatLogSlider)
+    assert make_slider("p", 1000.0).value == pytest.approx(1000.0)
+    assert isinstance(make_slider("dh_dt", True), widgets.Checkbox)
+    with pytest.raises(ValueError, match="no slider"):
+        make_slider("beta", 1.0)
+
+
+def test_panel_reruns_on_slider_change(s1) -> None:
+    scenario, params = s1
+    panel = scenario_panel(scenario, params)
+    assert isinstance(panel, ScenarioPanel) and isinstance(panel, widgets.VBox)
+    assert set(panel.controls) == {"alpha", "gamma_d", "p", "M", "obstacle_speed_scale"}
+    assert panel.output in panel.children and isinstance(panel.output, widgets.Output)
+    # the callback ran once at creation, with the parameter set's values
+    assert panel.runs == 1
+    first_record, first_figure = panel.record, panel.figure
+    assert isinstance(first_record, Record) and isinstance(first_figure, Figure)
+    assert first_record.params["M"] == 24 and first_record.arrived
+    np.testing.assert_allclose(first_record.obstacle_velocity[0, 1], [0.0, -0.7])
+
+    panel.controls["obstacle_speed_scale"].value = 2.0
+    assert panel.runs == 2
+    assert panel.record is not first_record and panel.figure is not first_figure
+    np.testing.assert_allclose(panel.record.obstacle_velocity[0, 1], [0.0, -1.4])
+    assert not np.array_equal(panel.record.pose[: first_record.t.size][-1], first_record.pose[-1])
+
+    panel.controls["M"].value = 8
+    assert panel.runs == 3 and panel.record.params["M"] == 8
+    assert panel.record.collision_points.shape == (16, 2)
+    np.testing.assert_allclose(panel.record.obstacle_velocity[0, 1], [0.0, -1.4])  # other sliders kept
+
+
+def test_panel_title_follows_outcome_and_fixed_keywords(crossing) -> None:
+    scenario, params = crossing
+    panel = scenario_panel(scenario, params, sliders=("obstacle_speed_scale", "dh_dt"), focus="closest")
+    assert set(panel.controls) == {"obstacle_speed_scale", "dh_dt"}
+    assert "COLLISION" not in panel.figure.get_suptitle()
+    panel.controls["obstacle_speed_scale"].value = 1.5
+    assert "COLLISION" not in panel.figure.get_suptitle()
+    panel.controls["dh_dt"].value = False
+    assert panel.record.params["dh_dt"] is False
+    title = panel.figure.get_suptitle()
+    assert "QP infeasible" in title and "COLLISION" in title
+    # focus="closest": the scene shows the state of the smallest clearance
+    k = int(np.argmin(panel.record.clearance.min(axis=1)))
+    assert panel.figure.axes[0].get_title() == f"scene at t = {panel.record.t[k]:.1f} s"
+
+    fixed = scenario_panel(scenario, params, sliders=("obstacle_speed_scale",), dh_dt=False, title="no dh/dt")
+    assert fixed.record.params["dh_dt"] is False
+    assert fixed.figure.get_suptitle().startswith("no dh/dt [paper + dh_dt=False parameters]")
+
+
+def test_panel_rejects_unknown_names(s1) -> None:
+    scenario, params = s1
+    with pytest.raises(ValueError, match="no slider"):
+        scenario_panel(scenario, params, sliders=("beta",))
+    with pytest.raises(ValueError, match="focus"):
+        scenario_panel(scenario, params, focus="middle")
