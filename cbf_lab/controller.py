@@ -55,8 +55,10 @@ SPARSE_BACKENDS = frozenset({"osqp", "clarabel", "highs", "scs", "ecos", "cvxopt
 BACKEND_OPTIONS: dict[str, dict] = {
     "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 1_000_000, "polishing": False, "raise_error": False},
     "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
-    "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
-    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    # The slack term p delta^2 makes the objective ~1e7, so the interior-point methods need
+    # gap tolerances far below their defaults to land on the active-set solution.
+    "clarabel": {"tol_feas": 1e-12, "tol_gap_abs": 1e-14, "tol_gap_rel": 1e-14},
+    "piqp": {"eps_abs": 1e-13, "eps_rel": 1e-13},
 }
 
 DEFAULT_SOLVER = "daqp"
