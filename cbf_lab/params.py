@@ -244,6 +244,47 @@ def params_from_mapping(data: Mapping[str, Any], model: str, file: str = "<dict>
     return params
 
 
+def read_toml(name_or_path: str | Path, folder: Path, what: str) -> tuple[Path, dict[str, Any]]:
+    """Find and parse a TOML file given by name (a file in ``folder``) or by path.
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+        A name without ``.toml`` (looked up in ``folder``) or a path to a ``.toml`` file.
+    folder : pathlib.Path
+        Where names are looked up.
+    what : str
+        What the file is ("parameter set", "scenario"), for error messages.
+
+    Returns
+    -------
+    path : pathlib.Path
+    data : dict
+        The parsed file.
+
+    Raises
+    ------
+    ScenarioError
+        Unknown name (the message lists the known ones), missing file, or invalid TOML.
+    """
+    key = what.replace(" ", "_")
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = folder / f"{name_or_path}.toml"
+        if not path.exists():
+            known = sorted(p.stem for p in folder.glob("*.toml"))
+            raise ScenarioError(str(name_or_path), key, str(name_or_path),
+                                f"no such {what}; known: {', '.join(known)}, or give a .toml path")
+    if not path.exists():
+        raise ScenarioError(str(path), key, str(path), "file not found")
+    with path.open("rb") as fh:
+        try:
+            data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(str(path), "<file>", None, f"not valid TOML: {exc}") from None
+    return path, data
+
+
 def load_params(name_or_path: str | Path, model: str) -> Params:
     """Load a parameter set by name (``"paper"``, ``"authors"``) or from a TOML path.
 
@@ -258,18 +299,5 @@ def load_params(name_or_path: str | Path, model: str) -> Params:
     -------
     Params
     """
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = PARAMS_DIR / f"{name_or_path}.toml"
-        if not path.exists():
-            known = sorted(p.stem for p in PARAMS_DIR.glob("*.toml"))
-            raise ScenarioError(str(name_or_path), "params", str(name_or_path),
-                                f"no such parameter set; known: {', '.join(known)}, or give a .toml path")
-    if not path.exists():
-        raise ScenarioError(str(path), "params", str(path), "file not found")
-    with path.open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(str(path), "<file>", None, f"not valid TOML: {exc}") from None
+    path, data = read_toml(name_or_path, PARAMS_DIR, "parameter set")
     return params_from_mapping(data, model, str(path))

@@ -33,8 +33,7 @@ overlapping the robot.
 
 from __future__ import annotations
 
-import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -43,7 +42,7 @@ import numpy as np
 from .clearance import clearance
 from .dynamics import ROBOT_MODELS, MovingObstacle, RobotModel, StopRule
 from .errors import ScenarioError, ShapeError
-from .params import SCENARIOS_DIR, Params
+from .params import SCENARIOS_DIR, Params, read_toml
 from .shapes import Circle, Polygon, Rectangle, Shape, Union
 
 
@@ -173,25 +172,16 @@ class _Reader:
                     or not np.all(np.isfinite(value))):
                 raise ScenarioError(self.file, where, value, f"must be a list of {n} finite numbers")
             return np.array(value, dtype=float)
-        if kind == "points":
+        if kind in ("points", "boxes"):
+            width, shape_text = (2, "[x, y] pairs of finite numbers") if kind == "points" else (4, "[xmin, ymin, xmax, ymax]")
             arr = None
             if isinstance(value, list) and all(isinstance(v, list) for v in value):
                 try:
                     arr = np.array(value, dtype=float)
                 except (TypeError, ValueError):
                     arr = None
-            if arr is None or arr.ndim != 2 or arr.shape[1] != 2 or not np.all(np.isfinite(arr)):
-                raise ScenarioError(self.file, where, value, "must be a list of [x, y] pairs of finite numbers")
-            return arr
-        if kind == "boxes":
-            arr = None
-            if isinstance(value, list) and all(isinstance(v, list) for v in value):
-                try:
-                    arr = np.array(value, dtype=float)
-                except (TypeError, ValueError):
-                    arr = None
-            if arr is None or arr.ndim != 2 or arr.shape[1] != 4 or not np.all(np.isfinite(arr)):
-                raise ScenarioError(self.file, where, value, "must be a list of [xmin, ymin, xmax, ymax]")
+            if arr is None or arr.ndim != 2 or arr.shape[1] != width or not np.all(np.isfinite(arr)):
+                raise ScenarioError(self.file, where, value, f"must be a list of {shape_text}")
             return arr
         if kind == "numbers":
             if not isinstance(value, list) or not all(
@@ -330,18 +320,5 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     -------
     Scenario
     """
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = SCENARIOS_DIR / f"{name_or_path}.toml"
-        if not path.exists():
-            known = sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
-            raise ScenarioError(str(name_or_path), "scenario", str(name_or_path),
-                                f"no such scenario; known: {', '.join(known)}, or give a .toml path")
-    if not path.exists():
-        raise ScenarioError(str(path), "scenario", str(path), "file not found")
-    with path.open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(str(path), "<file>", None, f"not valid TOML: {exc}") from None
+    path, data = read_toml(name_or_path, SCENARIOS_DIR, "scenario")
     return scenario_from_mapping(data, str(path))

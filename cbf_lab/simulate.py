@@ -19,7 +19,6 @@ for bit (wall-clock step times aside).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
