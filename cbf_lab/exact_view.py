@@ -1,0 +1,988 @@
+"""Views of the exact whole-body CBF (notebook 09, beyond the paper): close-ups, checks, explorer.
+
+The exact rows are built by :mod:`cbf_lab.exact_cbf`; this module only looks at them:
+
+- :func:`corner_closeup`, :func:`closeup_from_run` and :func:`minimal_corner_example` collect
+  what the close-up figure of a robot corner between two collision points needs (the
+  sampled h of every point, the signed distance of every robot vertex in the obstacle's
+  field, the exact clearance, the overlap); :func:`fig_corner_closeup` draws it;
+- :func:`exact_rows_at`, :func:`rows_vs_clearance` and :func:`vertex_row_check` check the rows
+  numerically: their smallest h against the exact clearance, and one row's derivatives
+  against central differences;
+- :func:`one_step_loss` measures what a forward-Euler step loses against the linearised rows
+  (the discrete-time guard of :mod:`cbf_lab.exact_cbf`);
+- :func:`method_params`, :func:`run_method`, :func:`comparison_markdown` and
+  :func:`fig_clearance_runs` run a scenario under the study's method names and compare runs;
+- :func:`explorer_view` is the callback of :func:`exact_explorer`: a scenario of the seed
+  set, a sampled run at a chosen M beside an exact run, with the exact clearance over time.
+
+Nothing here uses pyplot: figures are :class:`matplotlib.figure.Figure` objects.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import ipywidgets as widgets
+import numpy as np
+import shapely
+from IPython.display import display
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from .cbf import CBFRows
+from .clearance import clearance, clearance_many
+from .dynamics import SingleIntegrator, Unicycle
+from .exact_cbf import ExactCBF, discrete_guard_margin, robot_vertex_rows
+from .generator import load_seed_set, random_scenario
+from .params import MODELS, Params, load_params
+from .plotting import draw_polygon, draw_scene
+from .record import Record
+from .scenario import Scenario
+from .shapes import Polygon, Rectangle, Shape, paper_L
+from .simulate import collision_points, make_cbf, simulate
+from .study import method_overrides
+from .widgets import min_clearance, outcome_text
+
+__all__ = [
+    "CornerCloseup", "ExactExplorer", "VertexRowCheck", "closeup_from_run", "closeup_rows", "comparison_markdown",
+    "comparison_rows", "corner_closeup", "exact_explorer", "exact_rows_at", "explorer_view", "fig_clearance_runs",
+    "fig_corner_closeup", "draw_pair", "method_params", "minimal_corner_example", "one_step_loss",
+    "rows_vs_clearance", "run_method", "seed_options", "vertex_row_check",
+]
+
+
+def _r3(value: float) -> float:
+    """Round to 3 decimals, with -0.0 turned into 0.0 (for printed numbers)."""
+    return round(float(value), 3) + 0.0
+
+
+def _rotation(theta: float) -> np.ndarray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array(((c, -s), (s, c)))
+
+
+# ----------------------------------------------------------------------------- close-ups
+@dataclass(frozen=True)
+class CornerCloseup:
+    """One configuration of a robot and one obstacle, with its collision points, for a close-up.
+
+    Attributes
+    ----------
+    label : str
+        What the configuration is (used in figure titles).
+    pose : numpy.ndarray
+        (3,) robot pose (x, y, theta), metres and radians.
+    obstacle_position : numpy.ndarray
+        (2,) obstacle reference point, metres.
+    robot_field : Shape
+        The robot's RC-ESDF shape in its body frame (the field the sampled CBF uses).
+    robot_polygon : Shape
+        The robot's exact polygon in its body frame.
+    obstacle : Shape
+        The obstacle in its own frame.
+    robot_world : numpy.ndarray
+        (V, 2) robot polygon vertices in the world, metres.
+    obstacle_world : numpy.ndarray
+        (K, 2) obstacle outline in the world, metres.
+    samples : numpy.ndarray
+        (N, 2) the obstacle's collision points in the world, metres.
+    h : numpy.ndarray
+        (N,) sampled CBF value of each point: RC-ESDF of the robot at the point minus its
+        offset (a margin; a circle's radius when the point is its centre), metres.
+    vertex_sdf : numpy.ndarray
+        (V,) signed distance of each robot vertex in the obstacle's field, metres
+        (negative: inside the obstacle).
+    corner : int
+        Index of the deepest robot vertex (smallest ``vertex_sdf``).
+    between : tuple of int
+        Indices into ``samples`` of the two neighbouring collision points on either side of
+        the corner's closest boundary point (along the obstacle's boundary).
+    clearance : float
+        Exact clearance between the robot's polygon and the obstacle, metres (< 0: overlap).
+    overlap : numpy.ndarray
+        (P, 2) outline of the overlap of the two shapes (largest piece), empty (0, 2) if none.
+    """
+
+    label: str
+    pose: np.ndarray
+    obstacle_position: np.ndarray
+    robot_field: Shape
+    robot_polygon: Shape
+    obstacle: Shape
+    robot_world: np.ndarray
+    obstacle_world: np.ndarray
+    samples: np.ndarray
+    h: np.ndarray
+    vertex_sdf: np.ndarray
+    corner: int
+    between: tuple[int, int]
+    clearance: float
+    overlap: np.ndarray
+
+    @property
+    def depth(self) -> float:
+        """Depth of the deepest robot vertex inside the obstacle, metres (<= 0 if none is inside)."""
+        return float(-self.vertex_sdf[self.corner])
+
+    @property
+    def min_h(self) -> float:
+        """Smallest sampled h over the obstacle's collision points, metres."""
+        return float(self.h.min())
+
+    @property
+    def spacing(self) -> float:
+        """Distance between the two collision points around the corner, metres."""
+        a, b = self.samples[list(self.between)]
+        return float(np.hypot(*(a - b)))
+
+
+def corner_closeup(
+    robot_field: Shape,
+    robot_polygon: Shape,
+    pose: np.ndarray,
+    obstacle: Shape,
+    obstacle_position: np.ndarray,
+    samples_local: np.ndarray,
+    offsets: np.ndarray | float = 0.0,
+    label: str = "",
+) -> CornerCloseup:
+    """Collect a close-up of a robot pose against one obstacle and its collision points.
+
+    Parameters
+    ----------
+    robot_field : Shape
+        Robot RC-ESDF shape in its body frame (the sampled CBF's field: the paper's union).
+    robot_polygon : Shape
+        Robot's exact polygon in its body frame (for the vertices and the clearance).
+    pose : numpy.ndarray
+        (3,) robot pose (x, y, theta), metres and radians.
+    obstacle : Shape
+        Obstacle shape in its own frame.
+    obstacle_position : numpy.ndarray
+        (2,) obstacle reference point, metres.
+    samples_local : numpy.ndarray
+        (N, 2) the obstacle's collision points in its own frame, metres, in boundary order.
+    offsets : float or numpy.ndarray
+        (N,) or scalar subtracted from each point's RC-ESDF value (margin, circle radius), metres.
+    label : str
+        Description for figure titles.
+
+    Returns
+    -------
+    CornerCloseup
+    """
+    pose = np.asarray(pose, dtype=float).reshape(3)
+    o = np.asarray(obstacle_position, dtype=float).reshape(2)
+    p, theta = pose[:2], float(pose[2])
+    R = _rotation(theta)
+    samples = np.asarray(samples_local, dtype=float).reshape(-1, 2) + o
+    h = robot_field.sdf((samples - p) @ R)[0] - np.asarray(offsets, dtype=float)
+    robot_world = np.asarray(robot_polygon.vertices) @ R.T + p
+    vertex_sdf = obstacle.sdf(robot_world - o)[0]
+    corner = int(np.argmin(vertex_sdf))
+    placed_robot = robot_polygon.transformed(p, theta)
+    placed_obstacle = obstacle.transformed(o, 0.0)
+    gap = float(clearance(placed_robot, placed_obstacle))
+    obstacle_world = obstacle.outline() + o
+    ring = shapely.LinearRing(obstacle_world)
+    s = np.array([ring.project(shapely.Point(q)) for q in samples])
+    s_c = ring.project(shapely.Point(robot_world[corner]))
+    order = np.argsort(s)
+    before = np.searchsorted(s[order], s_c, side="right") - 1  # -1 wraps to the last one
+    between = (int(order[before % len(order)]), int(order[(before + 1) % len(order)]))
+    inter = placed_robot.to_shapely().intersection(placed_obstacle.to_shapely())
+    pieces = [g for g in getattr(inter, "geoms", [inter]) if isinstance(g, shapely.Polygon) and g.area > 0]
+    overlap = (np.asarray(max(pieces, key=lambda g: g.area).exterior.coords)[:-1] if pieces else np.zeros((0, 2)))
+    return CornerCloseup(label, pose, o, robot_field, robot_polygon, obstacle, robot_world, obstacle_world,
+                         samples, h, vertex_sdf, corner, between, gap, overlap)
+
+
+def closeup_from_run(
+    scenario: Scenario, params: Params, record: Record, k: int | None = None, obstacle: int | None = None
+) -> CornerCloseup:
+    """The close-up of one recorded state of a sampled run (default: its smallest exact clearance).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario that was run.
+    params : Params
+        The parameters it ran with (``cbf = "sampled"``): they give the collision points.
+    record : Record
+        The run.
+    k : int, optional
+        Recorded state (default: where the exact clearance is smallest).
+    obstacle : int, optional
+        Obstacle index (default: the one with the smallest clearance at ``k``).
+
+    Returns
+    -------
+    CornerCloseup
+        Labelled with the scenario's name, M and the time.
+
+    Raises
+    ------
+    ValueError
+        If ``params`` is not a sampled CBF.
+    """
+    if params.cbf != "sampled":
+        raise ValueError(f"a close-up of collision points needs a sampled run, got cbf = {params.cbf!r}")
+    if k is None:
+        k = int(np.argmin(record.clearance.min(axis=1)))
+    if obstacle is None:
+        obstacle = int(np.argmin(record.clearance[k]))
+    points = collision_points(scenario, params)
+    mine = points.owner == obstacle
+    label = f"{scenario.name}, M = {params.M}, t = {record.t[k]:.1f} s"
+    return corner_closeup(scenario.robot_shape(params.robot_model), Polygon(scenario.robot_vertices), record.pose[k],
+                          scenario.obstacles[obstacle].shape, record.obstacle_position[k, obstacle],
+                          points.local[mine], points.offset[mine], label)
+
+
+def minimal_corner_example(
+    M: int = 24, depth: float = 0.2, half_length: float = 2.0, half_width: float = 1.0
+) -> CornerCloseup:
+    """A static example: the paper's L, turned by 45 degrees, with a corner pushed into a big rectangle.
+
+    The obstacle is the rectangle ``[-half_length, half_length] x [-half_width, half_width]``
+    sampled with M points by arc length (Fig. 1). The L's corner (0, 0) of the start pose,
+    whose two edges make a right angle, points straight down into the top edge, midway
+    between the two collision points nearest to x = 0, ``depth`` metres deep. With ``depth``
+    below half the sample spacing both points stay outside the robot (h > 0), so every
+    sampled h is positive while the clearance is ``-depth``.
+
+    Parameters
+    ----------
+    M : int
+        Collision points on the rectangle.
+    depth : float
+        How far the corner is pushed in, metres (> 0).
+    half_length, half_width : float
+        Half sizes of the rectangle, metres.
+
+    Returns
+    -------
+    CornerCloseup
+
+    Raises
+    ------
+    ValueError
+        If ``depth`` is not positive or the rectangle has fewer than two points on its top edge.
+    """
+    if not depth > 0:
+        raise ValueError(f"depth must be > 0 metres, got {depth!r}")
+    obstacle = Rectangle(half_length, half_width)
+    samples = obstacle.sample_boundary(M)
+    top = samples[np.abs(samples[:, 1] - half_width) < 1e-9]
+    top = top[np.argsort(top[:, 0])]
+    if len(top) < 2:
+        raise ValueError(f"M = {M} puts fewer than two collision points on the top edge")
+    mids = 0.5 * (top[:-1, 0] + top[1:, 0])
+    x_c = float(mids[np.argmin(np.abs(mids))])
+    field, polygon = paper_L("union"), paper_L("polygon")
+    theta = math.pi / 4  # the corner's bisector (1, 1) turned to point up: the corner points down
+    corner_b = np.asarray(polygon.vertices)[0]
+    p = np.array([x_c, half_width - depth]) - _rotation(theta) @ corner_b
+    return corner_closeup(field, polygon, np.array([p[0], p[1], theta]), obstacle, np.zeros(2), samples, 0.0,
+                          f"static example, M = {M}")
+
+
+def closeup_rows(closeup: CornerCloseup) -> CBFRows:
+    """The exact rows (a) and (b) at a close-up's configuration (robot and obstacle held still).
+
+    Parameters
+    ----------
+    closeup : CornerCloseup
+
+    Returns
+    -------
+    CBFRows
+        The rows of :class:`cbf_lab.exact_cbf.ExactCBF` for the close-up's robot field and
+        obstacle (a single integrator at the close-up's heading; no margin, no guard). Their
+        smallest h is the exact clearance when the shapes are disjoint, and minus the depth of
+        the deepest vertex when they overlap.
+    """
+    model = SingleIntegrator((1.0, 1.0), heading=float(closeup.pose[2]))
+    cbf = ExactCBF(model, closeup.robot_field, [closeup.obstacle])
+    return cbf.rows(closeup.pose[:2].copy(), closeup.obstacle_position[None, :], np.zeros((1, 2)))
+
+
+def fig_corner_closeup(closeup: CornerCloseup, *, pad: float = 0.55, title: str | None = None) -> Figure:
+    """Zoomed figure of a robot corner between two collision points.
+
+    Draws the obstacle (grey), the robot's polygon (blue), the overlap (red), every collision
+    point coloured by the sign of its sampled h (with its value next to the points near the
+    corner) and the deepest robot vertex (red star).
+
+    Parameters
+    ----------
+    closeup : CornerCloseup
+    pad : float
+        Half size of the zoomed window around the corner, metres.
+    title : str, optional
+        Figure title (default: the label, the smallest sampled h and the clearance).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One Axes, x and y in metres (world frame).
+    """
+    fig = Figure(figsize=(7.5, 5.6), layout="constrained")
+    ax = fig.subplots()
+    draw_polygon(ax, closeup.obstacle_world, color="black", fill=True, alpha=0.25, label="obstacle")
+    draw_polygon(ax, closeup.obstacle_world, color="black")
+    draw_polygon(ax, closeup.robot_world, color="tab:blue", fill=True, alpha=0.3, label="robot (exact polygon)")
+    draw_polygon(ax, closeup.robot_world, color="tab:blue")
+    if len(closeup.overlap):
+        draw_polygon(ax, closeup.overlap, color="tab:red", fill=True, alpha=0.6,
+                     label=f"overlap, {closeup.depth:.3f} m deep")
+    c = closeup.robot_world[closeup.corner]
+    near = np.hypot(*(closeup.samples - c).T) <= 1.5 * pad
+    ok = closeup.h >= 0
+    ax.plot(*closeup.samples[ok].T, "o", color="tab:cyan", mec="black", ms=8, label="collision point, h >= 0")
+    if (~ok).any():
+        ax.plot(*closeup.samples[~ok].T, "o", color="tab:orange", mec="black", ms=8, label="collision point, h < 0")
+    for q, hv in zip(closeup.samples[near], closeup.h[near]):
+        ax.annotate(f"h = {_r3(hv):.3f}", q, xytext=(6, 6), textcoords="offset points", fontsize=8)
+    a, b = closeup.samples[list(closeup.between)]
+    ax.plot([a[0], b[0]], [a[1], b[1]], ":", color="tab:cyan", lw=1.5)
+    ax.plot(*c, "*", color="tab:red", mec="black", ms=16, label="deepest robot corner")
+    ax.set_xlim(c[0] - pad, c[0] + pad)
+    ax.set_ylim(c[1] - pad, c[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
+    ax.set_title(title or f"{closeup.label}: min sampled h {_r3(closeup.min_h):.3f} m, "
+                 f"exact clearance {_r3(closeup.clearance):.3f} m", fontsize=10)
+    return fig
+
+
+# ----------------------------------------------------------------------------- the rows, checked
+def exact_rows_at(
+    scenario: Scenario, params: Params, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray | None = None
+) -> CBFRows:
+    """All exact rows (a) and (b) of a scenario at one state.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    params : Params
+        Parameter set (its ``cbf`` is taken as ``"exact"``; margin and guard as given).
+    x : numpy.ndarray
+        (n,) robot state.
+    positions : numpy.ndarray
+        (n_obs, 2) obstacle reference points, metres.
+    velocities : numpy.ndarray, optional
+        (n_obs, 2) their velocities, m/s (default: zero).
+
+    Returns
+    -------
+    CBFRows
+        See :meth:`cbf_lab.exact_cbf.ExactCBF.rows`.
+    """
+    exact = dataclasses.replace(params, cbf="exact")
+    model = scenario.robot_model(exact)
+    cbf = make_cbf(scenario, exact, model, scenario.robot_shape(exact.robot_model))
+    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
+    velocities = np.zeros_like(positions) if velocities is None else np.asarray(velocities, dtype=float)
+    return cbf.rows(np.asarray(x, dtype=float), positions, velocities)
+
+
+def rows_vs_clearance(
+    scenario: Scenario, params: Params, n: int = 200, seed: int = 0, spread: float = 1.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest exact row per obstacle against the exact clearance, at random robot poses.
+
+    Each pose puts the robot's reference point uniformly in the bounding box of one obstacle
+    (picked at random, at its start position) widened by ``spread`` metres, with a random
+    heading for the unicycle (the scenario's fixed heading for the single integrator).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    params : Params
+        Parameter set (margin and guard should be 0 to compare h with distances).
+    n : int
+        Number of poses.
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+    spread : float
+        Widening of the obstacle's box, metres.
+
+    Returns
+    -------
+    h_min : numpy.ndarray
+        (n, n_obs) smallest h of each obstacle's exact rows, metres.
+    gap : numpy.ndarray
+        (n, n_obs) exact clearance of the robot's polygon to each obstacle, metres
+        (:func:`cbf_lab.clearance.clearance`; negative where they overlap).
+    """
+    rng = np.random.default_rng(seed)
+    exact = dataclasses.replace(params, cbf="exact")
+    model = scenario.robot_model(exact)
+    cbf = make_cbf(scenario, exact, model, scenario.robot_shape(exact.robot_model))
+    shapes = [o.shape for o in scenario.obstacles]
+    positions = np.array([o.position for o in scenario.obstacles], dtype=float).reshape(-1, 2)
+    velocities = np.zeros_like(positions)
+    placed = [s.transformed(positions[i], 0.0) for i, s in enumerate(shapes)]
+    robot = Polygon(scenario.robot_vertices)
+    n_obs = len(shapes)
+    h_min, gap = np.empty((n, n_obs)), np.empty((n, n_obs))
+    for j in range(n):
+        i = int(rng.integers(n_obs))
+        xmin, ymin, xmax, ymax = placed[i].bounds
+        xy = rng.uniform((xmin - spread, ymin - spread), (xmax + spread, ymax + spread))
+        if model.n == 3:
+            theta = float(rng.uniform(-math.pi, math.pi))
+            x = np.array([xy[0], xy[1], theta])
+        else:
+            theta = float(scenario.start_heading)
+            x = xy
+        h_min[j] = cbf.rows(x, positions, velocities).min_per_obstacle(n_obs)
+        gap[j] = clearance_many(robot.transformed(xy, theta), placed)
+    return h_min, gap
+
+
+@dataclass(frozen=True)
+class VertexRowCheck:
+    """One row (b) (a robot vertex in an obstacle's field): its partials by formula and by differences.
+
+    Attributes
+    ----------
+    h : float
+        ``sdf_O(p + R(theta) v_b - o(t))``, metres.
+    g : numpy.ndarray
+        (2,) gradient of sdf_O at the vertex (world axes).
+    dh_dp, fd_dh_dp : numpy.ndarray
+        (2,) ``g`` and its central difference in p.
+    dh_dtheta, fd_dh_dtheta : float
+        ``g . R'(theta) v_b`` and its central difference in theta, m/rad.
+    dh_dt, fd_dh_dt : float
+        ``-g . v_o`` and its central difference in t (the obstacle moving at v_o), m/s.
+    lib_Lgh : numpy.ndarray
+        (2,) the row's L_g h from :func:`cbf_lab.exact_cbf.robot_vertex_rows` for a unicycle.
+    Lgh : numpy.ndarray
+        (2,) ``[dh/dp . (cos theta, sin theta), dh/dtheta]`` from the formulas above.
+    lib_dh_dt : float
+        The row's dh/dt from :func:`robot_vertex_rows`, m/s.
+    """
+
+    h: float
+    g: np.ndarray
+    dh_dp: np.ndarray
+    fd_dh_dp: np.ndarray
+    dh_dtheta: float
+    fd_dh_dtheta: float
+    dh_dt: float
+    fd_dh_dt: float
+    lib_Lgh: np.ndarray
+    Lgh: np.ndarray
+    lib_dh_dt: float
+
+    @property
+    def max_error(self) -> float:
+        """Largest absolute difference between formula, differences and library, in their units."""
+        return float(max(np.abs(self.dh_dp - self.fd_dh_dp).max(), abs(self.dh_dtheta - self.fd_dh_dtheta),
+                         abs(self.dh_dt - self.fd_dh_dt), np.abs(self.lib_Lgh - self.Lgh).max(),
+                         abs(self.lib_dh_dt - self.dh_dt)))
+
+
+def vertex_row_check(
+    obstacle: Shape,
+    obstacle_position: np.ndarray,
+    obstacle_velocity: np.ndarray,
+    vertex_b: np.ndarray,
+    pose: np.ndarray,
+    eps: float = 1e-6,
+) -> VertexRowCheck:
+    """Check one row (b)'s derivatives: the closed form against central differences.
+
+    ``h(p, theta, t) = sdf_O(p + R(theta) v_b - o(t))`` with ``o(t) = o + t v_o``;
+    ``dh/dp = g``, ``dh/dtheta = g . R'(theta) v_b``, ``dh/dt = -g . v_o``.
+
+    Parameters
+    ----------
+    obstacle : Shape
+        Obstacle in its own frame.
+    obstacle_position, obstacle_velocity : numpy.ndarray
+        (2,) o at t = 0 (metres) and v_o (m/s).
+    vertex_b : numpy.ndarray
+        (2,) robot vertex in the body frame, metres.
+    pose : numpy.ndarray
+        (3,) robot pose (x, y, theta). Pick a vertex away from the obstacle's corners'
+        diagonals and medial axis, where sdf_O is smooth.
+    eps : float
+        Difference step (metres, radians, seconds).
+
+    Returns
+    -------
+    VertexRowCheck
+    """
+    o = np.asarray(obstacle_position, dtype=float)
+    v_o = np.asarray(obstacle_velocity, dtype=float)
+    v_b = np.asarray(vertex_b, dtype=float)
+    pose = np.asarray(pose, dtype=float)
+
+    def h_of(p: np.ndarray, theta: float, t: float) -> float:
+        return float(obstacle.sdf((p + _rotation(theta) @ v_b - o - t * v_o)[None, :])[0][0])
+
+    p, theta = pose[:2], float(pose[2])
+    h, g = obstacle.sdf((p + _rotation(theta) @ v_b - o)[None, :])
+    h, g = float(h[0]), g[0]
+    c, s = math.cos(theta), math.sin(theta)
+    dR = np.array(((-s, -c), (c, -s)))
+    dh_dtheta = float(g @ (dR @ v_b))
+    dh_dt = float(-(g @ v_o))
+    e = np.eye(2) * eps
+    fd_p = np.array([(h_of(p + e[i], theta, 0.0) - h_of(p - e[i], theta, 0.0)) / (2 * eps) for i in range(2)])
+    fd_th = (h_of(p, theta + eps, 0.0) - h_of(p, theta - eps, 0.0)) / (2 * eps)
+    fd_t = (h_of(p, theta, eps) - h_of(p, theta, -eps)) / (2 * eps)
+    rows = robot_vertex_rows(Unicycle((2.0, 1.0)), pose, v_b[None, :], obstacle, o, v_o, obstacle=0)
+    Lgh = np.array([g @ np.array((c, s)), dh_dtheta])
+    return VertexRowCheck(h, g, g.copy(), fd_p, dh_dtheta, float(fd_th), dh_dt, float(fd_t), rows.Lgh[0],
+                          Lgh, float(rows.dh_dt[0]))
+
+
+def one_step_loss(scenario: Scenario, params: Params, record: Record, near: float = 0.2) -> np.ndarray:
+    """What each forward-Euler step of an exact run lost against its linearised rows.
+
+    For every step k and row, ``e = h_k + dt (L_f h + L_g h u_k + dh/dt) - h_{k+1}``: the
+    row's linear prediction minus its value at the next recorded state (module docstring of
+    :mod:`cbf_lab.exact_cbf`, "Discrete time: the guard"). Positive e is lost safety.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    params : Params
+        The run's parameters (``cbf = "exact"``).
+    record : Record
+        The run.
+    near : float
+        Only rows with ``h_k < near`` metres count (near contact).
+
+    Returns
+    -------
+    numpy.ndarray
+        (steps,) the largest e per step over the rows near contact, metres (NaN where none
+        is near contact).
+
+    Raises
+    ------
+    ValueError
+        If ``params`` is not an exact CBF.
+    """
+    if params.cbf != "exact":
+        raise ValueError(f"one_step_loss needs an exact run, got cbf = {params.cbf!r}")
+    model = scenario.robot_model(params)
+    cbf = make_cbf(scenario, params, model, scenario.robot_shape(params.robot_model))
+    dt = params.dt
+    out = np.full(record.steps, np.nan)
+    nxt = cbf.rows(record.state[0], record.obstacle_position[0], record.obstacle_velocity[0])
+    for k in range(record.steps):
+        now = nxt
+        nxt = cbf.rows(record.state[k + 1], record.obstacle_position[k + 1], record.obstacle_velocity[k + 1])
+        pred = now.h + dt * (now.Lfh + now.Lgh @ record.control[k] + now.dh_dt)
+        mask = now.h < near
+        if mask.any():
+            out[k] = float((pred - nxt.h)[mask].max())
+    return out
+
+
+# ----------------------------------------------------------------------------- runs under the study's methods
+def method_params(scenario: Scenario, params: Params, method: str) -> Params:
+    """The parameters of one study method on one scenario (as :func:`cbf_lab.study.run_one` sets them).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    params : Params
+        The parameter set to start from.
+    method : str
+        A method name of :func:`cbf_lab.study.method_overrides` (``"M24"``, ``"exact"``,
+        ``"exact_guard"``, ...); ``"exact_guard"`` sizes the guard for this scenario with
+        :func:`cbf_lab.exact_cbf.discrete_guard_margin`.
+
+    Returns
+    -------
+    Params
+        Named ``"<set> + <method>"``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown method name.
+    """
+    overrides = method_overrides(method)
+    if overrides.get("discrete_guard") == "sized":
+        overrides["discrete_guard"] = discrete_guard_margin(
+            scenario.robot_model(params), scenario.robot_shape(params.robot_model), params.dt, params.alpha,
+            [o.shape for o in scenario.obstacles])
+    return dataclasses.replace(params, **overrides, name=f"{params.name} + {method}")
+
+
+def run_method(scenario: Scenario, params: Params, method: str) -> Record:
+    """Simulate a scenario under one study method (see :func:`method_params`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    params : Params
+    method : str
+
+    Returns
+    -------
+    Record
+    """
+    return simulate(scenario, method_params(scenario, params, method))
+
+
+def comparison_rows(records: Mapping[str, Record]) -> list[dict[str, Any]]:
+    """One row of numbers per run, rounded to 3 decimals (deterministic: no timing).
+
+    Parameters
+    ----------
+    records : mapping of str to Record
+        Runs by label.
+
+    Returns
+    -------
+    list of dict
+        Keys ``run``, ``outcome``, ``arrival_s`` (None if it did not arrive), ``steps``,
+        ``min_h`` (smallest CBF value the controller saw, m), ``min_clearance`` (smallest
+        exact clearance, m), ``at_s`` (its time, s) and ``obstacle`` (its obstacle's name).
+    """
+    out = []
+    for label, rec in records.items():
+        k, i = np.unravel_index(int(np.argmin(rec.clearance)), rec.clearance.shape)
+        out.append({
+            "run": label,
+            "outcome": rec.outcome,
+            "arrival_s": None if rec.arrival_time is None else _r3(rec.arrival_time),
+            "steps": rec.steps,
+            "min_h": _r3(rec.min_h.min()) if rec.min_h.size else None,
+            "min_clearance": _r3(rec.clearance[k, i]),
+            "at_s": _r3(rec.t[k]),
+            "obstacle": rec.obstacle_names[i],
+        })
+    return out
+
+
+def comparison_markdown(records: Mapping[str, Record]) -> str:
+    """The runs of :func:`comparison_rows` as a Markdown table.
+
+    Parameters
+    ----------
+    records : mapping of str to Record
+
+    Returns
+    -------
+    str
+    """
+    lines = ["| run | outcome | arrival (s) | steps | min CBF value h (m) | min exact clearance (m) | at t (s) "
+             "| obstacle |", "|---|---|---|---|---|---|---|---|"]
+    for r in comparison_rows(records):
+        arrival = "-" if r["arrival_s"] is None else f"{r['arrival_s']:.1f}"
+        min_h = "-" if r["min_h"] is None else f"{r['min_h']:.3f}"
+        gap = f"**{r['min_clearance']:.3f}**" if r["min_clearance"] < 0 else f"{r['min_clearance']:.3f}"
+        lines.append(f"| {r['run']} | {r['outcome']} | {arrival} | {r['steps']} | {min_h} | {gap} | {r['at_s']:.1f} "
+                     f"| {r['obstacle']} |")
+    return "\n".join(lines)
+
+
+def _plot_clearance(ax: Axes, records: Mapping[str, Record], t_mark: float | None = None, show_h: bool = True) -> None:
+    for j, (label, rec) in enumerate(records.items()):
+        colour = f"C{j}"
+        ax.plot(rec.t, rec.clearance.min(axis=1), color=colour, lw=1.8, label=f"{label}: exact clearance")
+        if show_h and rec.min_h.size:
+            ax.plot(rec.t[: rec.min_h.shape[0]], rec.min_h.min(axis=1), color=colour, ls=":", lw=1.2,
+                    label=f"{label}: min CBF value h")
+    ax.axhline(0.0, color="black", lw=1, ls="--")
+    if t_mark is not None:
+        ax.axvline(t_mark, color="grey", lw=0.8, ls=":")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("distance (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def fig_clearance_runs(
+    records: Mapping[str, Record], title: str | None = None, ylim: tuple[float, float] | None = None,
+    show_h: bool = True,
+) -> Figure:
+    """Smallest exact clearance (over the obstacles) of several runs over time, with their min h dotted.
+
+    Parameters
+    ----------
+    records : mapping of str to Record
+        Runs by label.
+    title : str, optional
+        Figure title.
+    ylim : (float, float), optional
+        y range in metres (to zoom in on the contact).
+    show_h : bool
+        Also draw each run's smallest CBF value h (dotted).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One Axes: t in s, distance in m.
+    """
+    fig = Figure(figsize=(8.0, 4.0), layout="constrained")
+    ax = fig.subplots()
+    _plot_clearance(ax, records, show_h=show_h)
+    if ylim is not None:
+        ax.set_ylim(*ylim)
+    ax.set_title(title or "Exact clearance over time")
+    return fig
+
+
+# ----------------------------------------------------------------------------- the explorer
+def seed_options(seeds: Sequence[tuple[int, str]] | None = None) -> list[tuple[str, tuple[int, str]]]:
+    """Dropdown options for the scenarios of a seed set.
+
+    Parameters
+    ----------
+    seeds : sequence of (int, str), optional
+        ``(seed, dynamics)`` pairs (default :func:`cbf_lab.generator.load_seed_set`).
+
+    Returns
+    -------
+    list of (str, (int, str))
+        ``("seed 26, single integrator", (26, "single_integrator"))``, ... in the given order.
+    """
+    seeds = load_seed_set() if seeds is None else seeds
+    return [(f"seed {seed}, {dyn.replace('_', ' ')}", (int(seed), dyn)) for seed, dyn in seeds]
+
+
+def _scene_box(records: Sequence[Record]) -> tuple[np.ndarray, np.ndarray]:
+    pts = []
+    for rec in records:
+        pts += [rec.pose[:, :2], rec.goal[None, :2]]
+        for i, outline in enumerate(rec.obstacle_outlines):
+            pts += [rec.obstacle_position[:, i] + outline.min(axis=0), rec.obstacle_position[:, i] + outline.max(axis=0)]
+    allp = np.vstack(pts)
+    return allp.min(axis=0) - 1.0, allp.max(axis=0) + 1.0
+
+
+def _method_label(record: Record) -> str:
+    """Short name of a run's CBF: "sampled, M = 24", "sampled, 0.1 m spacing", "exact", "exact + guard 0.054 m"."""
+    prm = record.params
+    if prm.get("cbf") == "exact":
+        guard = float(prm.get("discrete_guard", 0.0))
+        return "exact" + (f" + guard {guard:.3f} m" if guard > 0 else "")
+    if float(prm.get("spacing", 0.0)) > 0:
+        return f"sampled, {float(prm['spacing']):g} m spacing"
+    return f"sampled, M = {prm.get('M')}"
+
+
+def draw_pair(sampled: Record, exact: Record, k: int | None = None, t: float | None = None,
+              title: str | None = None) -> Figure:
+    """A sampled run beside an exact run of the same scenario, and their exact clearance over time.
+
+    Parameters
+    ----------
+    sampled, exact : Record
+        The two runs.
+    k : int, optional
+        Recorded state drawn in both scenes (clamped to each run's length).
+    t : float, optional
+        Time drawn in both scenes, s (used when ``k`` is None; default: the end of each run).
+    title : str, optional
+        First line of the title (default: the scenario's title).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Three Axes: the sampled run's scene (with its collision points), the exact run's scene
+        (with the obstacle vertices of its rows (a)), and the smallest exact clearance of both
+        runs over time (m), with a vertical line at the time shown.
+    """
+    fig = Figure(figsize=(15.0, 5.0), layout="constrained")
+    axes = fig.subplots(1, 3, width_ratios=(1.0, 1.0, 1.1))
+    lo, hi = _scene_box([sampled, exact])
+    shown = []
+    for ax, rec in zip(axes[:2], (sampled, exact)):
+        last = rec.t.size - 1
+        if k is not None:
+            kk = int(np.clip(k, 0, last))
+        elif t is not None:
+            kk = rec.index_at(t)
+        else:
+            kk = last
+        shown.append(float(rec.t[kk]))
+        draw_scene(ax, rec, kk, show_points=True)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        gap = rec.clearance[kk].min() if rec.clearance.size else math.inf
+        head, _, tail = outcome_text(rec).partition("; ")
+        ax.set_title(f"{_method_label(rec)}: t = {rec.t[kk]:.1f} s, clearance {_r3(gap):.3f} m\n{head}\n{tail}",
+                     fontsize=8)
+    axes[0].legend(loc="lower right", fontsize=7)
+    _plot_clearance(axes[2], {_method_label(sampled): sampled, _method_label(exact): exact}, t_mark=shown[0])
+    axes[2].set_title("smallest exact clearance over the obstacles", fontsize=9)
+    fig.suptitle(title or sampled.title)
+    return fig
+
+
+def explorer_view(
+    scenario_key: tuple[int, str],
+    M: int,
+    exact_method: str = "exact",
+    focus: str = "closest",
+    t: float = 20.0,
+    params: str = "paper",
+    cache: dict | None = None,
+) -> tuple[Record, Record, Figure]:
+    """The explorer's callback: run (or reuse) both runs of a seed's scenario and draw them.
+
+    Parameters
+    ----------
+    scenario_key : (int, str)
+        ``(seed, dynamics)`` of :func:`cbf_lab.generator.random_scenario`.
+    M : int
+        Collision points per obstacle of the sampled run.
+    exact_method : {"exact", "exact_guard"}
+        The exact run's method (see :func:`method_params`).
+    focus : {"closest", "slider"}
+        Scene state: the sampled run's smallest exact clearance (both panels at that time),
+        or the time ``t``.
+    t : float
+        Time of the scenes when ``focus`` is "slider", s.
+    params : str
+        Parameter set name.
+    cache : dict, optional
+        Runs by (seed, dynamics, method, params): a run is simulated once per key.
+
+    Returns
+    -------
+    sampled : Record
+    exact : Record
+    figure : matplotlib.figure.Figure
+        From :func:`draw_pair`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown focus, dynamics or method.
+    """
+    if focus not in ("closest", "slider"):
+        raise ValueError(f"focus must be 'closest' or 'slider', got {focus!r}")
+    seed, dyn = scenario_key
+    if dyn not in MODELS:
+        raise ValueError(f"unknown dynamics {dyn!r}; use one of {', '.join(MODELS)}")
+    cache = {} if cache is None else cache
+    runs = []
+    for method in (f"M{int(M)}", exact_method):
+        key = (int(seed), dyn, method, params)
+        if key not in cache:
+            scenario = random_scenario(int(seed), dyn)
+            cache[key] = run_method(scenario, load_params(params, dyn), method)
+        runs.append(cache[key])
+    sampled, exact = runs
+    if focus == "closest":
+        t = float(sampled.t[int(np.argmin(sampled.clearance.min(axis=1)))])
+    title = (f"seed {seed} ({dyn.replace('_', ' ')}): sampled min clearance {_r3(min_clearance(sampled)):.3f} m, "
+             f"exact min clearance {_r3(min_clearance(exact)):.3f} m")
+    return sampled, exact, draw_pair(sampled, exact, t=t, title=title)
+
+
+class ExactExplorer(widgets.VBox):
+    """The widget :func:`exact_explorer` returns: controls above an Output with the figure.
+
+    Attributes
+    ----------
+    controls : dict of str to ipywidgets.ValueWidget
+        ``scenario`` (Dropdown), ``M`` (IntSlider), ``exact_method`` (Dropdown), ``focus``
+        (Dropdown) and ``t`` (FloatSlider); set ``.value`` to rerun.
+    output : ipywidgets.Output
+    sampled, exact : Record or None
+        The runs of the current values.
+    figure : matplotlib.figure.Figure or None
+    runs : int
+        How many times the callback ran.
+    cache : dict
+        Every run simulated so far, by (seed, dynamics, method, params).
+    """
+
+    def __init__(self, controls: dict[str, widgets.ValueWidget], **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.controls = controls
+        self.output: widgets.Output | None = None
+        self.sampled: Record | None = None
+        self.exact: Record | None = None
+        self.figure: Figure | None = None
+        self.runs = 0
+        self.cache: dict = {}
+
+
+def exact_explorer(
+    seeds: Sequence[tuple[int, str]] | None = None,
+    start: tuple[int, str] | None = None,
+    M: int = 24,
+    params: str = "paper",
+) -> ExactExplorer:
+    """Pick a scenario of the seed set and M: the sampled run beside the exact one.
+
+    Parameters
+    ----------
+    seeds : sequence of (int, str), optional
+        The scenarios offered (default: the study's seed set).
+    start : (int, str), optional
+        The scenario shown first (default: the first one).
+    M : int
+        Starting M of the sampled run (the slider runs from 4 to 64).
+    params : str
+        Parameter set name.
+
+    Returns
+    -------
+    ExactExplorer
+        Built with :func:`ipywidgets.interactive_output` (calls :func:`explorer_view` now and on
+        every change); sliders have ``continuous_update=False``.
+
+    Raises
+    ------
+    ValueError
+        If ``start`` is not among the options.
+    """
+    options = seed_options(seeds)
+    values = [v for _, v in options]
+    start = values[0] if start is None else (int(start[0]), start[1])
+    if start not in values:
+        raise ValueError(f"start {start!r} is not among the scenarios offered")
+    t_max = load_params(params, start[1]).t_max
+    style = {"description_width": "10em"}
+    layout = widgets.Layout(width="32em")
+    controls: dict[str, widgets.ValueWidget] = {
+        "scenario_key": widgets.Dropdown(options=options, value=start, description="scenario", style=style,
+                                         layout=layout),
+        "M": widgets.IntSlider(value=int(M), min=4, max=64, step=1, description="M (sampled run)",
+                               continuous_update=False, style=style, layout=layout),
+        "exact_method": widgets.Dropdown(options=[("exact", "exact"), ("exact + discrete-time guard", "exact_guard")],
+                                         value="exact", description="exact run", style=style, layout=layout),
+        "focus": widgets.Dropdown(options=[("closest approach (sampled)", "closest"), ("time slider", "slider")],
+                                  value="closest", description="scenes at", style=style, layout=layout),
+        "t": widgets.FloatSlider(value=t_max, min=0.0, max=t_max, step=0.1, description="t (s)",
+                                 continuous_update=False, style=style, layout=layout),
+    }
+    panel = ExactExplorer(controls)
+
+    def callback(**values: Any) -> None:
+        sampled, exact, fig = explorer_view(params=params, cache=panel.cache, **values)
+        panel.sampled, panel.exact, panel.figure = sampled, exact, fig
+        panel.runs += 1
+        display(fig)
+
+    panel.output = widgets.interactive_output(callback, controls)
+    panel.children = (widgets.VBox(list(controls.values())), panel.output)
+    return panel

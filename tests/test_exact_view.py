@@ -1,0 +1,264 @@
+"""Notebook 09's helpers (cbf_lab.exact_view): close-ups, row checks, method runs, and the explorer, headless.
+
+In plain pytest (no kernel) ipywidgets.interactive_output calls the callback once when the
+panel is built and again on every change of a control's value (tooling-notes.md), so the
+explorer is tested by setting ``.value`` and looking at what the callback produced.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from cbf_lab import load_params, load_scenario, simulate
+from cbf_lab import exact_view as ev
+from cbf_lab.exact_cbf import discrete_guard_margin
+from cbf_lab.generator import random_scenario
+from cbf_lab.shapes import Circle, Rectangle, paper_L
+
+SEEDS = [(26, "single_integrator"), (5, "unicycle")]
+
+
+@pytest.fixture(scope="module")
+def seed26():
+    scenario = random_scenario(26, "single_integrator")
+    params = ev.method_params(scenario, load_params("paper", "single_integrator"), "M24")
+    return scenario, params, simulate(scenario, params)
+
+
+# ---------------------------------------------------------------------------- close-ups
+def test_minimal_corner_example_hides_a_corner_between_two_positive_samples() -> None:
+    cu = ev.minimal_corner_example(M=24, depth=0.2)
+    assert cu.h.shape == (24,) and cu.samples.shape == (24, 2)
+    assert cu.min_h > 0.0
+    assert cu.clearance == pytest.approx(-0.2, abs=1e-9)
+    assert cu.depth == pytest.approx(0.2, abs=1e-12) and cu.corner == 0
+    # the two neighbours are adjacent points of the top edge, 0.5 m apart, either side of the corner
+    a, b = cu.samples[list(cu.between)]
+    assert a[1] == pytest.approx(1.0) and b[1] == pytest.approx(1.0)
+    assert cu.spacing == pytest.approx(0.5)
+    c = cu.robot_world[cu.corner]
+    assert min(a[0], b[0]) < c[0] < max(a[0], b[0])
+    # 45 degrees: each neighbour is (s/2 - depth) / sqrt(2) from the robot's edge
+    np.testing.assert_allclose(cu.h[list(cu.between)], (0.25 - 0.2) / math.sqrt(2), atol=1e-12)
+    assert len(cu.overlap) >= 3
+
+
+def test_minimal_corner_example_deeper_than_half_the_spacing_reaches_a_sample() -> None:
+    assert ev.minimal_corner_example(depth=0.25).min_h == pytest.approx(0.0, abs=1e-12)
+    assert ev.minimal_corner_example(depth=0.3).min_h < 0.0
+    with pytest.raises(ValueError, match="depth"):
+        ev.minimal_corner_example(depth=0.0)
+
+
+def test_closeup_rows_see_the_overlap_and_the_gap() -> None:
+    cu = ev.minimal_corner_example(depth=0.2)
+    assert ev.closeup_rows(cu).h.min() == pytest.approx(cu.clearance, abs=1e-9)
+    # lift the robot 0.5 m: disjoint, and the smallest row is the clearance (0.3 m)
+    lifted = ev.corner_closeup(cu.robot_field, cu.robot_polygon, cu.pose + np.array([0.0, 0.5, 0.0]), cu.obstacle,
+                               cu.obstacle_position, cu.obstacle.sample_boundary(24))
+    assert lifted.clearance == pytest.approx(0.3, abs=1e-9) and len(lifted.overlap) == 0
+    assert ev.closeup_rows(lifted).h.min() == pytest.approx(lifted.clearance, abs=1e-9)
+
+
+def test_corner_closeup_of_a_circle_and_offsets() -> None:
+    field, polygon = paper_L("union"), paper_L("polygon")
+    circle = Circle(1.0)
+    pts = circle.sample_boundary(8)
+    cu = ev.corner_closeup(field, polygon, np.array([0.0, 2.0, 0.0]), circle, np.zeros(2), pts, offsets=0.1)
+    raw = ev.corner_closeup(field, polygon, np.array([0.0, 2.0, 0.0]), circle, np.zeros(2), pts)
+    np.testing.assert_allclose(cu.h, raw.h - 0.1)
+    assert cu.between[0] != cu.between[1]
+
+
+def test_closeup_from_run_at_the_studys_worst_m24_run(seed26) -> None:
+    scenario, params, rec = seed26
+    cu = ev.closeup_from_run(scenario, params, rec)
+    assert "M = 24" in cu.label and "t = 6.1 s" in cu.label
+    assert cu.h.shape == (24,)
+    assert cu.min_h >= -1e-6 and cu.clearance < -0.14
+    assert cu.depth == pytest.approx(-cu.clearance, abs=1e-9) and cu.depth < cu.spacing / 2
+    assert np.all(cu.h[list(cu.between)] > 0)
+    assert ev.closeup_rows(cu).h.min() == pytest.approx(cu.clearance, abs=1e-9)
+    # an explicit state and obstacle give the same close-up
+    k = int(np.argmin(rec.clearance.min(axis=1)))
+    same = ev.closeup_from_run(scenario, params, rec, k=k, obstacle=3)
+    np.testing.assert_array_equal(same.h, cu.h)
+    with pytest.raises(ValueError, match="sampled"):
+        ev.closeup_from_run(scenario, dataclasses.replace(params, cbf="exact"), rec)
+
+
+def test_fig_corner_closeup_is_a_figure_with_the_numbers_in_its_title() -> None:
+    cu = ev.minimal_corner_example()
+    fig = ev.fig_corner_closeup(cu)
+    assert isinstance(fig, Figure) and len(fig.axes) == 1
+    ax = fig.axes[0]
+    assert "0.035" in ax.get_title() and "-0.200" in ax.get_title()
+    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
+    assert ev.fig_corner_closeup(cu, title="mine").axes[0].get_title() == "mine"
+
+
+# ---------------------------------------------------------------------------- rows, checked
+@pytest.mark.parametrize("name,dyn", [("single_integrator", "single_integrator"), ("unicycle", "unicycle")])
+def test_rows_vs_clearance_equal_when_disjoint(name, dyn) -> None:
+    scenario, params = load_scenario(name), load_params("paper", dyn)
+    h_min, gap = ev.rows_vs_clearance(scenario, params, n=60, seed=3)
+    assert h_min.shape == gap.shape == (60, len(scenario.obstacles))
+    apart = gap > 0
+    assert apart.sum() > 40 and (~apart).sum() > 0
+    np.testing.assert_allclose(h_min[apart], gap[apart], atol=1e-9)
+    assert np.all(h_min[~apart] <= 1e-12)
+    # the same seed gives the same poses
+    np.testing.assert_array_equal(ev.rows_vs_clearance(scenario, params, n=60, seed=3)[0], h_min)
+
+
+def test_exact_rows_at_the_start_of_s1() -> None:
+    scenario, params = load_scenario("single_integrator"), load_params("paper", "single_integrator")
+    positions = np.array([o.position for o in scenario.obstacles])
+    rows = ev.exact_rows_at(scenario, params, scenario.initial_state(), positions)
+    np.testing.assert_array_equal(rows.dh_dt, 0.0)  # no velocities given: static
+    rec = simulate(scenario, dataclasses.replace(params, t_max=0.1))
+    np.testing.assert_allclose(rows.min_per_obstacle(2), rec.clearance[0], atol=1e-9)
+    moving = ev.exact_rows_at(scenario, params, scenario.initial_state(), positions,
+                              np.array([o.velocity for o in scenario.obstacles]))
+    assert np.any(moving.dh_dt != 0)
+
+
+@pytest.mark.parametrize("obstacle", [Rectangle(1.0, 0.5), Rectangle(1.2, 0.4).transformed((0.3, -0.2), 0.7)])
+def test_vertex_row_check_formula_differences_and_library_agree(obstacle) -> None:
+    rng = np.random.default_rng(7)
+    verts = np.asarray(paper_L("polygon").vertices)
+    for _ in range(10):
+        pose = np.array([*rng.uniform(-3.0, 3.0, size=2), rng.uniform(-math.pi, math.pi)])
+        v_b = verts[rng.integers(len(verts))]
+        chk = ev.vertex_row_check(obstacle, np.zeros(2), rng.normal(scale=0.6, size=2), v_b, pose)
+        assert chk.max_error < 1e-6
+        np.testing.assert_allclose(chk.dh_dp, chk.g)
+        assert np.hypot(*chk.g) == pytest.approx(1.0)
+
+
+def test_one_step_loss_single_integrator_loses_nothing_and_needs_an_exact_run() -> None:
+    scenario, params = load_scenario("single_integrator"), load_params("paper", "single_integrator")
+    exact = ev.method_params(scenario, params, "exact")
+    rec = simulate(scenario, dataclasses.replace(exact, t_max=6.0))
+    loss = ev.one_step_loss(scenario, exact, rec)
+    assert loss.shape == (rec.steps,)
+    assert np.isfinite(loss).any() and np.nanmax(loss) < 1e-9
+    with pytest.raises(ValueError, match="exact"):
+        ev.one_step_loss(scenario, params, rec)
+
+
+# ---------------------------------------------------------------------------- methods and comparisons
+def test_method_params_follow_the_study() -> None:
+    uni = random_scenario(5, "unicycle")
+    p = load_params("paper", "unicycle")
+    guarded = ev.method_params(uni, p, "exact_guard")
+    expected = discrete_guard_margin(uni.robot_model(p), uni.robot_shape(p.robot_model), p.dt, p.alpha,
+                                     [o.shape for o in uni.obstacles])
+    assert guarded.cbf == "exact" and guarded.discrete_guard == pytest.approx(expected) and expected > 0.05
+    assert guarded.name == "paper + exact_guard"
+    si = load_scenario("single_integrator")
+    assert ev.method_params(si, load_params("paper", "single_integrator"), "exact_guard").discrete_guard == 0.0
+    m8 = ev.method_params(uni, p, "M8")
+    assert (m8.cbf, m8.M) == ("sampled", 8)
+    assert ev.method_params(uni, p, "exact_guard0.01").discrete_guard == 0.01
+    with pytest.raises(ValueError, match="unknown method"):
+        ev.method_params(uni, p, "nonsense")
+
+
+def test_comparison_rows_and_markdown() -> None:
+    scenario, params = load_scenario("single_integrator"), load_params("paper", "single_integrator")
+    runs = {"M24": ev.run_method(scenario, params, "M24"),
+            "M8, 3 s": simulate(scenario, dataclasses.replace(ev.method_params(scenario, params, "M8"), t_max=3.0))}
+    rows = ev.comparison_rows(runs)
+    assert [r["run"] for r in rows] == ["M24", "M8, 3 s"]
+    assert rows[0]["outcome"] == "arrived" and rows[0]["arrival_s"] == 13.5 and rows[0]["min_clearance"] == 0.47
+    assert rows[1]["arrival_s"] is None and rows[1]["min_clearance"] < 0
+    for r in rows:
+        assert r["min_clearance"] == round(r["min_clearance"], 3)
+    text = ev.comparison_markdown(runs)
+    lines = text.splitlines()
+    assert len(lines) == 4 and lines[0].startswith("| run |")
+    assert "| M24 | arrived | 13.5 |" in text and f"**{rows[1]['min_clearance']:.3f}**" in text
+    assert "| M8, 3 s | timed_out | - |" in text
+
+
+def test_fig_clearance_runs() -> None:
+    scenario, params = load_scenario("single_integrator"), load_params("paper", "single_integrator")
+    short = dataclasses.replace(params, t_max=2.0)
+    runs = {"a": simulate(scenario, short), "b": simulate(scenario, dataclasses.replace(short, M=8))}
+    fig = ev.fig_clearance_runs(runs, title="T", ylim=(-0.5, 1.0))
+    assert isinstance(fig, Figure) and len(fig.axes) == 1
+    ax = fig.axes[0]
+    assert ax.get_title() == "T" and ax.get_ylim() == (-0.5, 1.0)
+    assert len(ax.get_lines()) == 5  # 2 runs x (clearance, min h) + the 0 line
+    assert len(ev.fig_clearance_runs(runs, show_h=False).axes[0].get_lines()) == 3
+
+
+# ---------------------------------------------------------------------------- the explorer
+def test_seed_options() -> None:
+    opts = ev.seed_options(SEEDS)
+    assert opts == [("seed 26, single integrator", (26, "single_integrator")), ("seed 5, unicycle", (5, "unicycle"))]
+    full = ev.seed_options()
+    assert len(full) == 60 and full[0][1] == (0, "single_integrator")
+
+
+def test_draw_pair_three_panels() -> None:
+    scenario, params = load_scenario("unicycle"), load_params("paper", "unicycle")
+    short = dataclasses.replace(params, t_max=3.0)
+    sampled = simulate(scenario, short)
+    exact = simulate(scenario, dataclasses.replace(short, cbf="exact", t_max=2.0))
+    fig = ev.draw_pair(sampled, exact, t=1.0, title="pair")
+    assert isinstance(fig, Figure) and len(fig.axes) == 3
+    assert fig.get_suptitle() == "pair"
+    assert "t = 1.0 s" in fig.axes[0].get_title() and "t = 1.0 s" in fig.axes[1].get_title()
+    # past the end of the shorter run: each scene clamps to its own last state
+    fig = ev.draw_pair(sampled, exact, k=25)
+    assert "t = 2.5 s" in fig.axes[0].get_title() and "t = 2.0 s" in fig.axes[1].get_title()
+    assert fig.axes[2].get_xlabel() == "t (s)" and fig.axes[2].get_ylabel() == "distance (m)"
+
+
+def test_explorer_view_caches_runs_and_validates() -> None:
+    cache: dict = {}
+    sampled, exact, fig = ev.explorer_view((26, "single_integrator"), 24, cache=cache)
+    assert isinstance(fig, Figure) and len(cache) == 2
+    assert sampled.params["M"] == 24 and sampled.params["cbf"] == "sampled" and exact.params["cbf"] == "exact"
+    assert "t = 6.1 s" in fig.axes[0].get_title()  # focus "closest": the sampled run's deepest overlap
+    again, exact2, _ = ev.explorer_view((26, "single_integrator"), 24, focus="slider", t=3.0, cache=cache)
+    assert again is sampled and exact2 is exact and len(cache) == 2
+    with pytest.raises(ValueError, match="focus"):
+        ev.explorer_view((26, "single_integrator"), 24, focus="middle", cache=cache)
+    with pytest.raises(ValueError, match="dynamics"):
+        ev.explorer_view((26, "bicycle"), 24, cache=cache)
+
+
+def test_exact_explorer_headless() -> None:
+    panel = ev.exact_explorer(SEEDS, start=(26, "single_integrator"), M=24)
+    assert isinstance(panel, ev.ExactExplorer)
+    assert panel.runs == 1 and panel.sampled is not None and panel.exact is not None
+    assert set(panel.controls) == {"scenario_key", "M", "exact_method", "focus", "t"}
+    assert not panel.controls["M"].continuous_update and not panel.controls["t"].continuous_update
+    first_fig, first_exact = panel.figure, panel.exact
+
+    panel.controls["M"].value = 8  # a new sampled run; the exact run comes from the cache
+    assert panel.runs == 2 and panel.sampled.params["M"] == 8
+    assert panel.exact is first_exact and panel.figure is not first_fig
+    assert len(panel.cache) == 3
+
+    panel.controls["focus"].value = "slider"
+    panel.controls["t"].value = 5.0
+    assert "t = 5.0 s" in panel.figure.axes[0].get_title()
+
+    panel.controls["scenario_key"].value = (5, "unicycle")
+    assert panel.sampled.dynamics == "unicycle" and panel.exact.dynamics == "unicycle"
+    assert panel.exact.params["discrete_guard"] == 0.0
+    panel.controls["exact_method"].value = "exact_guard"
+    assert panel.exact.params["discrete_guard"] > 0.05 and panel.sampled.params["M"] == 8
+    assert panel.runs == 6
+
+    with pytest.raises(ValueError, match="not among"):
+        ev.exact_explorer(SEEDS, start=(1, "unicycle"))
