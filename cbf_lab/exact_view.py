@@ -37,7 +37,7 @@ from matplotlib.figure import Figure
 from .cbf import CBFRows
 from .clearance import clearance, clearance_many
 from .dynamics import SingleIntegrator, Unicycle
-from .exact_cbf import ExactCBF, discrete_guard_margin, robot_vertex_rows
+from .exact_cbf import ExactCBF, robot_vertex_rows
 from .generator import load_seed_set, random_scenario
 from .params import MODELS, Params, load_params
 from .plotting import draw_polygon, draw_scene
@@ -45,7 +45,7 @@ from .record import Record
 from .scenario import Scenario
 from .shapes import Polygon, Rectangle, Shape, paper_L
 from .simulate import collision_points, make_cbf, simulate
-from .study import method_overrides
+from .study import method_params
 from .widgets import min_clearance, outcome_text
 
 __all__ = [
@@ -596,37 +596,6 @@ def one_step_loss(scenario: Scenario, params: Params, record: Record, near: floa
 
 
 # ----------------------------------------------------------------------------- runs under the study's methods
-def method_params(scenario: Scenario, params: Params, method: str) -> Params:
-    """The parameters of one study method on one scenario (as :func:`cbf_lab.study.run_one` sets them).
-
-    Parameters
-    ----------
-    scenario : Scenario
-    params : Params
-        The parameter set to start from.
-    method : str
-        A method name of :func:`cbf_lab.study.method_overrides` (``"M24"``, ``"exact"``,
-        ``"exact_guard"``, ...); ``"exact_guard"`` sizes the guard for this scenario with
-        :func:`cbf_lab.exact_cbf.discrete_guard_margin`.
-
-    Returns
-    -------
-    Params
-        Named ``"<set> + <method>"``.
-
-    Raises
-    ------
-    ValueError
-        For an unknown method name.
-    """
-    overrides = method_overrides(method)
-    if overrides.get("discrete_guard") == "sized":
-        overrides["discrete_guard"] = discrete_guard_margin(
-            scenario.robot_model(params), scenario.robot_shape(params.robot_model), params.dt, params.alpha,
-            [o.shape for o in scenario.obstacles])
-    return dataclasses.replace(params, **overrides, name=f"{params.name} + {method}")
-
-
 def run_method(scenario: Scenario, params: Params, method: str) -> Record:
     """Simulate a scenario under one study method (see :func:`method_params`).
 

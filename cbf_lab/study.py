@@ -58,7 +58,8 @@ import numpy as np
 
 from .exact_cbf import discrete_guard_margin
 from .generator import SEED_SET, check_seed, load_seed_set, random_scenario
-from .params import MODELS, load_params
+from .params import MODELS, Params, load_params
+from .scenario import Scenario
 from .simulate import simulate
 
 __all__ = [
@@ -212,6 +213,38 @@ class RunResult:
         return cls(**values)
 
 
+def method_params(scenario: Scenario, params: Params, method: str) -> Params:
+    """The parameters of one study method on one scenario (as :func:`cbf_lab.study.run_one` sets them).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    params : Params
+        The parameter set to start from.
+    method : str
+        A method name of :func:`cbf_lab.study.method_overrides` (``"M24"``, ``"exact"``,
+        ``"exact_guard"``, ...); ``"exact_guard"`` sizes the guard for this scenario with
+        :func:`cbf_lab.exact_cbf.discrete_guard_margin`.
+
+    Returns
+    -------
+    Params
+        Named ``"<set> + <method>"``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown method name.
+    """
+    overrides = method_overrides(method)
+    if overrides.get("discrete_guard") == "sized":
+        overrides["discrete_guard"] = discrete_guard_margin(
+            scenario.robot_model(params), scenario.robot_shape(params.robot_model), params.dt, params.alpha,
+            [o.shape for o in scenario.obstacles])
+    return dataclasses.replace(params, **overrides, name=f"{params.name} + {method}")
+
+
+
 def run_one(seed: int, dynamics: str, method: str, params: str = "paper", t_max: float | None = None) -> RunResult:
     """Simulate one random scenario under one method and score it with the exact clearance.
 
@@ -239,16 +272,10 @@ def run_one(seed: int, dynamics: str, method: str, params: str = "paper", t_max:
     ValueError
         On a negative seed, unknown dynamics or method name.
     """
-    overrides = method_overrides(method)
     scenario = random_scenario(seed, dynamics)
-    p = load_params(params, dynamics)
+    p = method_params(scenario, load_params(params, dynamics), method)
     if t_max is not None:
-        overrides["t_max"] = float(t_max)
-    if overrides.get("discrete_guard") == "sized":
-        overrides["discrete_guard"] = discrete_guard_margin(
-            scenario.robot_model(p), scenario.robot_shape(p.robot_model), p.dt, p.alpha,
-            [o.shape for o in scenario.obstacles])
-    p = dataclasses.replace(p, **overrides)
+        p = dataclasses.replace(p, t_max=float(t_max))
     rec = simulate(scenario, p)
     clearance = rec.clearance
     k, i = np.unravel_index(int(np.argmin(clearance)), clearance.shape)
