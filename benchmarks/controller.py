@@ -26,21 +26,29 @@ from cbf_lab.controller import DEFAULT_SOLVER, available_solvers
 SCENARIOS = ("single_integrator", "unicycle")
 
 
-def bench_backend(solver: str, repeat: int, cbf: str = "sampled") -> dict[str, tuple[float, float, str]]:
-    """Median step time (ms), max violation and outcome per scenario for one backend and CBF method."""
+def bench(configs: list[tuple[str, str]], repeat: int) -> dict[tuple[str, str, str], tuple[float, float, str]]:
+    """Median step time (ms), max violation and outcome for each (solver, cbf method) and scenario.
+
+    The runs are interleaved (every configuration once per round, ``repeat`` rounds), so a
+    slow spell of this shared machine does not land on one backend only.
+    """
+    times: dict = {}
+    viol: dict = {}
+    outcome: dict = {}
+    for _ in range(repeat):
+        for solver, cbf in configs:
+            for key in SCENARIOS:
+                params = dataclasses.replace(load_params("paper", key), cbf=cbf)
+                rec = simulate(load_scenario(key), params, solver=solver, feasibility_tol=math.inf)
+                cfg = (solver, cbf, key)
+                times.setdefault(cfg, []).append(rec.step_time)
+                viol[cfg] = max(viol.get(cfg, 0.0), float(np.max(rec.max_violation, initial=0.0)))
+                outcome[cfg] = rec.outcome
     out = {}
-    for key in SCENARIOS:
-        scenario = load_scenario(key)
-        params = dataclasses.replace(load_params("paper", key), cbf=cbf)
-        times, viol, outcome = [], 0.0, ""
-        for _ in range(repeat):
-            rec = simulate(scenario, params, solver=solver, feasibility_tol=math.inf)
-            times.append(rec.step_time)
-            viol = max(viol, float(np.max(rec.max_violation, initial=0.0)))
-            outcome = rec.outcome
-        all_times = np.concatenate(times)
+    for cfg, chunks in times.items():
+        all_times = np.concatenate(chunks)
         median = float(np.median(all_times)) * 1e3 if all_times.size else float("nan")
-        out[key] = (median, viol, outcome)
+        out[cfg] = (median, viol[cfg], outcome[cfg])
     return out
 
 
@@ -63,21 +71,18 @@ def bench_rerun(repeat: int) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=3, help="simulations per backend and scenario (default 3)")
+    parser.add_argument("--repeat", type=int, default=5, help="rounds of simulations per backend and scenario (default 5)")
     args = parser.parse_args()
     print(f"default backend: {DEFAULT_SOLVER}")
+    solvers = available_solvers()
+    r = bench([(solver, "sampled") for solver in solvers] + [(DEFAULT_SOLVER, "exact")], args.repeat)
     print("| backend | S1 median step (ms) | S1 max violation | S2 median step (ms) | S2 max violation | outcomes |")
     print("|---|---|---|---|---|---|")
-    for solver in available_solvers():
-        r = bench_backend(solver, args.repeat)
-        s1, s2 = r["single_integrator"], r["unicycle"]
-        print(f"| {solver} | {s1[0]:.3f} | {s1[1]:.1e} | {s2[0]:.3f} | {s2[1]:.1e} | {s1[2]}, {s2[2]} |", flush=True)
-    print()
-    print("CBF method (default backend): median step (ms) and rows per step")
-    for cbf in ("sampled", "exact"):
-        r = bench_backend(DEFAULT_SOLVER, args.repeat, cbf=cbf)
-        print(f"  {cbf:8s} S1 {r['single_integrator'][0]:.3f} ms ({r['single_integrator'][2]}), "
-              f"S2 {r['unicycle'][0]:.3f} ms ({r['unicycle'][2]})", flush=True)
+    for solver in solvers:
+        s1, s2 = r[(solver, "sampled", "single_integrator")], r[(solver, "sampled", "unicycle")]
+        print(f"| {solver} | {s1[0]:.3f} | {s1[1]:.1e} | {s2[0]:.3f} | {s2[1]:.1e} | {s1[2]}, {s2[2]} |")
+    e1, e2 = r[(DEFAULT_SOLVER, "exact", "single_integrator")], r[(DEFAULT_SOLVER, "exact", "unicycle")]
+    print(f"| {DEFAULT_SOLVER}, exact CBF | {e1[0]:.3f} | {e1[1]:.1e} | {e2[0]:.3f} | {e2[1]:.1e} | {e1[2]}, {e2[2]} |")
     rerun = bench_rerun(max(args.repeat, 5))
     print()
     print("whole-scenario rerun (widgets.rerun, default backend, median wall): "

@@ -150,9 +150,9 @@ def rows_from_body_gradient(
     CBFRows
     """
     dh_dqw = grad_b @ np.array(((c, s), (-s, c)))  # eq. (20): R dh/dq_b, row form
-    # eq. (19): dh/dtheta = (R'(theta)^T (q_w - p)) . dh/dq_b, with R' = [[-s, -c], [c, -s]]
-    dqb_dth = d @ np.array(((-s, -c), (c, -s)))
-    dh_dtheta = dqb_dth[:, 0] * grad_b[:, 0] + dqb_dth[:, 1] * grad_b[:, 1]
+    # eq. (19): dh/dtheta = (R'(theta)^T (q_w - p)) . dh/dq_b. With R' = R J, J = [[0, -1], [1, 0]]
+    # (a quarter turn, which commutes with R), that is (q_w - p) . J dh/dq_w = -(q_w - p) x dh/dq_w.
+    dh_dtheta = d[:, 1] * dh_dqw[:, 0] - d[:, 0] * dh_dqw[:, 1]
     Lgh = model.lie_g_h(x, -dh_dqw, dh_dtheta)
     if model.drift_free:
         Lfh = np.zeros_like(h)

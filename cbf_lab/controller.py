@@ -254,7 +254,7 @@ class CLFCBFQP:
         G = np.zeros((nc + n_cbf, m + self.k))
         G[:nc] = G_clf
         # (24d): -L_g h u <= L_f h + dh/dt + alpha h
-        G[nc:, :m] = -rows.Lgh
+        np.negative(rows.Lgh, out=G[nc:, :m])
         h = np.empty(nc + n_cbf)
         h[:nc] = h_clf
         np.multiply(rows.h, self.alpha, out=h[nc:])
