@@ -19,11 +19,16 @@ default is ``daqp``, chosen by measurement with ``benchmarks/controller.py`` on 
 project's 2-core machine (median wall time per controller step, constraint assembly
 plus solve, and the largest constraint violation over S1 / S2):
 
-=========  ==================  ==================  =============
-backend    S1 median (ms)      S2 median (ms)      max violation
-=========  ==================  ==================  =============
-daqp       see README table    see README table    < 1e-12
-=========  ==================  ==================  =============
+=========  ==============  ==============  =================
+backend    S1 median (ms)  S2 median (ms)  max violation
+=========  ==============  ==============  =================
+daqp       0.086           0.094           1.5e-10
+quadprog   0.101           0.110           8.3e-12
+piqp       0.148           0.162           1.7e-11
+clarabel   1.12            1.16            1.9e-12
+osqp       0.83            10.3            2.6e-07
+proxqp     refused (see UNSUPPORTED_BACKENDS)
+=========  ==============  ==============  =================
 
 The README keeps the full, current table for every installed backend.
 
