@@ -23,8 +23,9 @@ test: $(VENV)/.installed
 	MPLBACKEND=Agg $(PY) -m pytest -W error --nbval --nbval-current-env \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg tests notebooks
 
+# --allow-root only when run as root (containers, CI boxes); --no-browser: open the printed URL yourself.
 lab: $(VENV)/.installed
-	$(VENV)/bin/jupyter lab --notebook-dir=notebooks
+	$(VENV)/bin/jupyter lab --notebook-dir=notebooks --no-browser $(if $(filter 0,$(shell id -u)),--allow-root)
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/controller.py
