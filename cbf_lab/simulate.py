@@ -18,6 +18,7 @@ for bit (wall-clock step times aside).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -65,10 +66,8 @@ def collision_points(scenario: Scenario, params: Params) -> SampledCBF:
     Its ``local`` (N, 2), ``owner`` (N,) and ``offset`` (N,) are the points in their
     obstacles' frames, the obstacle of each point, and what is subtracted from its h.
     """
-    model = scenario.robot_model(params)
-    return SampledCBF(model, scenario.robot_shape(params.robot_model), [o.shape for o in scenario.obstacles],
-                      M=params.M, sampling=params.sampling, exact_circles=params.exact_circles,
-                      margin=params.margin, include_dh_dt=params.dh_dt)
+    sampled = dataclasses.replace(params, cbf="sampled")
+    return make_cbf(scenario, sampled, scenario.robot_model(sampled), scenario.robot_shape(sampled.robot_model))
 
 
 def simulate(

@@ -12,6 +12,7 @@ from cbf_lab.errors import ScenarioError
 from cbf_lab.params import PARAMS_DIR, Params, load_params, params_from_mapping
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import collision_points
+from helpers import assert_names, write
 
 MODELS = ("single_integrator", "unicycle")
 U_BOUNDS = {"single_integrator": (2.0, 2.0), "unicycle": (2.0, 1.0)}  # Table I
@@ -112,18 +113,6 @@ def test_collision_point_counts():
 
 
 # ---------------------------------------------------------------- bad input
-def write(tmp_path, text, name="bad.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
-def assert_names(err: ScenarioError, file, key, value):
-    msg = str(err)
-    assert str(file) in msg, msg
-    assert key in msg, msg
-    assert repr(value) in msg, msg
-    assert err.key == key
 
 
 def test_unknown_parameter_key(tmp_path):

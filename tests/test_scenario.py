@@ -12,6 +12,7 @@ from cbf_lab.errors import ScenarioError
 from cbf_lab.params import SCENARIOS_DIR
 from cbf_lab.scenario import Scenario, load_scenario, scenario_from_mapping
 from cbf_lab.shapes import paper_L
+from helpers import assert_names, write
 
 L_VERTICES = np.array([[0.0, 0.0], [1.5, 0.0], [1.5, 0.8], [0.8, 0.8], [0.8, 1.5], [0.0, 1.5]])
 REF = L_VERTICES.mean(axis=0)  # (0.7667, 0.7667)
@@ -25,18 +26,6 @@ def shipped_mapping(name: str) -> dict:
     return tomllib.loads(shipped_text(name))
 
 
-def write(tmp_path, text, name="bad.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
-def assert_names(err: ScenarioError, file, key, value):
-    msg = str(err)
-    assert str(file) in msg, msg
-    assert key in msg, msg
-    assert repr(value) in msg, msg
-    assert err.key == key
 
 
 # ---------------------------------------------------------------- shipped scenarios
