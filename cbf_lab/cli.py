@@ -41,10 +41,10 @@ def _progress(label: str, rec: Record) -> None:
           f"median step {fmt(s['step_time_ms']['median'], 'ms')} [{rec.solver}]", flush=True)
 
 
-def run_scenario(scenario: Scenario, params_name: str, solver: str | None = None) -> Record:
-    """Simulate one scenario under a named (or file) parameter set."""
+def run_scenario(scenario: Scenario, params_name: str, solver: str | None = None, cbf: str | None = None) -> Record:
+    """Simulate one scenario under a named (or file) parameter set (``cbf`` overrides the method)."""
     params = load_params(params_name, scenario.dynamics)
-    return simulate(scenario, params, solver=solver)
+    return simulate(scenario, params, solver=solver, cbf=cbf)
 
 
 def reproduce(out: Path, params_name: str = "paper", solver: str | None = None) -> dict[str, Record]:
@@ -95,12 +95,13 @@ def reproduce(out: Path, params_name: str = "paper", solver: str | None = None) 
     return records
 
 
-def simulate_file(path: Path, out: Path, params_name: str = "paper", solver: str | None = None) -> Record:
+def simulate_file(path: Path, out: Path, params_name: str = "paper", solver: str | None = None,
+                  cbf: str | None = None) -> Record:
     """Simulate any scenario file and write ``<name>.npz``, ``<name>_snapshots.png``, ``<name>_cbf_controls.png``."""
     from .plotting import fig_cbf_controls, fig_snapshots
 
     scenario = load_scenario(path)
-    rec = run_scenario(scenario, params_name, solver)
+    rec = run_scenario(scenario, params_name, solver, cbf)
     out.mkdir(parents=True, exist_ok=True)
     rec.save(out / f"{scenario.name}.npz")
     _save(fig_snapshots(rec), out / f"{scenario.name}_snapshots.png")
@@ -167,6 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", type=Path, required=True, help="output folder")
     sp.add_argument("--params", default="paper", help="parameter set: paper (default), authors, or a .toml path")
     sp.add_argument("--solver", default=None, help="qpsolvers backend")
+    sp.add_argument("--cbf", choices=("sampled", "exact"), default=None,
+                    help="CBF method (default: the scenario file's, else the parameter set's)")
     st = sub.add_parser("study", help="run a study over the seeded random scenarios (issue 4)")
     st.add_argument("kind", choices=["sampling"], help="sampling: sampled CBF at several M vs the exact CBF")
     st.add_argument("--out", type=Path, required=True, help="output folder for study.md, study.json, study.png")
@@ -188,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "reproduce":
             reproduce(args.out, args.params, args.solver)
         elif args.command == "simulate":
-            simulate_file(args.scenario, args.out, args.params, args.solver)
+            simulate_file(args.scenario, args.out, args.params, args.solver, args.cbf)
         elif args.command == "study":
             run_study(args.kind, args.out, args.seeds, args.methods, args.n_jobs, args.scheduler, args.t_max,
                       args.params, not args.no_progress)

@@ -6,6 +6,8 @@ A scenario file has the keys below (see ``data/scenarios/single_integrator.toml`
     title = "..."                     # optional, for plots
     dynamics = "single_integrator"    # or "unicycle"
     snapshot_times = [0.0, 2.3, ...]  # optional, s (Fig. 2 / Fig. 4)
+    cbf = "exact"                     # optional: this scenario's CBF method, overriding the
+                                      # parameter set's ("sampled" or "exact")
 
     [robot]
     vertices = [[x, y], ...]          # world frame at the start pose, CCW, metres
@@ -73,6 +75,9 @@ class Scenario:
         Times of the paper's snapshot figure, s.
     source : str
         File the scenario came from.
+    cbf : {"sampled", "exact"} or None
+        The scenario's own CBF method; None (the default) leaves it to the parameters.
+        :func:`cbf_lab.simulate.simulate` takes a per-call ``cbf`` that overrides both.
     """
 
     name: str
@@ -86,6 +91,7 @@ class Scenario:
     obstacles: tuple[MovingObstacle, ...]
     snapshot_times: tuple[float, ...] = ()
     source: str = "<dict>"
+    cbf: str | None = None
 
     def robot_shape(self, model: str = "union") -> Shape:
         """The robot's RC-ESDF shape in its body frame.
@@ -119,7 +125,8 @@ class Scenario:
         return np.array([self.start[0], self.start[1], self.start_heading])
 
 
-_TOP_KEYS = {"name", "title", "dynamics", "snapshot_times", "robot", "goal", "obstacles"}
+_TOP_KEYS = {"name", "title", "dynamics", "snapshot_times", "robot", "goal", "obstacles", "cbf"}
+CBF_METHODS = ("sampled", "exact")
 _ROBOT_KEYS = {"vertices", "parts", "heading"}
 _GOAL_KEYS = {"position", "heading"}
 _OBSTACLE_KEYS = {
@@ -219,6 +226,9 @@ def scenario_from_mapping(data: Mapping[str, Any], file: str = "<dict>") -> Scen
     if dynamics not in ROBOT_MODELS:
         raise ScenarioError(file, "dynamics", dynamics, f"must be one of {', '.join(ROBOT_MODELS)}")
     snapshots = rd.get(data, "snapshot_times", "", "numbers", default=())
+    cbf = rd.get(data, "cbf", "", "str", default=None)
+    if cbf is not None and cbf not in CBF_METHODS:
+        raise ScenarioError(file, "cbf", cbf, f"must be one of {', '.join(CBF_METHODS)}")
 
     robot = rd.table(data, "robot", "robot")
     rd.keys(robot, _ROBOT_KEYS, "robot")
@@ -255,6 +265,7 @@ def scenario_from_mapping(data: Mapping[str, Any], file: str = "<dict>") -> Scen
     scenario = Scenario(
         name=name, title=title, dynamics=dynamics, robot_vertices=vertices_b, robot_parts=tuple(parts_b),
         start=start, start_heading=heading, goal=goal, obstacles=obstacles, snapshot_times=snapshots, source=file,
+        cbf=cbf,
     )
     robot_w = Polygon(vertices_b).transformed(start, heading)
     for i, obs in enumerate(obstacles):

@@ -77,6 +77,7 @@ def simulate(
     solver: str | None = None,
     raise_on_failure: bool = False,
     feasibility_tol: float = 1e-6,
+    cbf: str | None = None,
 ) -> Record:
     """Run the closed loop of a scenario under one parameter set.
 
@@ -94,6 +95,9 @@ def simulate(
     feasibility_tol : float
         Largest accepted constraint violation of a QP solution (see
         :class:`~cbf_lab.controller.CLFCBFQP`); ``inf`` to accept anything and only record it.
+    cbf : {"sampled", "exact"} or None
+        The CBF method for this call. None: the scenario's own ``cbf`` if its file sets one,
+        else ``params.cbf``. The record's params show the method used.
 
     Returns
     -------
@@ -105,6 +109,9 @@ def simulate(
     StateError
         If the state becomes NaN or infinite.
     """
+    method = cbf or scenario.cbf
+    if method is not None and method != params.cbf:
+        params = dataclasses.replace(params, cbf=method)  # validates the name
     model = scenario.robot_model(params)
     robot = scenario.robot_shape(params.robot_model)
     solver = solver or params.solver

@@ -12,7 +12,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from cbf_lab.errors import InfeasibleQPError, StateError
+from cbf_lab.errors import InfeasibleQPError, ScenarioError, StateError
 from cbf_lab.params import SCENARIOS_DIR, load_params
 from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario, scenario_from_mapping
@@ -256,3 +256,21 @@ def test_authors_exact_circle_h_is_the_exact_clearance(authors_runs):
     """With exact_circles, the circle's h = RC-ESDF(centre) - r is the exact robot-circle distance."""
     rec = authors_runs["single_integrator"]
     np.testing.assert_allclose(rec.min_h[:, 0], rec.clearance[:-1, 0], atol=1e-9)
+
+
+# ---------------------------------------------------------------- CBF method per scenario and per call
+def test_cbf_method_per_scenario_file_and_per_call(tmp_path):
+    """A scenario file may set cbf = "exact"; a per-call cbf overrides file and parameters."""
+    data = tomllib.loads((SCENARIOS_DIR / "unicycle.toml").read_text())
+    params = load_params("paper", "unicycle")
+    assert params.cbf == "sampled"
+    exact_file = scenario_from_mapping({**data, "cbf": "exact"}, "exact.toml")
+    by_file = simulate(exact_file, params)
+    by_call = simulate(load_scenario("unicycle"), params, cbf="exact")
+    sampled = simulate(exact_file, params, cbf="sampled")
+    assert by_file.params["cbf"] == by_call.params["cbf"] == "exact"
+    assert sampled.params["cbf"] == "sampled"
+    np.testing.assert_array_equal(by_file.state, by_call.state)
+    assert by_file.n_rows[0] == 32 and sampled.n_rows[0] == 48  # vertices only vs M = 24 per obstacle
+    with pytest.raises(ScenarioError, match="cbf"):
+        scenario_from_mapping({**data, "cbf": "exakt"}, "typo.toml")
