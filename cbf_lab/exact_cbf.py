@@ -115,9 +115,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cbf import CBFRows, concatenate, point_rows
+from .cbf import CBFRows, concatenate, point_rows, rows_from_body_gradient
 from .dynamics import RobotModel
-from .shapes import Circle, Polygon, Rectangle, Shape, Union, _box_field
+from .shapes import Circle, Polygon, Rectangle, Shape, Union, _box_field, _rectangles_sdf, PolygonBatch
 
 
 def robot_vertex_rows(
@@ -294,6 +294,20 @@ class ExactCBF:
         self._polygonal = polygonal
         if self._fast:
             self._build_fast_path(robot_boxes, obstacle_boxes)
+        # General path: rows (a) of rectangle parts in one pass; rows (b) of every Polygon
+        # obstacle in one pass (polygons_sdf), any other polygonal shape one call each.
+        self._part_boxes = robot_boxes
+        V = len(self._robot_vertices)
+        # (a Rectangle obstacle joins the batch as the Polygon of its vertices: the same field)
+        as_polygon = {i: self.obstacles[i] if isinstance(self.obstacles[i], Polygon) else Polygon(self.obstacles[i].vertices)
+                      for i in polygonal if isinstance(self.obstacles[i], (Polygon, Rectangle))}
+        self._poly_obstacles = sorted(as_polygon)
+        self._other_obstacles = [i for i in polygonal if i not in as_polygon]
+        self._poly_owner = np.repeat(np.array(self._poly_obstacles, dtype=int), V)
+        self._poly_index = np.repeat(np.arange(len(self._poly_obstacles)), V)
+        self._poly_batch = (PolygonBatch([as_polygon[i] for i in self._poly_obstacles], self._poly_index)
+                            if self._poly_obstacles else None)
+        self._poly_vertices = np.tile(self._robot_vertices, (len(self._poly_obstacles), 1))
 
     def _build_fast_path(self, robot_boxes, obstacle_boxes) -> None:
         """Row-wise (point, box) tables for :meth:`rows` (see the comment in __post_init__)."""
@@ -344,12 +358,43 @@ class ExactCBF:
         q_w = self.local + positions[self.owner]
         v_w = velocities[self.owner]
         extra = self.margin + self.discrete_guard
-        out = [point_rows(self.model, part, x, q_w, v_w, self.owner, self.offset, self.include_dh_dt)
-               for part in self.parts]
-        for i in self._polygonal:
+        if self._part_boxes is not None:  # rows (a) of every rectangle part in one pass
+            p, theta = self.model.pose(x)
+            c, s = math.cos(theta), math.sin(theta)
+            d = q_w - p
+            H, G = _rectangles_sdf(d @ np.array(((c, -s), (s, c))), *self._part_boxes)
+            P = H.shape[0]
+            out = [rows_from_body_gradient(self.model, x, np.tile(d, (P, 1)), H.reshape(-1), G.reshape(-1, 2),
+                                           c, s, np.tile(v_w, (P, 1)), np.tile(self.owner, P),
+                                           np.tile(self.offset, P), self.include_dh_dt)]
+        else:
+            out = [point_rows(self.model, part, x, q_w, v_w, self.owner, self.offset, self.include_dh_dt)
+                   for part in self.parts]
+        if self._poly_obstacles:
+            out.append(self._polygon_vertex_rows(x, positions, velocities, extra))
+        for i in self._other_obstacles:
             out.append(robot_vertex_rows(self.model, x, self._robot_vertices, self.obstacles[i], positions[i],
                                          velocities[i], i, extra, self.include_dh_dt))
         return concatenate(out)
+
+    def _polygon_vertex_rows(self, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
+                             extra: float) -> CBFRows:
+        """Rows (b) of :func:`robot_vertex_rows` for every Polygon obstacle in one pass."""
+        p, theta = self.model.pose(x)
+        c, s = math.cos(theta), math.sin(theta)
+        vb = self._poly_vertices
+        v_w = vb @ np.array(((c, s), (-s, c))) + p
+        h, g = self._poly_batch.sdf(v_w - positions[self._poly_owner])
+        dR_v = vb @ np.array(((-s, c), (-c, -s)))
+        dh_dtheta = g[:, 0] * dR_v[:, 0] + g[:, 1] * dR_v[:, 1]
+        Lgh = self.model.lie_g_h(x, g, dh_dtheta)
+        Lfh = np.zeros_like(h) if self.model.drift_free else np.column_stack((g, dh_dtheta))[:, : self.model.n] @ self.model.f(x)
+        if self.include_dh_dt:
+            vo = velocities[self._poly_owner]
+            dh_dt = -(g[:, 0] * vo[:, 0] + g[:, 1] * vo[:, 1])
+        else:
+            dh_dt = np.zeros_like(h)
+        return CBFRows(h - extra, Lfh, Lgh, dh_dt, self._poly_owner)
 
     def _fast_rows(self, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> CBFRows:
         """The rows of :meth:`rows` in one pass (robot of boxes, obstacles boxes or circles).

@@ -191,7 +191,7 @@ def _edge_data(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 def _edge_field(
-    q: np.ndarray, edges: tuple[np.ndarray, ...]
+    q: np.ndarray, edges: tuple[np.ndarray, ...], mask: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Point-segment offsets and even-odd inside test of N points against E edges.
 
@@ -201,6 +201,9 @@ def _edge_field(
         Points, metres.
     edges : tuple
         :func:`_edge_data` of the edges of one or more closed rings.
+    mask : (N, E) bool, optional
+        Which edges each point sees (the others get d2 = inf and never cross): several
+        polygons' edges stacked, each point measured against its own polygon only.
 
     Returns
     -------
@@ -219,7 +222,64 @@ def _edge_field(
     dy = wy - t * ey
     d2 = dx * dx + dy * dy
     crosses = ((ay > qy) != (by > qy)) & ((ex * wy - ey * wx > 0.0) == up)
+    if mask is not None:
+        d2 = np.where(mask, d2, np.inf)
+        crosses &= mask
     return d2, dx, dy, t, np.logical_xor.reduce(crosses, axis=1)
+
+
+def _polygon_field(
+    q: np.ndarray, edges: tuple[np.ndarray, ...], normals: np.ndarray, mask: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance (N,) and gradient (N, 2) of points to polygon edges (see Polygon.sdf).
+
+    ``normals`` (E, 2) are the edges' outward unit normals; ``mask`` as in :func:`_edge_field`.
+    """
+    N = len(q)
+    d2, dx, dy, t, inside = _edge_field(q, edges, mask)
+    rows = np.arange(N)
+    k = np.argmin(d2, axis=1)
+    dist = np.sqrt(d2[rows, k])
+    sign = np.where(inside, -1.0, 1.0)
+    on = dist <= BOUNDARY_TOL
+    h = np.where(on, 0.0, sign * dist)
+    tk = t[rows, k]
+    use_normal = on | ((tk > 0.0) & (tk < 1.0))
+    scale = sign / np.where(use_normal, 1.0, dist)
+    radial = np.column_stack((dx[rows, k] * scale, dy[rows, k] * scale))
+    grad = np.where(use_normal[:, None], normals[k], radial)
+    return h, grad
+
+
+class PolygonBatch:
+    """The fields of several polygons at once, each query point in its own polygon's field.
+
+    ``PolygonBatch(polygons, owner).sdf(points)[i]`` equals
+    ``polygons[owner[i]].sdf(points[i:i+1])``: one vectorised pass instead of a call per
+    polygon (the exact CBF's robot-vertex rows use it). The edges of all polygons are
+    stacked once; each point sees only its own polygon's edges.
+
+    Parameters
+    ----------
+    polygons : sequence of Polygon
+    owner : numpy.ndarray
+        (N,) int, index into ``polygons`` of each query point (fixed for the batch).
+    """
+
+    def __init__(self, polygons: Sequence["Polygon"], owner: ArrayLike) -> None:
+        self.polygons = list(polygons)
+        self.owner = np.asarray(owner, dtype=int)
+        self._edges = tuple(np.concatenate(parts) for parts in zip(*(poly._edges for poly in self.polygons)))
+        self._normals = np.vstack([poly._normals for poly in self.polygons])
+        edge_owner = np.concatenate([np.full(len(poly._normals), i) for i, poly in enumerate(self.polygons)])
+        self._mask = self.owner[:, None] == edge_owner[None, :]
+
+    def sdf(self, points: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distances (N,) in metres and gradients (N, 2) of the N points, each in its polygon's frame."""
+        q = _as_points(points)
+        if q.shape[0] != self.owner.shape[0]:
+            raise ShapeError(f"PolygonBatch built for {self.owner.shape[0]} points, got {q.shape[0]}")
+        return _polygon_field(q, self._edges, self._normals, self._mask)
 
 
 def _signed_distance_to_rings(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -925,19 +985,7 @@ class Polygon(Shape):
         N = len(q)
         if N == 0:
             return np.zeros(0), np.zeros((0, 2))
-        d2, dx, dy, t, inside = _edge_field(q, self._edges)
-        rows = np.arange(N)
-        k = np.argmin(d2, axis=1)
-        dist = np.sqrt(d2[rows, k])
-        sign = np.where(inside, -1.0, 1.0)
-        on = dist <= BOUNDARY_TOL
-        h = np.where(on, 0.0, sign * dist)
-        tk = t[rows, k]
-        use_normal = on | ((tk > 0.0) & (tk < 1.0))
-        scale = sign / np.where(use_normal, 1.0, dist)
-        radial = np.column_stack((dx[rows, k] * scale, dy[rows, k] * scale))
-        grad = np.where(use_normal[:, None], self._normals[k], radial)
-        return h, grad
+        return _polygon_field(q, self._edges, self._normals)
 
     def sample_boundary(self, M: int, mode: str = "arc_length") -> np.ndarray:
         """Collision points on the boundary, CCW from vertex 0; see :meth:`Shape.sample_boundary`.

@@ -567,3 +567,22 @@ def test_validation_agrees_with_shapely_on_random_polygons() -> None:
             with pytest.raises(ShapeError, match="not simple"):
                 Polygon(v)
     assert 20 < n_simple < 380
+
+
+def test_polygon_batch_equals_each_polygon():
+    """PolygonBatch: each point in its own polygon's field, the same numbers as Polygon.sdf."""
+    from cbf_lab.shapes import PolygonBatch
+
+    polys = [Polygon([[0.0, 0.0], [2.0, 0.0], [2.5, 1.0], [0.5, 1.0]]),
+             paper_L(model="polygon"),
+             Polygon([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])]
+    rng = np.random.default_rng(11)
+    owner = rng.integers(0, len(polys), 300)
+    pts = rng.uniform(-3.0, 3.0, (300, 2))
+    h, g = PolygonBatch(polys, owner).sdf(pts)
+    for i, poly in enumerate(polys):
+        hi, gi = poly.sdf(pts[owner == i])
+        np.testing.assert_array_equal(h[owner == i], hi)
+        np.testing.assert_array_equal(g[owner == i], gi)
+    with pytest.raises(ShapeError, match="300 points"):
+        PolygonBatch(polys, owner).sdf(pts[:10])
