@@ -238,8 +238,9 @@ def draw(record: Record, k: int | None = None, *, title: str | None = None) -> F
     """
     last = record.t.size - 1
     k = last if k is None else int(np.clip(k, 0, last))
-    fig = Figure(figsize=(14.0, 4.2), layout="constrained")
-    ax_s, ax_h, ax_u = fig.subplots(1, 3, width_ratios=(1.2, 1.0, 1.0))
+    fig = Figure(figsize=(12.0, 6.4), layout="constrained")
+    axes = fig.subplot_mosaic([["scene", "cbf"], ["scene", "u"]], width_ratios=(1.25, 1.0))
+    ax_s, ax_h, ax_u = axes["scene"], axes["cbf"], axes["u"]
     draw_scene(ax_s, record, k)
     pts = [record.pose[:, :2], record.goal[None, :2]]
     for i, outline in enumerate(record.obstacle_outlines):
