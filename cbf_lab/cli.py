@@ -38,7 +38,9 @@ def _progress(label: str, rec: Record) -> None:
 
     print(f"{label}: {status} ({s['steps']} steps), min h {fmt(s['min_h_overall'], 'm')}, "
           f"min clearance {fmt(min(s['min_clearance'], default=None), 'm')}, "
-          f"median step {fmt(s['step_time_ms']['median'], 'ms')} [{rec.solver}]", flush=True)
+          f"median step {fmt(s['step_time_ms']['median'], 'ms')} [{rec.solver}]"
+          + (" -- COLLISION: the robot's body overlaps an obstacle (exact clearance < 0)"
+             if min(s["min_clearance"], default=0.0) < 0 else ""), flush=True)
 
 
 def run_scenario(scenario: Scenario, params_name: str, solver: str | None = None, cbf: str | None = None) -> Record:
