@@ -145,3 +145,11 @@ def test_unknown_params(tmp_path, capsys, command):
     assert main([*argv, "--out", str(tmp_path / "o"), "--params", "nonsense"]) == 2
     line = assert_one_error_line(capsys)
     assert "nonsense" in line
+
+
+def test_progress_line_flags_a_collision(tmp_path, capsys):
+    """A run whose robot body overlaps an obstacle says so; a clean run does not."""
+    assert main(["simulate", str(SCENARIOS_DIR / "large_obstacle.toml"), "--out", str(tmp_path)]) == 0
+    assert "COLLISION" in capsys.readouterr().out
+    assert main(["simulate", str(SCENARIOS_DIR / "single_integrator.toml"), "--out", str(tmp_path)]) == 0
+    assert "COLLISION" not in capsys.readouterr().out
