@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dynamics import RobotModel
+from .frames import pose_partials
 from .shapes import Circle, Shape
 
 
@@ -149,20 +150,48 @@ def rows_from_body_gradient(
     -------
     CBFRows
     """
-    dh_dqw = grad_b @ np.array(((c, s), (-s, c)))  # eq. (20): R dh/dq_b, row form
-    # eq. (19): dh/dtheta = (R'(theta)^T (q_w - p)) . dh/dq_b. With R' = R J, J = [[0, -1], [1, 0]]
-    # (a quarter turn, which commutes with R), that is (q_w - p) . J dh/dq_w = -(q_w - p) x dh/dq_w.
-    dh_dtheta = d[:, 1] * dh_dqw[:, 0] - d[:, 0] * dh_dqw[:, 1]
-    Lgh = model.lie_g_h(x, -dh_dqw, dh_dtheta)
-    if model.drift_free:
-        Lfh = np.zeros_like(h)
-    else:  # L_f h = dh/dx f(x), general drift
-        dh_dx = np.column_stack((-dh_dqw, dh_dtheta))[:, : model.n]
-        Lfh = dh_dx @ model.f(x)
+    dh_dp, dh_dtheta, dh_dqw = pose_partials(grad_b, d, c, s)  # eqs. (19)-(20)
     if include_dh_dt:
         dh_dt = dh_dqw[:, 0] * v_w[:, 0] + dh_dqw[:, 1] * v_w[:, 1]
     else:
         dh_dt = np.zeros_like(h)
+    return rows_from_partials(model, x, h, dh_dp, dh_dtheta, dh_dt, obstacle, offset)
+
+
+def rows_from_partials(
+    model: RobotModel,
+    x: np.ndarray,
+    h: np.ndarray,
+    dh_dp: np.ndarray,
+    dh_dtheta: np.ndarray,
+    dh_dt: np.ndarray,
+    obstacle: np.ndarray,
+    offset: np.ndarray | float = 0.0,
+) -> CBFRows:
+    """CBF rows from h and its partials with respect to the pose and time (any kind of row).
+
+    Parameters
+    ----------
+    model : RobotModel
+    x : numpy.ndarray
+        (n,) robot state.
+    h, dh_dp, dh_dtheta, dh_dt : numpy.ndarray
+        (N,), (N, 2), (N,), (N,): values, dh/dp, dh/dtheta and the partial time derivative.
+    obstacle : numpy.ndarray
+        (N,) owner obstacle of each row.
+    offset : float or numpy.ndarray
+        Subtracted from h, metres.
+
+    Returns
+    -------
+    CBFRows
+        With L_g h = dh/dx g(x) and L_f h = dh/dx f(x) (zero for a drift-free robot).
+    """
+    Lgh = model.lie_g_h(x, dh_dp, dh_dtheta)
+    if model.drift_free:
+        Lfh = np.zeros_like(h)
+    else:
+        Lfh = np.column_stack((dh_dp, dh_dtheta))[:, : model.n] @ model.f(x)
     return CBFRows(h - offset, Lfh, Lgh, dh_dt, obstacle)
 
 

@@ -115,7 +115,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cbf import CBFRows, concatenate, point_rows, rows_from_body_gradient
+from .cbf import CBFRows, concatenate, point_rows, rows_from_body_gradient, rows_from_partials
 from .dynamics import RobotModel
 from .shapes import Circle, Polygon, Rectangle, Shape, Union, _box_field, _rectangles_sdf, PolygonBatch
 
@@ -164,19 +164,24 @@ def robot_vertex_rows(
     """
     p, theta = model.pose(x)
     c, s = math.cos(theta), math.sin(theta)
-    R = np.array(((c, -s), (s, c)))
-    v_w = vertices_b @ R.T + p
+    v_w = vertices_b @ np.array(((c, s), (-s, c))) + p
     h, g = obstacle_shape.sdf(v_w - obstacle_position)
-    # dh/dtheta = g . R'(theta) v_b with R' v_b = (-s vx - c vy, c vx - s vy)
+    return _vertex_rows(model, x, vertices_b, c, s, h, g, obstacle_velocity, np.full(h.shape[0], obstacle), offset,
+                        include_dh_dt)
+
+
+def _vertex_rows(model: RobotModel, x: np.ndarray, vertices_b: np.ndarray, c: float, s: float, h: np.ndarray,
+                 g: np.ndarray, v_o: np.ndarray, obstacle: np.ndarray, offset: float,
+                 include_dh_dt: bool) -> CBFRows:
+    """Rows (b) from the obstacle field's values h (V,) and gradients g (V, 2) at the robot's
+    vertices v_b (V, 2): dh/dp = g, dh/dtheta = g . R'(theta) v_b, dh/dt = -g . v_o, with v_o
+    (2,) or (V, 2)."""
+    # R'(theta) v_b = (-s vx - c vy, c vx - s vy), row form
     dR_v = vertices_b @ np.array(((-s, c), (-c, -s)))
     dh_dtheta = g[:, 0] * dR_v[:, 0] + g[:, 1] * dR_v[:, 1]
-    Lgh = model.lie_g_h(x, g, dh_dtheta)
-    Lfh = np.zeros_like(h) if model.drift_free else np.column_stack((g, dh_dtheta))[:, : model.n] @ model.f(x)
-    if include_dh_dt:
-        dh_dt = -(g @ obstacle_velocity)
-    else:
-        dh_dt = np.zeros_like(h)
-    return CBFRows(h - offset, Lfh, Lgh, dh_dt, np.full(h.shape[0], obstacle))
+    v_o = np.asarray(v_o)
+    dh_dt = -(g[:, 0] * v_o[..., 0] + g[:, 1] * v_o[..., 1]) if include_dh_dt else np.zeros_like(h)
+    return rows_from_partials(model, x, h, g, dh_dtheta, dh_dt, obstacle, offset)
 
 
 def discrete_guard_margin(
@@ -385,16 +390,8 @@ class ExactCBF:
         vb = self._poly_vertices
         v_w = vb @ np.array(((c, s), (-s, c))) + p
         h, g = self._poly_batch.sdf(v_w - positions[self._poly_owner])
-        dR_v = vb @ np.array(((-s, c), (-c, -s)))
-        dh_dtheta = g[:, 0] * dR_v[:, 0] + g[:, 1] * dR_v[:, 1]
-        Lgh = self.model.lie_g_h(x, g, dh_dtheta)
-        Lfh = np.zeros_like(h) if self.model.drift_free else np.column_stack((g, dh_dtheta))[:, : self.model.n] @ self.model.f(x)
-        if self.include_dh_dt:
-            vo = velocities[self._poly_owner]
-            dh_dt = -(g[:, 0] * vo[:, 0] + g[:, 1] * vo[:, 1])
-        else:
-            dh_dt = np.zeros_like(h)
-        return CBFRows(h - extra, Lfh, Lgh, dh_dt, self._poly_owner)
+        return _vertex_rows(self.model, x, vb, c, s, h, g, velocities[self._poly_owner], self._poly_owner, extra,
+                            self.include_dh_dt)
 
     def _fast_rows(self, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> CBFRows:
         """The rows of :meth:`rows` in one pass (robot of boxes, obstacles boxes or circles).
@@ -433,17 +430,12 @@ class ExactCBF:
         sigma = self._sigma
         dh_dp = g * sigma[:, None]
         dh_dtheta = sigma * (lever[:, 0] * g[:, 1] - lever[:, 1] * g[:, 0])
-        Lgh = self.model.lie_g_h(x, dh_dp, dh_dtheta)
-        if self.model.drift_free:
-            Lfh = np.zeros_like(h)
-        else:
-            Lfh = np.column_stack((dh_dp, dh_dtheta))[:, : self.model.n] @ self.model.f(x)
         if self.include_dh_dt:
             v = velocities[self._row_owner]
             dh_dt = -sigma * (g[:, 0] * v[:, 0] + g[:, 1] * v[:, 1])
         else:
             dh_dt = np.zeros_like(h)
-        return CBFRows(h - self._row_offset, Lfh, Lgh, dh_dt, self._row_owner)
+        return rows_from_partials(self.model, x, h, dh_dp, dh_dtheta, dh_dt, self._row_owner, self._row_offset)
 
 
 def _box(shape: Shape) -> tuple[np.ndarray, np.ndarray, float] | None:

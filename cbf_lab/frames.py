@@ -16,6 +16,8 @@ All functions are vectorised over N points: arrays of shape (N, 2).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -98,6 +100,32 @@ def chain_rule(
     dh_dqw : numpy.ndarray
         (N, 2) = R(theta) dh/dq_b.
     """
-    dh_dqw = grad_b @ rotation(theta).T
-    dh_dtheta = np.einsum("ij,ij->i", dqb_dtheta(q_w, p, theta), grad_b)
+    return pose_partials(grad_b, np.asarray(q_w, dtype=float) - p, math.cos(theta), math.sin(theta))
+
+
+def pose_partials(
+    grad_b: np.ndarray, d: np.ndarray, c: float, s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`chain_rule` from the lever d = q_w - p and (cos theta, sin theta): the form the
+    controller's per-step rows use.
+
+    dh/dtheta = (R'^T d) . dh/dq_b; with R' = R J, J = [[0, -1], [1, 0]] (a quarter turn,
+    which commutes with R), that is d . J dh/dq_w = -(d x dh/dq_w): no second rotation.
+
+    Parameters
+    ----------
+    grad_b : numpy.ndarray
+        (N, 2) dh/dq_b.
+    d : numpy.ndarray
+        (N, 2) q_w - p, metres.
+    c, s : float
+        cos(theta), sin(theta).
+
+    Returns
+    -------
+    dh_dp, dh_dtheta, dh_dqw : numpy.ndarray
+        (N, 2), (N,), (N, 2), as in :func:`chain_rule`.
+    """
+    dh_dqw = grad_b @ np.array(((c, s), (-s, c)))  # eq. (20): R dh/dq_b, row form
+    dh_dtheta = d[:, 1] * dh_dqw[:, 0] - d[:, 0] * dh_dqw[:, 1]
     return -dh_dqw, dh_dtheta, dh_dqw
