@@ -40,7 +40,7 @@ from .dynamics import SingleIntegrator, Unicycle
 from .exact_cbf import ExactCBF, robot_vertex_rows
 from .generator import load_seed_set, random_scenario
 from .params import MODELS, Params, load_params
-from .plotting import draw_polygon, draw_scene
+from .plotting import draw_polygon, draw_scene, scene_extent
 from .record import Record
 from .scenario import Scenario
 from .shapes import Polygon, Rectangle, Shape, paper_L
@@ -730,16 +730,6 @@ def seed_options(seeds: Sequence[tuple[int, str]] | None = None) -> list[tuple[s
     return [(f"seed {seed}, {dyn.replace('_', ' ')}", (int(seed), dyn)) for seed, dyn in seeds]
 
 
-def _scene_box(records: Sequence[Record]) -> tuple[np.ndarray, np.ndarray]:
-    pts = []
-    for rec in records:
-        pts += [rec.pose[:, :2], rec.goal[None, :2]]
-        for i, outline in enumerate(rec.obstacle_outlines):
-            pts += [rec.obstacle_position[:, i] + outline.min(axis=0), rec.obstacle_position[:, i] + outline.max(axis=0)]
-    allp = np.vstack(pts)
-    return allp.min(axis=0) - 1.0, allp.max(axis=0) + 1.0
-
-
 def _method_label(record: Record) -> str:
     """Short name of a run's CBF: "sampled, M = 24", "sampled, 0.1 m spacing", "exact", "exact + guard 0.054 m"."""
     prm = record.params
@@ -775,7 +765,7 @@ def draw_pair(sampled: Record, exact: Record, k: int | None = None, t: float | N
     """
     fig = Figure(figsize=(15.0, 5.0), layout="constrained")
     axes = fig.subplots(1, 3, width_ratios=(1.0, 1.0, 1.1))
-    lo, hi = _scene_box([sampled, exact])
+    lo, hi = scene_extent([sampled, exact], pad=1.0)
     shown = []
     for ax, rec in zip(axes[:2], (sampled, exact)):
         last = rec.t.size - 1

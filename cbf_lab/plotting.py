@@ -109,14 +109,24 @@ def draw_scene(ax: Axes, record: Record, k: int, *, trail: bool = True, show_poi
     ax.plot(*record.pose[k, :2], "+", color=ROBOT_COLOR, ms=6)
 
 
-def _scene_limits(record: Record) -> tuple[tuple[float, float], tuple[float, float]]:
-    pts = [record.pose[:, :2], record.goal[None, :2]]
-    for i in range(record.obstacle_position.shape[1]):
-        pts.append(record.obstacle_position[:, i] + record.obstacle_outlines[i].min(axis=0))
-        pts.append(record.obstacle_position[:, i] + record.obstacle_outlines[i].max(axis=0))
+def scene_extent(records: Record | Sequence[Record], pad: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners (2,) of a box around everything the runs show, metres.
+
+    Parameters
+    ----------
+    records : Record or sequence of Record
+        Robot paths, goals and obstacles (over their whole motion) are included.
+    pad : float
+        Margin added on every side, metres.
+    """
+    records = [records] if isinstance(records, Record) else list(records)
+    pts = []
+    for rec in records:
+        pts += [rec.pose[:, :2], rec.goal[None, :2]]
+        for i, outline in enumerate(rec.obstacle_outlines):
+            pts += [rec.obstacle_position[:, i] + outline.min(axis=0), rec.obstacle_position[:, i] + outline.max(axis=0)]
     allp = np.vstack(pts)
-    lo, hi = allp.min(axis=0) - 1.5, allp.max(axis=0) + 1.5
-    return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
+    return allp.min(axis=0) - pad, allp.max(axis=0) + pad
 
 
 def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_number: int | None = None) -> Figure:
@@ -142,7 +152,8 @@ def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_numb
     ncols = 2 if n > 1 else 1
     nrows = int(np.ceil(n / ncols))
     fig, axes = _figure(nrows, ncols, width=10.0, height=4.3 * nrows)
-    xlim, ylim = _scene_limits(record)
+    lo, hi = scene_extent(record)
+    xlim, ylim = (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
     for j, (ax, tq) in enumerate(zip(axes, times)):
         k = record.index_at(tq)
         draw_scene(ax, record, k)

@@ -31,7 +31,7 @@ from IPython.display import display
 from matplotlib.figure import Figure
 
 from .params import Params
-from .plotting import draw_scene, plot_cbf, plot_controls
+from .plotting import draw_scene, plot_cbf, plot_controls, scene_extent
 from .record import Record
 from .scenario import Scenario
 from .simulate import simulate
@@ -242,11 +242,7 @@ def draw(record: Record, k: int | None = None, *, title: str | None = None) -> F
     axes = fig.subplot_mosaic([["scene", "cbf"], ["scene", "u"]], width_ratios=(1.25, 1.0))
     ax_s, ax_h, ax_u = axes["scene"], axes["cbf"], axes["u"]
     draw_scene(ax_s, record, k)
-    pts = [record.pose[:, :2], record.goal[None, :2]]
-    for i, outline in enumerate(record.obstacle_outlines):
-        pts += [record.obstacle_position[:, i] + outline.min(axis=0), record.obstacle_position[:, i] + outline.max(axis=0)]
-    allp = np.vstack(pts)
-    lo, hi = allp.min(axis=0) - 1.0, allp.max(axis=0) + 1.0
+    lo, hi = scene_extent(record, pad=1.0)
     ax_s.set_xlim(lo[0], hi[0])
     ax_s.set_ylim(lo[1], hi[1])
     ax_s.set_aspect("equal")
