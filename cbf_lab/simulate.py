@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from cbf_lab.barriers.cbf import CBFRows, SampledCBF, smallest_per_obstacle
+from cbf_lab.barriers.cbf import CBFRows, SampledCBF, smallest_per_obstacle, track_rows
 from cbf_lab.barriers.clf import V_d
 from cbf_lab.barriers.exact_cbf import ExactCBF
 from cbf_lab.controller import CLFCBFQP
@@ -219,9 +219,10 @@ def run_loop(
     if float(np.sum((x[:2] - goal[:2]) ** 2)) <= tol2:
         run.outcome, run.outcome_step, n_steps = "arrived", 0, 0
     gx, gy = goal[:2].tolist()
+    rows_at = track_rows(cbf, obstacle_position, obstacle_velocity)
     for k in range(n_steps):
         t0 = time.perf_counter()
-        rows: CBFRows = cbf.rows(x, obstacle_position[k], obstacle_velocity[k])
+        rows: CBFRows = rows_at(k, x)
         qp_rows = smallest_per_obstacle(rows, params.rows_per_obstacle)
         try:
             clf_goal = goal if escape is None else escape.goal(k, x, qp_rows, detector.deadlocked)

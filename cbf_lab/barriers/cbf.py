@@ -19,6 +19,7 @@ Everything is vectorised over the N rows; nothing loops over points in Python.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -354,17 +355,64 @@ class SampledCBF:
         return point_rows(self.model, self.robot, x, q_w, velocities[self.owner], self.owner, self.offset,
                           self.include_dh_dt)
 
+    def on_track(self, positions: np.ndarray, velocities: np.ndarray) -> Callable[[int, np.ndarray], CBFRows]:
+        """``rows_at(k, x)``: :meth:`rows` at state x with the obstacles at step k of known tracks.
+
+        Parameters
+        ----------
+        positions, velocities : numpy.ndarray
+            (T, n_obs, 2) obstacle reference points (m) and velocities (m/s) at every step.
+
+        Returns
+        -------
+        callable
+            ``rows_at(k, x) -> CBFRows``, the same rows as ``rows(x, positions[k], velocities[k])``
+            bit for bit (the fused kernel precomputes what does not depend on x:
+            :meth:`BoxUnionRows.on_track`).
+        """
+        if self._boxes is not None:
+            return self._boxes.on_track(positions, velocities)
+        return lambda k, x: self.rows(x, positions[k], velocities[k])
+
+
+def track_rows(builder, positions: np.ndarray, velocities: np.ndarray) -> Callable[[int, np.ndarray], CBFRows]:
+    """``rows_at(k, x)`` of any row builder on known obstacle tracks (the closed loop's view of it).
+
+    Parameters
+    ----------
+    builder : SampledCBF, ExactCBF or any object with ``rows(x, positions, velocities)``
+        Its ``on_track(positions, velocities)`` is used when it has one.
+    positions, velocities : numpy.ndarray
+        (T, n_obs, 2) obstacle tracks, metres and m/s.
+
+    Returns
+    -------
+    callable
+        ``rows_at(k, x) -> CBFRows`` equal to ``builder.rows(x, positions[k], velocities[k])``.
+    """
+    on_track = getattr(builder, "on_track", None)
+    if on_track is not None:
+        return on_track(positions, velocities)
+    return lambda k, x: builder.rows(x, positions[k], velocities[k])
+
 
 class BoxUnionRows:
     """Fused rows of eqs. (15)-(20) for a robot that is a union of body-frame rectangles.
 
     The rows :func:`point_rows` builds with ``Union.sdf`` (h = min_i h_i, the gradient of the
     first minimising part), :func:`~cbf_lab.geometry.frames.pose_partials` and
-    ``model.lie_g_h``, with the same floating-point operations in the same order (so the
-    same numbers, bit for bit: the unicycle's QP has a condition number of about 1e4 and
-    turns a different rounding of a row into a 1e-12 m different path), but in one function,
-    without per-call validation, and with the temporaries of the box fields in buffers
-    allocated once. About half the numpy calls of the general path.
+    ``model.lie_g_h``, with the same floating-point operations on every element (so the same
+    numbers, bit for bit: the unicycle's QP has a condition number of about 1e4 and turns a
+    one-ulp change of the rows into a 1e-12 m different path), but in one function, without
+    per-call validation, and on buffers allocated once. Small numpy calls cost about 0.3 us
+    each when their operands have the same shape and 1-2 us when one is broadcast, so every
+    per-step operand is laid out at full size: the points are held once per part, (P, N, 2),
+    with the parts' centres and half sizes expanded to that shape, and the squared distance
+    sum is a product with a (2, 2) matrix of ones (exact: each entry is the one rounding of
+    a_x^2 + a_y^2, as einsum gives it). :meth:`on_track` goes further for obstacles whose
+    paths are known beforehand (the simulation's case): the world points and their
+    velocities are computed for every step at once, leaving one subtraction of the robot's
+    position per step.
 
     Parameters
     ----------
@@ -381,19 +429,45 @@ class BoxUnionRows:
                  owner: np.ndarray, offset: np.ndarray, include_dh_dt: bool = True) -> None:
         self.model = model
         self.unicycle = isinstance(model, Unicycle)
-        self.centers = np.ascontiguousarray(centers, dtype=float)[:, None, :]
-        self.halves = np.ascontiguousarray(halves, dtype=float)[:, None, :]
+        centers = np.ascontiguousarray(centers, dtype=float)
+        halves = np.ascontiguousarray(halves, dtype=float)
+        self.centers = centers[:, None, :]
+        self.halves = halves[:, None, :]
         self.local, self.owner, self.offset = local, owner, offset
         self.include_dh_dt = include_dh_dt
         P, N = len(centers), len(local)
-        self._d = np.empty((N, 2))
-        self._r = np.empty((P, N, 2))
-        self._a = np.empty((P, N, 2))
-        self._dpos = np.empty((P, N, 2))
-        self._hout = np.empty((P, N))
+        self.n_parts, self.n_points = P, N
+        # Equal, contiguous blocks of points per obstacle (M on every one: the paper's sampling)
+        # broadcast the obstacles' positions and velocities instead of gathering them per point.
+        n_obs = int(owner.max()) + 1 if N else 0
+        self._blocks = (N > 0 and N % n_obs == 0
+                        and bool(np.array_equal(owner, np.repeat(np.arange(n_obs), N // n_obs))))
+        self._shape4 = (P, n_obs, N // n_obs if n_obs else 0, 2)
+        full = (P, N, 2)
+        self._centers_full = np.ascontiguousarray(np.broadcast_to(self.centers, full))
+        self._halves_full = np.ascontiguousarray(np.broadcast_to(self.halves, full))
+        self._local_rep = np.ascontiguousarray(np.broadcast_to(local, full))
+        self._drep = np.empty(full)  # q_w - p once per part; [0] is the (N, 2) d of eq. (15)
+        self._qb = np.empty(full)
+        self._r = np.empty(full)
+        self._a = np.empty(full)
+        self._dpos = np.empty(full)
+        self._sq = np.empty(full)
+        self._h2 = np.empty(full)  # the outside distance, twice (once per coordinate)
+        self._grad = np.empty(full)
+        self._second = np.empty((N, 2), dtype=bool)
+        self._dq = np.empty((N, 2))
+        self._vq = np.empty((N, 2))
+        self._ones = np.ones((2, 2))
         self._hin = np.empty((P, N))
         self._out = np.empty((P, N), dtype=bool)
         self._xa = np.empty((P, N), dtype=bool)
+        # R(theta)^T and R(theta) as right factors of row vectors (frames.unrotate, frames.rotate):
+        # fixed once for the single integrator's constant heading, refilled every step otherwise.
+        self._Rt = np.empty((2, 2))
+        self._R = np.empty((2, 2))
+        if not self.unicycle:
+            self._fill_rotations(*cos_sin(model.heading))
 
     @classmethod
     def for_robot(cls, model: RobotModel, robot: Shape, local: np.ndarray, owner: np.ndarray, offset: np.ndarray,
@@ -408,24 +482,115 @@ class BoxUnionRows:
         halves = np.array([(part.half_length, part.half_width) for part in parts])
         return cls(model, centers, halves, local, owner, offset, include_dh_dt)
 
+    def _fill_rotations(self, c: float, s: float) -> None:
+        """Write ((c, -s), (s, c)) and ((c, s), (-s, c)) into the preallocated 2x2 factors."""
+        Rt, R = self._Rt, self._R
+        Rt[0, 0] = Rt[1, 1] = R[0, 0] = R[1, 1] = c
+        Rt[1, 0] = R[0, 1] = s
+        Rt[0, 1] = R[1, 0] = -s
+
     def rows(self, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> CBFRows:
         """Rows of every collision point at state x; obstacles at ``positions`` (n_obs, 2) moving at ``velocities``."""
-        p, theta = self.model.pose(x)
-        c, s = cos_sin(theta)
-        d = self._d
-        np.add(self.local, np.take(positions, self.owner, axis=0), out=d)
-        d -= p
-        q_b = unrotate(d, c, s)  # eq. (15)
+        d = self._drep
+        if self._blocks:
+            np.add(self._local_rep.reshape(self._shape4), positions[None, :, None, :], out=d.reshape(self._shape4))
+        else:
+            np.add(self._local_rep, np.take(positions, self.owner, axis=0), out=d)
+        d -= x[:2]
+        if not self.include_dh_dt:
+            return self._rows(x, None)
+        if self._blocks:
+            v = np.broadcast_to(velocities[:, None, :], self._shape4[1:]).reshape(-1, 2)
+        else:
+            v = np.take(velocities, self.owner, axis=0)
+        return self._rows(x, v)
+
+    def on_track(self, positions: np.ndarray, velocities: np.ndarray) -> "Callable[[int, np.ndarray], CBFRows]":
+        """``rows_at(k, x)``: the rows at state x with the obstacles at step k of known tracks.
+
+        The same rows as ``rows(x, positions[k], velocities[k])``, bit for bit; the world
+        points q_w = local + position (per part) and the points' velocities are computed for
+        all steps here, once.
+
+        Parameters
+        ----------
+        positions, velocities : numpy.ndarray
+            (T, n_obs, 2) obstacle reference points (m) and velocities (m/s) at every step.
+
+        Returns
+        -------
+        callable
+            ``rows_at(k, x) -> CBFRows`` for 0 <= k < T.
+        """
+        world = self._local_rep[None] + np.take(positions, self.owner, axis=1)[:, None]  # (T, P, N, 2)
+        point_v = np.ascontiguousarray(np.take(velocities, self.owner, axis=1)) if self.include_dh_dt else None
+        d = self._drep
+
+        def rows_at(k: int, x: np.ndarray) -> CBFRows:
+            np.subtract(world[k], x[:2], out=d)
+            return self._rows(x, None if point_v is None else point_v[k])
+
+        return rows_at
+
+    def _rows(self, x: np.ndarray, point_v: np.ndarray | None) -> CBFRows:
+        """The rows from ``self._drep`` (q_w - p per part) and the points' velocities (N, 2) (None: no dh/dt)."""
+        if self.unicycle:
+            c, s = cos_sin(float(x[2]))
+            self._fill_rotations(c, s)
+        else:
+            c, s = self._Rt[0, 0], self._R[0, 1]
+        P, N = self.n_parts, self.n_points
+        d = self._drep[0]
+        q_b = np.matmul(self._drep.reshape(-1, 2), self._Rt, out=self._qb.reshape(-1, 2)).reshape(P, N, 2)  # eq. (15)
         # Box fields of every part (Rectangle.sdf): a = |r| - half, h = |max(a, 0)| outside,
         # max(a_x, a_y) inside; the gradient max(a, 0) / h outside, the nearer edge's normal
         # inside (ties toward x), signed like r.
-        r, a, dpos, hout, out, xa = self._r, self._a, self._dpos, self._hout, self._out, self._xa
-        np.subtract(q_b, self.centers, out=r)
+        r, a, dpos, h2, grad = self._r, self._a, self._dpos, self._h2, self._grad
+        np.subtract(q_b, self._centers_full, out=r)
         np.abs(r, out=a)
-        a -= self.halves
+        a -= self._halves_full
         np.maximum(a, 0.0, out=dpos)
-        np.einsum("...i,...i->...", dpos, dpos, out=hout)
-        np.sqrt(hout, out=hout)
+        sq = np.multiply(dpos, dpos, out=self._sq)
+        np.matmul(sq.reshape(-1, 2), self._ones, out=h2.reshape(-1, 2))  # |max(a, 0)|^2 in both columns
+        np.sqrt(h2, out=h2)
+        if h2.min() > 0.0:
+            # Every point outside every part (the usual case; False for a NaN too).
+            np.divide(dpos, h2, out=grad)
+            np.copysign(grad, r, out=grad)
+            if P == 1:
+                h, g = h2[0, :, 0], grad[0]
+            elif P == 2:
+                second = np.less(h2[1], h2[0], out=self._second)
+                h = np.minimum(h2[0, :, 0], h2[1, :, 0])  # = where(second, h_1, h_0) for positive h
+                g = np.where(second, grad[1], grad[0])
+            else:
+                hP = h2[..., 0]
+                k = np.argmin(hP, axis=0)
+                idx = np.arange(N)
+                h, g = hP[k, idx], grad[k, idx]
+        else:
+            h, g = self._inside_fields(r, a, dpos, h2[..., 0])
+        h = h - self.offset
+        # eqs. (19)-(20) exactly as pose_partials and model.lie_g_h take them (same roundings).
+        dh_dqw = np.matmul(g, self._R, out=self._dq)  # eq. (20), as frames.rotate
+        dx, dy = dh_dqw[:, 0], dh_dqw[:, 1]
+        if self.unicycle:
+            Lgh = np.empty((N, 2))
+            np.subtract(d[:, 1] * dx, d[:, 0] * dy, out=Lgh[:, 1])  # dh/dtheta
+            np.subtract(dx * -c, dy * s, out=Lgh[:, 0])  # dh/dp . (cos, sin) with dh/dp = -dh/dq_w
+        else:
+            Lgh = np.negative(dh_dqw)  # dh/dp
+        if point_v is None:
+            dh_dt = np.zeros(N)
+        else:
+            vq = np.multiply(dh_dqw, point_v, out=self._vq)
+            dh_dt = np.add(vq[:, 0], vq[:, 1])  # dh/dq_w . v_o
+        return CBFRows(h, np.zeros(N), Lgh, dh_dt, self.owner)
+
+    def _inside_fields(self, r: np.ndarray, a: np.ndarray, dpos: np.ndarray,
+                       hout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """h (N,) and dh/dq_b (N, 2) of the union when some point is inside (or on) a part (Rectangle.sdf)."""
+        out, xa = self._out, self._xa
         ax, ay = a[..., 0], a[..., 1]
         np.greater(hout, 0.0, out=out)
         np.greater_equal(ax, ay, out=xa)
@@ -437,29 +602,10 @@ class BoxUnionRows:
         np.copysign(grad, r, out=grad)
         # Union: the first part with the smallest h.
         if hP.shape[0] == 1:
-            h, g = hP[0], grad[0]
-        elif hP.shape[0] == 2:
+            return hP[0], grad[0]
+        if hP.shape[0] == 2:
             second = hP[1] < hP[0]
-            h = np.where(second, hP[1], hP[0])
-            g = np.where(second[:, None], grad[1], grad[0])
-        else:
-            k = np.argmin(hP, axis=0)
-            idx = np.arange(hP.shape[1])
-            h, g = hP[k, idx], grad[k, idx]
-        h = h - self.offset
-        # eqs. (19)-(20) exactly as pose_partials and model.lie_g_h take them (same roundings).
-        dh_dqw = rotate(g, c, s)  # eq. (20)
-        dx, dy = dh_dqw[:, 0], dh_dqw[:, 1]
-        Lgh = np.empty_like(g)
-        if self.unicycle:
-            np.subtract(d[:, 1] * dx, d[:, 0] * dy, out=Lgh[:, 1])  # dh/dtheta
-            np.subtract(dx * -c, dy * s, out=Lgh[:, 0])  # dh/dp . (cos, sin) with dh/dp = -dh/dq_w
-        else:
-            np.negative(dh_dqw, out=Lgh)  # dh/dp
-        if self.include_dh_dt:
-            v = np.take(velocities, self.owner, axis=0)
-            dh_dt = dx * v[:, 0]
-            dh_dt += dy * v[:, 1]
-        else:
-            dh_dt = np.zeros(h.shape[0])
-        return CBFRows(h, np.zeros(h.shape[0]), Lgh, dh_dt, self.owner)
+            return np.where(second, hP[1], hP[0]), np.where(second[:, None], grad[1], grad[0])
+        k = np.argmin(hP, axis=0)
+        idx = np.arange(hP.shape[1])
+        return hP[k, idx], grad[k, idx]
