@@ -2,9 +2,9 @@
 
 One run measures, per scenario (S1, S2; the paper's parameter set; daqp):
 
-* **step**: what simulate() times per step (CBF rows, the rows kept per obstacle and
-  ``CLFCBFQP.solve``: CLF rows, packing, the QP, the violation check), replayed at the states
-  of the recorded trajectory;
+* **step**: the controller step of simulate()'s loop (the CBF rows as ``run_loop`` builds
+  them, ``track_rows``; the rows kept per obstacle; ``CLFCBFQP.solve``: CLF rows, packing, the
+  QP, the violation check), replayed at the states of the recorded trajectory;
 * **floor**: the same QPs, packed beforehand, solved by daqp's own Python API
   (``daqp.solve(H, f, A, bupper, blower, sense)``, no qpsolvers, no row building);
 * their medians and **ratio = step / floor**, step and floor timed alternately, step by step;
@@ -114,19 +114,26 @@ def measure_steps(key: str, rounds: int) -> dict:
     from cbf_lab import load_params, load_scenario, simulate
     from cbf_lab.barriers.cbf import smallest_per_obstacle
 
+    try:
+        from cbf_lab.barriers.cbf import track_rows
+    except ImportError:  # a baseline from before track_rows: the loop called cbf.rows per step
+        def track_rows(cbf, pos, vel):
+            return lambda k, x: cbf.rows(x, pos[k], vel[k])
+
     scenario = load_scenario(key)
     params = load_params("paper", scenario.dynamics)
     rec = simulate(scenario, params, solver="daqp")
     states = rec.state[:-1]
     qps = _packed_qps(key, states)
     _, _, _, controller, cbf, pos, vel = _setup(key)
+    rows_at = track_rows(cbf, pos, vel)
     goal, keep = scenario.goal, params.rows_per_obstacle
     steps, floors, worst = [], [], 0.0
     clock = time.perf_counter
     for _ in range(rounds):
         for k, x in enumerate(states):
             t0 = clock()
-            sol = controller.solve(x, goal, smallest_per_obstacle(cbf.rows(x, pos[k], vel[k]), keep), step=k)
+            sol = controller.solve(x, goal, smallest_per_obstacle(rows_at(k, x), keep), step=k)
             t1 = clock()
             z, _, flag, _ = daqp.solve(*qps[k])
             t2 = clock()

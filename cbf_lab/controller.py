@@ -52,6 +52,7 @@ and the backend's status. A returned solution that violates a constraint by more
 from __future__ import annotations
 
 import importlib.util
+import math
 import warnings
 from ctypes import c_int
 from dataclasses import dataclass
@@ -213,13 +214,23 @@ class CLFCBFQP:
         self._u_max_list = [float(v) for v in self._u_max]
         self._sparse = solver in SPARSE_BACKENDS
         self._P_solver = None  # built on the first qpsolvers call (scipy.sparse only if needed)
-        self._daqp = solver == "daqp"
+        self._daqp = None  # daqp.solve when daqp is the backend (imported here, not per step)
+        if solver == "daqp":
+            import daqp
+
+            self._daqp = daqp.solve
         if isinstance(model, Unicycle):
             self._clf_kind = "unicycle"
         elif isinstance(model, SingleIntegrator) and not self.heading_clf:
             self._clf_kind = "single_integrator"
         else:
             self._clf_kind = "general"
+        # dV/dx of both CLFs (2, 3) and g(x) (3, 2) of the unicycle, refilled per step: L_g V is
+        # then one matmul into a buffer, the product clf_rows takes (model.g(x) has these entries).
+        self._dV = np.zeros((2, 3))
+        self._gx = np.array(((0.0, 0.0), (0.0, 0.0), (0.0, 1.0)))
+        self._LgV = np.empty((2, 2))
+        self._n_z = m + self.k
         self._reserve(64)
 
     def _reserve(self, n_cbf: int) -> None:
@@ -239,6 +250,22 @@ class CLFCBFQP:
         self._blower[:nz] = self.lb
         self._sense = np.zeros(nz + cap, dtype=c_int)
         self._residual = np.empty(cap)
+        self._views: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
+
+    def _views_for(self, nc: int, n_cbf: int) -> tuple[np.ndarray, ...]:
+        """Views of the packed arrays for nc CLF rows and n_cbf CBF rows (made once per pair, then reused).
+
+        Returns G (n, m+k), h (n,), the CBF block of G's control columns (n_cbf, m), the CBF
+        block of h (n_cbf,), daqp's bupper, blower and sense (m+k+n,) and the residual buffer (n,).
+        """
+        views = self._views.get((nc, n_cbf))
+        if views is None:
+            nz, m, n = self.P.shape[0], self.model.m, nc + n_cbf
+            G, h = self._G[:n], self._bupper[nz:nz + n]
+            views = (G, h, G[nc:, :m], h[nc:], self._bupper[:nz + n], self._blower[:nz + n], self._sense[:nz + n],
+                     self._residual[:n])
+            self._views[(nc, n_cbf)] = views
+        return views
 
     def clf_rows(self, x: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """CLF constraint rows (24b)-(24c) as G_clf z <= h_clf.
@@ -296,20 +323,23 @@ class CLFCBFQP:
             row[0], row[1] = 2.0 * dx, 2.0 * dy
         else:
             c, s = cos_sin(x[2])
+            gx, dV = self._gx, self._dV
+            gx[0, 0], gx[1, 0] = c, s  # g(x) of eq. (2)
+            dV[0, 0], dV[0, 1] = 2.0 * dx, 2.0 * dy
         row[m] = -1.0
         b[0] = -self.gamma_d * Vd
         if not self.heading_clf:
             if self._clf_kind == "unicycle":
-                row[0], row[1] = (np.array((2.0 * dx, 2.0 * dy, 0.0)) @ self.model.g(x)).tolist()
+                row[0], row[1] = np.matmul(dV[0], gx).tolist()  # (3,) @ (3, 2), as clf_rows
             return 1, np.array((Vd,))
         # eq. (13) corrected (errata 2-3): e = c (y_d - y) - s (x_d - x), dV/dx = 2 e [s, -c, -s ey - c ex]
         ex, ey = -dx, -dy
         e = c * ey - s * ex
-        a0, a1, a2 = 2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * ey - c * ex)
+        dV[1, 0], dV[1, 1], dV[1, 2] = 2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * ey - c * ex)
         Vt = e * e
         V = np.array((Vd, Vt))
         # L_g V = dV/dx g(x) for both CLFs in one product, rounded as clf_rows rounds it.
-        (Ld0, Ld1), (Lg0, a2) = (np.array(((2.0 * dx, 2.0 * dy, 0.0), (a0, a1, a2))) @ self.model.g(x)).tolist()
+        (Ld0, Ld1), (Lg0, a2) = np.matmul(dV, gx, out=self._LgV).tolist()
         row[0], row[1] = Ld0, Ld1
         if self.drop_degenerate_heading_row and Lg0 == 0.0 and a2 == 0.0:
             G[0, m + 1] = 0.0
@@ -386,20 +416,34 @@ class CLFCBFQP:
             constraint by more than ``feasibility_tol``.
         """
         m = self.model.m
-        nz = self.P.shape[0]
-        nc, V, G, h = self._pack(x, goal, rows)
-        n = G.shape[0]
-        if self._daqp:
-            z = self._solve_daqp(x, rows, G, h, nc, nz + n, step)
+        n_cbf = rows.h.shape[0]
+        if n_cbf > self._cap:
+            self._reserve(2 * n_cbf)
+        nc, V = self._clf_into(x, goal, self._G, self._bupper[self._n_z:])
+        G, h, G_cbf, h_cbf, bupper, blower, sense, residual = self._views_for(nc, n_cbf)
+        # (24d): -L_g h u <= L_f h + dh/dt + alpha h
+        np.negative(rows.Lgh, out=G_cbf)
+        np.multiply(rows.h, self.alpha, out=h_cbf)
+        h_cbf += rows.Lfh
+        h_cbf += rows.dh_dt
+        if self._daqp is not None:
+            if self.options:
+                z, _, exitflag, _ = self._daqp(self.P, self.q, G, bupper, blower, sense, **self.options)
+            else:
+                z, _, exitflag, _ = self._daqp(self.P, self.q, G, bupper, blower, sense)
+            zl = z.tolist()
+            if exitflag <= 0 or not all(map(math.isfinite, zl)):
+                self._raise_failure(x, rows, G_cbf.copy(), h_cbf.copy(), step,
+                                    f"backend 'daqp': found=False; exitflag {exitflag}")
             caught: list = []
             solution = None
         else:
             z, solution, caught = self._solve_qpsolvers(x, rows, G, h, nc, step)
+            zl = z.tolist()
         # Largest violation of any row: the inequalities G z <= h and the input box (24e).
-        residual = np.dot(G, z, out=self._residual[:n])
+        np.dot(G, z, out=residual)
         residual -= h
-        violation = float(residual.max()) if n else 0.0
-        zl = z.tolist()
+        violation = float(residual.max()) if residual.shape[0] else 0.0
         for i in range(m):
             violation = max(violation, abs(zl[i]) - self._u_max_list[i])
         violation = max(violation, 0.0)
@@ -411,19 +455,6 @@ class CLFCBFQP:
                 step=step, state=x, min_h=_min(rows.h), status=status,
             )
         return QPSolution(z[:m], z[m:], V, violation)
-
-    def _solve_daqp(self, x, rows: CBFRows, G: np.ndarray, h: np.ndarray, nc: int, n_bounds: int,
-                    step: int) -> np.ndarray:
-        """daqp on the packed arrays: the arguments qpsolvers' daqp wrapper builds, built once."""
-        import daqp
-
-        z, _, exitflag, _ = daqp.solve(self.P, self.q, G, self._bupper[:n_bounds], self._blower[:n_bounds],
-                                       self._sense[:n_bounds], primal_start=None, **self.options)
-        if exitflag <= 0 or not np.isfinite(z).all():
-            m = self.model.m
-            self._raise_failure(x, rows, G[nc:, :m].copy(), h[nc:].copy(), step,
-                                f"backend 'daqp': found=False; exitflag {exitflag}")
-        return z
 
     def _solve_qpsolvers(self, x, rows: CBFRows, G: np.ndarray, h: np.ndarray, nc: int, step: int):
         """Any other backend through ``qpsolvers.solve_problem`` (fresh copies: backends may keep them)."""

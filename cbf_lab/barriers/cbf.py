@@ -459,6 +459,8 @@ class BoxUnionRows:
         self._dq = np.empty((N, 2))
         self._vq = np.empty((N, 2))
         self._ones = np.ones((2, 2))
+        # (P N, 2) views of the per-part buffers, for the matmuls (reshaping per step costs a call each).
+        self._drep2, self._qb2, self._sq2, self._h22 = (b.reshape(-1, 2) for b in (self._drep, self._qb, self._sq, self._h2))
         self._hin = np.empty((P, N))
         self._out = np.empty((P, N), dtype=bool)
         self._xa = np.empty((P, N), dtype=bool)
@@ -541,7 +543,8 @@ class BoxUnionRows:
             c, s = self._Rt[0, 0], self._R[0, 1]
         P, N = self.n_parts, self.n_points
         d = self._drep[0]
-        q_b = np.matmul(self._drep.reshape(-1, 2), self._Rt, out=self._qb.reshape(-1, 2)).reshape(P, N, 2)  # eq. (15)
+        np.matmul(self._drep2, self._Rt, out=self._qb2)  # eq. (15), as frames.unrotate
+        q_b = self._qb
         # Box fields of every part (Rectangle.sdf): a = |r| - half, h = |max(a, 0)| outside,
         # max(a_x, a_y) inside; the gradient max(a, 0) / h outside, the nearer edge's normal
         # inside (ties toward x), signed like r.
@@ -550,8 +553,8 @@ class BoxUnionRows:
         np.abs(r, out=a)
         a -= self._halves_full
         np.maximum(a, 0.0, out=dpos)
-        sq = np.multiply(dpos, dpos, out=self._sq)
-        np.matmul(sq.reshape(-1, 2), self._ones, out=h2.reshape(-1, 2))  # |max(a, 0)|^2 in both columns
+        np.multiply(dpos, dpos, out=self._sq)
+        np.matmul(self._sq2, self._ones, out=self._h22)  # |max(a, 0)|^2 in both columns
         np.sqrt(h2, out=h2)
         if h2.min() > 0.0:
             # Every point outside every part (the usual case; False for a NaN too).
