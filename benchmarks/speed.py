@@ -203,10 +203,14 @@ def _baseline_tree(ref: str, where: Path) -> Path:
 
 
 def _env(pythonpath: Path | None) -> dict:
+    """Environment of a measured interpreter: ``cbf_lab`` from ``pythonpath``, or (None) from this checkout.
+
+    "current" is always the package beside this script (``ROOT``), also when the venv has an
+    editable install of another checkout.
+    """
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["MPLBACKEND"] = "Agg"
-    if pythonpath is not None:
-        env["PYTHONPATH"] = str(pythonpath)
+    env["PYTHONPATH"] = str(ROOT if pythonpath is None else pythonpath)
     return env
 
 
