@@ -230,6 +230,7 @@ class CLFCBFQP:
         self._dV = np.zeros((2, 3))
         self._gx = np.array(((0.0, 0.0), (0.0, 0.0), (0.0, 1.0)))
         self._LgV = np.empty((2, 2))
+        self._slack_eye = -np.eye(self.k)  # the slack columns of the CLF rows
         self._n_z = m + self.k
         self._reserve(64)
 
@@ -251,6 +252,7 @@ class CLFCBFQP:
         self._sense = np.zeros(nz + cap, dtype=c_int)
         self._residual = np.empty(cap)
         self._views: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
+        self._nc_last = 0  # CLF rows written last (fresh zeros: nothing to clear)
 
     def _views_for(self, nc: int, n_cbf: int) -> tuple[np.ndarray, ...]:
         """Views of the packed arrays for nc CLF rows and n_cbf CBF rows (made once per pair, then reused).
@@ -302,6 +304,19 @@ class CLFCBFQP:
     def _clf_into(self, x: np.ndarray, goal: np.ndarray, G: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
         """Write the CLF rows (24b)-(24c) into the first rows of G and b; return their count and V.
 
+        When this step has fewer CLF rows than the last (the authors' rule dropped (24c)), the
+        rows that held them become CBF rows: their slack columns are cleared here, or the first
+        CBF row would keep the -1 of delta_theta and could be bought off with slack.
+        """
+        nc, V = self._clf_write(x, goal, G, b)
+        if nc < self._nc_last:
+            G[nc:self._nc_last, self.model.m:] = 0.0
+        self._nc_last = nc
+        return nc, V
+
+    def _clf_write(self, x: np.ndarray, goal: np.ndarray, G: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
+        """The CLF rows written into G and b (see :meth:`_clf_into`); their count and V.
+
         The same numbers as :meth:`clf_rows` (bit for bit), without its temporaries: for the
         paper's two robots V and dV/dx are written out (eqs. 12-14); the unicycle's L_g V of
         both CLFs is one (2, 3) @ (3, 2) product with g(x), rounded as :meth:`clf_rows`
@@ -315,40 +330,45 @@ class CLFCBFQP:
             G[:nc] = G_clf
             b[:nc] = h_clf
             return nc, V
-        x0, x1 = float(x[0]), float(x[1])
-        dx, dy = x0 - float(goal[0]), x1 - float(goal[1])
-        Vd = dx * dx + dy * dy
-        row = G[0]
-        if self._clf_kind == "single_integrator":
-            row[0], row[1] = 2.0 * dx, 2.0 * dy
+        kind = self._clf_kind
+        if kind == "unicycle":
+            x0, x1, theta = x.tolist()
         else:
-            c, s = cos_sin(x[2])
-            gx, dV = self._gx, self._dV
-            gx[0, 0], gx[1, 0] = c, s  # g(x) of eq. (2)
-            dV[0, 0], dV[0, 1] = 2.0 * dx, 2.0 * dy
-        row[m] = -1.0
+            x0, x1 = x.tolist()
+        g0, g1 = goal[:2].tolist()
+        dx, dy = x0 - g0, x1 - g1
+        Vd = dx * dx + dy * dy
         b[0] = -self.gamma_d * Vd
+        if kind == "single_integrator":
+            row = G[0]
+            row[0], row[1], row[m] = 2.0 * dx, 2.0 * dy, -1.0
+            return 1, np.array((Vd,))
+        c, s = cos_sin(theta)
+        gx, dV = self._gx, self._dV
+        gx[0, 0], gx[1, 0] = c, s  # g(x) of eq. (2)
+        dV[0, 0], dV[0, 1] = 2.0 * dx, 2.0 * dy
         if not self.heading_clf:
-            if self._clf_kind == "unicycle":
-                row[0], row[1] = np.matmul(dV[0], gx).tolist()  # (3,) @ (3, 2), as clf_rows
+            row = G[0]
+            row[0], row[1] = np.matmul(dV[0], gx).tolist()  # (3,) @ (3, 2), as clf_rows
+            row[m] = -1.0
             return 1, np.array((Vd,))
         # eq. (13) corrected (errata 2-3): e = c (y_d - y) - s (x_d - x), dV/dx = 2 e [s, -c, -s ey - c ex]
         ex, ey = -dx, -dy
         e = c * ey - s * ex
         dV[1, 0], dV[1, 1], dV[1, 2] = 2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * ey - c * ex)
         Vt = e * e
-        V = np.array((Vd, Vt))
         # L_g V = dV/dx g(x) for both CLFs in one product, rounded as clf_rows rounds it.
-        (Ld0, Ld1), (Lg0, a2) = np.matmul(dV, gx, out=self._LgV).tolist()
-        row[0], row[1] = Ld0, Ld1
-        if self.drop_degenerate_heading_row and Lg0 == 0.0 and a2 == 0.0:
-            G[0, m + 1] = 0.0
-            return 1, V
-        row = G[1]
-        row[0], row[1], row[m], row[m + 1] = Lg0, a2, 0.0, -1.0
-        G[0, m + 1] = 0.0
+        LgV = np.matmul(dV, gx, out=self._LgV)
+        if self.drop_degenerate_heading_row:
+            (Ld0, Ld1), (Lg0, Lg1) = LgV.tolist()
+            if Lg0 == 0.0 and Lg1 == 0.0:
+                row = G[0]
+                row[0], row[1], row[m], row[m + 1] = Ld0, Ld1, -1.0, 0.0
+                return 1, np.array((Vd, Vt))
+        G[:2, :m] = LgV
+        G[:2, m:] = self._slack_eye  # row 0 takes delta_d, row 1 delta_theta
         b[1] = -self.gamma_theta * Vt
-        return 2, V
+        return 2, np.array((Vd, Vt))
 
     def _pack(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         """Write eq. (24)'s rows into the preallocated arrays: (number of CLF rows, V, G, h) as views."""

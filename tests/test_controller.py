@@ -269,3 +269,24 @@ def test_bad_controller_parameters(kwargs):
             "alpha": params.alpha, **kwargs}
     with pytest.raises(ValueError):
         CLFCBFQP(scenario.dynamics_model(params), **args)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "quadprog"])
+def test_a_dropped_heading_row_leaves_no_slack_on_the_first_cbf_row(solver):
+    """Two CLF rows at one step, one at the next (the authors' rule drops (24c)): row 1 becomes a
+    CBF row and must not keep delta_theta's -1, or that CBF row could be violated by paying slack."""
+    from cbf_lab.barriers.cbf import CBFRows
+    from cbf_lab.dynamics import Unicycle
+
+    model = Unicycle(u_max=(2.0, 1.0))
+    ctl = CLFCBFQP(model, [2.0, 0.2], 1000.0, 1.0, 3.0, 1.0, solver=solver, heading_clf=True,
+                   drop_degenerate_heading_row=True)
+    goal = np.array([10.0, 0.0])
+    # One row that forbids forward motion: -L_g h u <= b with L_g h = (-1, 0) and b = 0, i.e. v <= 0.
+    rows = CBFRows(np.array([0.0]), np.zeros(1), np.array([[-1.0, 0.0]]), np.zeros(1), np.array([0]))
+    ctl.solve(np.array([0.0, 0.0, 0.5]), goal, rows)  # heading error: (24b) and (24c)
+    _, _, G, h, _, _ = ctl.qp(np.array([0.0, 0.0, 0.0]), goal, rows)  # facing the goal: (24c) dropped
+    assert G.shape[0] == 2  # (24b) and the CBF row
+    np.testing.assert_array_equal(G[1], [1.0, 0.0, 0.0, 0.0])
+    sol = ctl.solve(np.array([0.0, 0.0, 0.0]), goal, rows)
+    assert sol.u[0] <= 1e-9  # the CBF row holds; the CLF pulls the other way at full weight

@@ -458,6 +458,10 @@ class BoxUnionRows:
         self._second = np.empty((N, 2), dtype=bool)
         self._dq = np.empty((N, 2))
         self._vq = np.empty((N, 2))
+        self._T = np.empty((N, 3, 2))  # the unicycle's products for L_g h and dh/dt (see _rows)
+        self._drev = self._drep[0, :, ::-1]  # (d_y, d_x) of every point, a view
+        self._cs = np.empty(2)  # (-cos theta, sin theta)
+        self._flip = np.array((1.0, -1.0))
         self._ones = np.ones((2, 2))
         # (P N, 2) views of the per-part buffers, for the matmuls (reshaping per step costs a call each).
         self._drep2, self._qb2, self._sq2, self._h22 = (b.reshape(-1, 2) for b in (self._drep, self._qb, self._sq, self._h2))
@@ -490,6 +494,7 @@ class BoxUnionRows:
         Rt[0, 0] = Rt[1, 1] = R[0, 0] = R[1, 1] = c
         Rt[1, 0] = R[0, 1] = s
         Rt[0, 1] = R[1, 0] = -s
+        self._cs[0], self._cs[1] = -c, s
 
     def rows(self, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray) -> CBFRows:
         """Rows of every collision point at state x; obstacles at ``positions`` (n_obs, 2) moving at ``velocities``."""
@@ -505,9 +510,9 @@ class BoxUnionRows:
             v = np.broadcast_to(velocities[:, None, :], self._shape4[1:]).reshape(-1, 2)
         else:
             v = np.take(velocities, self.owner, axis=0)
-        return self._rows(x, v)
+        return self._rows(x, v * self._flip)
 
-    def on_track(self, positions: np.ndarray, velocities: np.ndarray) -> "Callable[[int, np.ndarray], CBFRows]":
+    def on_track(self, positions: np.ndarray, velocities: np.ndarray) -> Callable[[int, np.ndarray], CBFRows]:
         """``rows_at(k, x)``: the rows at state x with the obstacles at step k of known tracks.
 
         The same rows as ``rows(x, positions[k], velocities[k])``, bit for bit; the world
@@ -525,70 +530,79 @@ class BoxUnionRows:
             ``rows_at(k, x) -> CBFRows`` for 0 <= k < T.
         """
         world = self._local_rep[None] + np.take(positions, self.owner, axis=1)[:, None]  # (T, P, N, 2)
-        point_v = np.ascontiguousarray(np.take(velocities, self.owner, axis=1)) if self.include_dh_dt else None
-        d = self._drep
+        flipped_v = np.take(velocities, self.owner, axis=1) * self._flip if self.include_dh_dt else None
+        d, subtract, rows = self._drep, np.subtract, self._rows
 
         def rows_at(k: int, x: np.ndarray) -> CBFRows:
-            np.subtract(world[k], x[:2], out=d)
-            return self._rows(x, None if point_v is None else point_v[k])
+            subtract(world[k], x[:2], out=d)
+            return rows(x, None if flipped_v is None else flipped_v[k])
 
         return rows_at
 
-    def _rows(self, x: np.ndarray, point_v: np.ndarray | None) -> CBFRows:
-        """The rows from ``self._drep`` (q_w - p per part) and the points' velocities (N, 2) (None: no dh/dt)."""
+    def _rows(self, x: np.ndarray, flipped_v: np.ndarray | None) -> CBFRows:
+        """The rows from ``self._drep`` (q_w - p per part) and the points' velocities (v_x, -v_y) (N, 2).
+
+        ``flipped_v`` None: no dh/dt. The y velocity comes negated so that dh/dt = dx v_x + dy v_y
+        is one subtraction, dx v_x - dy (-v_y) (exact: the same rounding as the sum).
+        """
+        matmul, subtract, multiply = np.matmul, np.subtract, np.multiply
         if self.unicycle:
             c, s = cos_sin(float(x[2]))
             self._fill_rotations(c, s)
-        else:
-            c, s = self._Rt[0, 0], self._R[0, 1]
-        P, N = self.n_parts, self.n_points
-        d = self._drep[0]
-        np.matmul(self._drep2, self._Rt, out=self._qb2)  # eq. (15), as frames.unrotate
-        q_b = self._qb
+        r, a, dpos, h2, grad = self._r, self._a, self._dpos, self._h2, self._grad
+        matmul(self._drep2, self._Rt, out=self._qb2)  # eq. (15), as frames.unrotate
         # Box fields of every part (Rectangle.sdf): a = |r| - half, h = |max(a, 0)| outside,
         # max(a_x, a_y) inside; the gradient max(a, 0) / h outside, the nearer edge's normal
         # inside (ties toward x), signed like r.
-        r, a, dpos, h2, grad = self._r, self._a, self._dpos, self._h2, self._grad
-        np.subtract(q_b, self._centers_full, out=r)
+        subtract(self._qb, self._centers_full, out=r)
         np.abs(r, out=a)
-        a -= self._halves_full
+        subtract(a, self._halves_full, out=a)
         np.maximum(a, 0.0, out=dpos)
-        np.multiply(dpos, dpos, out=self._sq)
-        np.matmul(self._sq2, self._ones, out=self._h22)  # |max(a, 0)|^2 in both columns
+        multiply(dpos, dpos, out=self._sq)
+        matmul(self._sq2, self._ones, out=self._h22)  # |max(a, 0)|^2 in both columns
         np.sqrt(h2, out=h2)
+        P = self.n_parts
         if h2.min() > 0.0:
             # Every point outside every part (the usual case; False for a NaN too).
             np.divide(dpos, h2, out=grad)
             np.copysign(grad, r, out=grad)
-            if P == 1:
-                h, g = h2[0, :, 0], grad[0]
-            elif P == 2:
+            if P == 2:
                 second = np.less(h2[1], h2[0], out=self._second)
                 h = np.minimum(h2[0, :, 0], h2[1, :, 0])  # = where(second, h_1, h_0) for positive h
                 g = np.where(second, grad[1], grad[0])
+            elif P == 1:
+                h, g = h2[0, :, 0], grad[0]
             else:
                 hP = h2[..., 0]
                 k = np.argmin(hP, axis=0)
-                idx = np.arange(N)
+                idx = np.arange(self.n_points)
                 h, g = hP[k, idx], grad[k, idx]
         else:
             h, g = self._inside_fields(r, a, dpos, h2[..., 0])
         h = h - self.offset
         # eqs. (19)-(20) exactly as pose_partials and model.lie_g_h take them (same roundings).
-        dh_dqw = np.matmul(g, self._R, out=self._dq)  # eq. (20), as frames.rotate
-        dx, dy = dh_dqw[:, 0], dh_dqw[:, 1]
+        dq = matmul(g, self._R, out=self._dq)  # dh/dq_w, eq. (20), as frames.rotate
         if self.unicycle:
-            Lgh = np.empty((N, 2))
-            np.subtract(d[:, 1] * dx, d[:, 0] * dy, out=Lgh[:, 1])  # dh/dtheta
-            np.subtract(dx * -c, dy * s, out=Lgh[:, 0])  # dh/dp . (cos, sin) with dh/dp = -dh/dq_w
+            # T[:, 0] = (dx (-c), dy s), T[:, 1] = (d_y dx, d_x dy), T[:, 2] = (dx v_x, dy (-v_y)):
+            # one subtraction of T's columns gives L_g h = (dh/dp . (cos, sin), dh/dtheta) and dh/dt.
+            T = self._T
+            multiply(dq, self._cs, out=T[:, 0])
+            multiply(self._drev, dq, out=T[:, 1])
+            if flipped_v is None:
+                Lgh = subtract(T[:, :2, 0], T[:, :2, 1])
+                dh_dt = np.zeros(self.n_points)
+            else:
+                multiply(dq, flipped_v, out=T[:, 2])
+                both = subtract(T[..., 0], T[..., 1])
+                Lgh, dh_dt = both[:, :2], both[:, 2]
         else:
-            Lgh = np.negative(dh_dqw)  # dh/dp
-        if point_v is None:
-            dh_dt = np.zeros(N)
-        else:
-            vq = np.multiply(dh_dqw, point_v, out=self._vq)
-            dh_dt = np.add(vq[:, 0], vq[:, 1])  # dh/dq_w . v_o
-        return CBFRows(h, np.zeros(N), Lgh, dh_dt, self.owner)
+            Lgh = np.negative(dq)  # dh/dp
+            if flipped_v is None:
+                dh_dt = np.zeros(self.n_points)
+            else:
+                vq = multiply(dq, flipped_v, out=self._vq)
+                dh_dt = subtract(vq[:, 0], vq[:, 1])  # dh/dq_w . v_o
+        return CBFRows(h, np.zeros(self.n_points), Lgh, dh_dt, self.owner)
 
     def _inside_fields(self, r: np.ndarray, a: np.ndarray, dpos: np.ndarray,
                        hout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
