@@ -20,6 +20,7 @@ under constant acceleration within a step: p_{k+1} = p_k + v_k dt + a dt^2 / 2.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -32,7 +33,8 @@ INTEGRATORS = ("euler", "rk4")
 
 
 def _check_finite(name: str, value: np.ndarray) -> None:
-    if not np.isfinite(value).all():
+    """Raise StateError if any entry of a small 1-D array (a state or a control) is NaN or infinite."""
+    if not all(map(math.isfinite, np.asarray(value, dtype=float).reshape(-1).tolist())):
         raise StateError(f"{name} is not finite: {np.array2string(np.asarray(value), precision=6)}")
 
 
@@ -209,7 +211,8 @@ class Unicycle(RobotModel):
 
     def xdot(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         c, s = cos_sin(x[2])
-        return np.array([u[0] * c, u[0] * s, u[1]])
+        v, omega = u.tolist() if isinstance(u, np.ndarray) else (float(u[0]), float(u[1]))
+        return np.array((v * c, v * s, omega))
 
 
 ROBOT_MODELS: dict[str, type[RobotModel]] = {"single_integrator": SingleIntegrator, "unicycle": Unicycle}

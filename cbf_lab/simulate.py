@@ -23,11 +23,12 @@ horizon), :func:`run_loop` (the loop above) and :func:`exact_clearance` (the sco
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
 
-from cbf_lab.barriers.cbf import CBFRows, SampledCBF, smallest_per_obstacle, track_rows
+from cbf_lab.barriers.cbf import CBFRows, SampledCBF, min_per_obstacle_steps, smallest_per_obstacle, track_rows
 from cbf_lab.barriers.clf import V_d
 from cbf_lab.barriers.exact_cbf import ExactCBF
 from cbf_lab.controller import CLFCBFQP
@@ -136,8 +137,9 @@ class Trajectory:
         (n,) states x_0 .. x_K.
     controls, slacks, V : list of numpy.ndarray
         Per step: u (m,), delta (k,), CLF values (k,).
-    min_h : list of numpy.ndarray
-        Per step: (n_obs,) smallest CBF value of each obstacle, metres.
+    min_h : numpy.ndarray
+        (steps, n_obs) smallest CBF value of each obstacle at each step, metres (filled when
+        the loop ends, :func:`~cbf_lab.barriers.cbf.min_per_obstacle_steps`).
     step_time, max_violation : list of float
         Per step: rows + QP wall time (s), largest constraint violation of the solution.
     n_rows : list of int
@@ -156,7 +158,7 @@ class Trajectory:
     controls: list = dataclasses.field(default_factory=list)
     slacks: list = dataclasses.field(default_factory=list)
     V: list = dataclasses.field(default_factory=list)
-    min_h: list = dataclasses.field(default_factory=list)
+    min_h: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 0)))
     step_time: list = dataclasses.field(default_factory=list)
     n_rows: list = dataclasses.field(default_factory=list)
     max_violation: list = dataclasses.field(default_factory=list)
@@ -220,6 +222,7 @@ def run_loop(
         run.outcome, run.outcome_step, n_steps = "arrived", 0, 0
     gx, gy = goal[:2].tolist()
     rows_at = track_rows(cbf, obstacle_position, obstacle_velocity)
+    min_h_rows: list[tuple[np.ndarray, np.ndarray]] = []  # (h, owner) per step, reduced after the loop
     for k in range(n_steps):
         t0 = time.perf_counter()
         rows: CBFRows = rows_at(k, x)
@@ -233,11 +236,11 @@ def run_loop(
             run.outcome = "infeasible" if isinstance(exc, InfeasibleQPError) else "solver_failure"
             run.outcome_step, run.message = k, str(exc)
             break
-        status = detector.update(float(np.hypot(x[0] - goal[0], x[1] - goal[1])), sol.u, float(sol.delta[0]),
-                                 V_d(model, x, clf_goal)[2], qp_rows, params.alpha)
+        status = detector.update(float(np.hypot(x[0] - gx, x[1] - gy)), sol.u, float(sol.delta[0]),
+                                 lambda: V_d(model, x, clf_goal)[2], qp_rows, params.alpha)
         run.step_time.append(time.perf_counter() - t0)
         run.liveness.append(STATUSES.index(status))
-        run.min_h.append(rows.min_per_obstacle(n_obs))
+        min_h_rows.append((rows.h, rows.obstacle))
         run.controls.append(sol.u)
         run.slacks.append(sol.delta)
         run.V.append(sol.V)
@@ -245,12 +248,13 @@ def run_loop(
         run.max_violation.append(sol.max_violation)
         x = model.step(x, sol.u, params.dt, params.integrator)
         run.states.append(x)
-        if not np.isfinite(x).all():
+        if not all(map(math.isfinite, x.tolist())):
             raise StateError(f"state became non-finite at step {k + 1}: {x}")
         ex, ey = x[0] - gx, x[1] - gy
         if float(ex * ex + ey * ey) <= tol2:  # np.sum((x[:2] - goal[:2]) ** 2) without the temporaries
             run.outcome, run.outcome_step = "arrived", k + 1
             break
+    run.min_h = min_per_obstacle_steps(min_h_rows, n_obs)
     if run.outcome == "timed_out" and detector.deadlocked_since() is not None:
         run.outcome, run.outcome_step = "deadlocked", detector.deadlocked_since()
     return run

@@ -132,3 +132,25 @@ def test_cli_exit_status_of_a_deadlocked_run(tmp_path, capsys):
 
     status = main(["simulate", str(SCENARIOS_DIR / "single_integrator.toml"), "--out", str(tmp_path), "--cbf", "exact"])
     assert status == 5 and "deadlocked at step" in capsys.readouterr().err
+
+
+def test_the_clf_gradient_may_come_as_a_function_called_only_when_needed():
+    """The closed loop hands the detector L_g V_d as a function: it is not called while the slack
+    is inactive, and when it is called the verdict equals the one from the array itself."""
+    rows = CBFRows(np.array([0.0]), np.zeros(1), np.array([[-1.0, 0.0]]), np.zeros(1), np.array([0]))
+    grad = np.array([-2.0, 0.0])  # the CLF pulls along +x, the one active row pushes back along -x
+
+    def never():
+        raise AssertionError("L_g V_d computed although the slack is inactive")
+
+    status, residual = DeadlockDetector().classify(1.0, np.zeros(2), 0.0, never, rows, 1.0)
+    assert status == MOVING and np.isnan(residual)
+    calls = []
+
+    def lazily():
+        calls.append(1)
+        return grad
+
+    with_array = DeadlockDetector().classify(1.0, np.zeros(2), 1.0, grad, rows, 1.0)
+    with_function = DeadlockDetector().classify(1.0, np.zeros(2), 1.0, lazily, rows, 1.0)
+    assert with_array == with_function and with_array[0] == DEADLOCKED and calls == [1]

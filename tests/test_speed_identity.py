@@ -211,3 +211,89 @@ def test_cli_simulate_no_figures_writes_the_record_only(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip().splitlines()[-1] == "0 False"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["unicycle.npz"]
+
+
+def _kernels():
+    """The fused kernel of the paper's L on both robots, with equal blocks of points and without."""
+    from cbf_lab.barriers.cbf import BoxUnionRows
+    from cbf_lab.dynamics import SingleIntegrator, Unicycle
+    from cbf_lab.geometry.shapes import Rectangle, Union
+
+    robot = Union([Rectangle.from_bounds(0.0, 0.0, 1.5, 0.8), Rectangle.from_bounds(0.0, 0.0, 0.8, 1.5)])
+    rng = np.random.default_rng(5)
+    blocks = np.repeat(np.arange(3), 8)  # 8 points on each of 3 obstacles
+    uneven = np.array([0, 0, 0, 1, 1, 2, 2, 2, 2, 2, 0, 1])  # neither equal nor contiguous
+    for model in (SingleIntegrator(u_max=(2.0, 2.0)), Unicycle(u_max=(2.0, 1.0))):
+        for owner in (blocks, uneven):
+            for dh_dt in (True, False):
+                local = rng.uniform(-0.6, 0.6, size=(len(owner), 2))
+                offset = rng.uniform(0.0, 0.1, size=len(owner))
+                yield model, BoxUnionRows.for_robot(model, robot, local, owner, offset, dh_dt)
+
+
+def test_rows_on_a_track_equal_rows_step_by_step_bit_for_bit():
+    """BoxUnionRows.on_track (points and velocities precomputed) against rows() at every step,
+    with obstacles passing through the robot (inside points take the slow path)."""
+    rng = np.random.default_rng(8)
+    for model, kernel in _kernels():
+        T = 40
+        start = rng.uniform(-1.0, 3.0, size=(3, 2))
+        vel = np.broadcast_to(rng.uniform(-1.0, 1.0, size=(3, 2)), (T, 3, 2)).copy()
+        pos = start + np.cumsum(vel, axis=0) * 0.1
+        rows_at = kernel.on_track(pos, vel)
+        inside = 0
+        for k in range(T):
+            x = np.array([0.4, 0.3, rng.uniform(-np.pi, np.pi)])[: model.n]
+            got, ref = rows_at(k, x), kernel.rows(x, pos[k], vel[k])
+            inside += int((ref.h < 0).any())
+            for name in ("h", "Lfh", "Lgh", "dh_dt", "obstacle"):
+                assert np.array_equal(getattr(got, name), getattr(ref, name)), (name, k)
+        assert inside > 0  # the slow path was taken too
+
+
+def test_box_rows_without_equal_blocks_equal_the_general_rows_bit_for_bit():
+    """Owners that are neither equal blocks nor contiguous take the gather path: same rows as point_rows."""
+    from cbf_lab.barriers.cbf import point_rows
+
+    rng = np.random.default_rng(9)
+    for model, kernel in _kernels():
+        for _ in range(30):
+            x = np.concatenate((rng.uniform(-1.0, 2.0, 2), rng.uniform(-np.pi, np.pi, 1)))[: model.n]
+            pos, vel = rng.uniform(-1.0, 2.0, size=(3, 2)), rng.uniform(-1.0, 1.0, size=(3, 2))
+            got = kernel.rows(x, pos, vel)
+            ref = point_rows(model, kernel_robot(), x, kernel.local + pos[kernel.owner], vel[kernel.owner],
+                             kernel.owner, kernel.offset, kernel.include_dh_dt)
+            for name in ("h", "Lfh", "Lgh", "dh_dt", "obstacle"):
+                assert np.array_equal(getattr(got, name), getattr(ref, name)), name
+
+
+def kernel_robot():
+    from cbf_lab.geometry.shapes import Rectangle, Union
+
+    return Union([Rectangle.from_bounds(0.0, 0.0, 1.5, 0.8), Rectangle.from_bounds(0.0, 0.0, 0.8, 1.5)])
+
+
+@pytest.mark.parametrize("case", ["blocks", "unsorted", "varying", "empty", "nan"])
+def test_min_per_obstacle_of_all_steps_equals_the_per_step_method(case):
+    from cbf_lab.barriers.cbf import CBFRows, min_per_obstacle_steps
+
+    rng = np.random.default_rng(4)
+    n_obs, K = 4, 25
+    owner = np.repeat(np.arange(3), 5)  # obstacle 3 has no rows: inf
+    if case == "unsorted":
+        owner = rng.permutation(owner)
+    steps = []
+    for _ in range(0 if case == "empty" else K):
+        o = owner if case != "varying" else rng.integers(0, n_obs, size=rng.integers(1, 9))
+        h = rng.normal(size=o.size)
+        if case == "nan":
+            h[rng.integers(o.size)] = np.nan
+        steps.append((h, o))
+    got = min_per_obstacle_steps(steps, n_obs)
+    assert got.shape == (len(steps), n_obs)
+    for k, (h, o) in enumerate(steps):
+        with np.errstate(invalid="ignore"):
+            want = CBFRows(h, h, np.zeros((h.size, 2)), h, o).min_per_obstacle(n_obs)
+        np.testing.assert_array_equal(got[k], want)
+    if case == "nan":
+        assert np.isnan(got).any()

@@ -195,6 +195,38 @@ def rows_from_partials(
     return CBFRows(h - offset, Lfh, Lgh, dh_dt, obstacle)
 
 
+def min_per_obstacle_steps(steps: list[tuple[np.ndarray, np.ndarray]], n_obstacles: int) -> np.ndarray:
+    """:meth:`CBFRows.min_per_obstacle` of many steps at once.
+
+    Parameters
+    ----------
+    steps : list of (numpy.ndarray, numpy.ndarray)
+        Per step, the rows' ``h`` (N,) and ``obstacle`` (N,) arrays.
+    n_obstacles : int
+        Number of obstacles.
+
+    Returns
+    -------
+    numpy.ndarray
+        (len(steps), n_obstacles) smallest h of each obstacle at each step (inf where an
+        obstacle has no row); the same numbers as the per-step method (a minimum is exact).
+        When every step has the same sorted owner array (the sampled CBF's case) this is one
+        ``np.minimum.reduceat`` over all steps.
+    """
+    out = np.full((len(steps), n_obstacles), np.inf)
+    if not steps:
+        return out
+    owner = steps[0][1]
+    with np.errstate(invalid="ignore"):  # a NaN h stays NaN (the run is then reported "invalid")
+        if owner.size and all(o is owner for _, o in steps) and bool(np.all(owner[1:] >= owner[:-1])):
+            starts = np.flatnonzero(np.concatenate(([True], owner[1:] != owner[:-1])))
+            out[:, owner[starts]] = np.minimum.reduceat(np.stack([h for h, _ in steps]), starts, axis=1)
+            return out
+        for k, (h, o) in enumerate(steps):
+            np.minimum.at(out[k], o, h)
+    return out
+
+
 def smallest_per_obstacle(rows: CBFRows, k: int) -> CBFRows:
     """Keep only the k rows of each obstacle with the smallest h (the authors' unicycle setting).
 

@@ -35,6 +35,7 @@ the last uninterrupted deadlocked stretch (:meth:`DeadlockDetector.deadlocked_si
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -150,8 +151,8 @@ class DeadlockDetector:
         if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
             raise ValueError(f"DeadlockDetector.window must be a positive integer, got {self.window!r}")
 
-    def classify(self, distance: float, u: np.ndarray, delta_d: float, grad_V: np.ndarray,
-                 rows: CBFRows, alpha: float) -> tuple[str, float]:
+    def classify(self, distance: float, u: np.ndarray, delta_d: float,
+                 grad_V: np.ndarray | Callable[[], np.ndarray], rows: CBFRows, alpha: float) -> tuple[str, float]:
         """Classify one solved step (does not change the detector's history).
 
         Parameters
@@ -162,8 +163,10 @@ class DeadlockDetector:
             (m,) the QP's control.
         delta_d : float
             The distance CLF's slack of the solution.
-        grad_V : numpy.ndarray
-            (m,) L_g V_d at this state (of the goal the CLF row saw).
+        grad_V : numpy.ndarray or callable
+            (m,) L_g V_d at this state (of the goal the CLF row saw), or a function of no
+            arguments that returns it: it is only needed when the slack is active and the robot
+            stalled, so the closed loop passes a function and most steps never compute it.
         rows : CBFRows
             The CBF rows the QP saw.
         alpha : float
@@ -184,11 +187,13 @@ class DeadlockDetector:
         if not still:
             return MOVING, float("nan")
         mask = active_rows(rows, u, alpha, self.active_tol) & (rows.h <= self.active_h)
+        if callable(grad_V):
+            grad_V = grad_V()
         inside, residual = in_kkt_cone(grad_V, -rows.Lgh[mask], self.cone_tol)
         return (DEADLOCKED if inside else MOVING), residual
 
-    def update(self, distance: float, u: np.ndarray, delta_d: float, grad_V: np.ndarray,
-               rows: CBFRows, alpha: float) -> str:
+    def update(self, distance: float, u: np.ndarray, delta_d: float,
+               grad_V: np.ndarray | Callable[[], np.ndarray], rows: CBFRows, alpha: float) -> str:
         """:meth:`classify` one step and append it to :attr:`status`; returns the status."""
         status, residual = self.classify(distance, u, delta_d, grad_V, rows, alpha)
         self._distances.append(float(distance))
