@@ -320,7 +320,8 @@ def simulate(
     controller = make_controller(model, params, solver, feasibility_tol)
     rows = make_cbf(scenario, params, model, scenario.robot_shape(params.body_model))
     obs_pos, obs_vel = obstacle_tracks(scenario, params.n_steps, params.dt)
-    escaper = make_escape(params.escape, EscapeContext(model, Polygon(scenario.robot_vertices),
+    outline = Polygon(scenario.robot_vertices)  # the exact robot, validated once (escape and clearance)
+    escaper = make_escape(params.escape, EscapeContext(model, outline,
                                                        [o.shape for o in scenario.obstacles], obs_pos, scenario.goal,
                                                        scenario.start_heading, params.dt))
     run = run_loop(model, controller, rows, scenario.initial_state(), scenario.goal, obs_pos, obs_vel, params,
@@ -328,7 +329,7 @@ def simulate(
     K = len(run.states)
     state = np.array(run.states)
     pose = np.column_stack((state[:, :2], state[:, 2] if model.n == 3 else np.full(K, scenario.start_heading)))
-    clearance = exact_clearance(Polygon(scenario.robot_vertices), [o.shape for o in scenario.obstacles], pose,
+    clearance = exact_clearance(outline, [o.shape for o in scenario.obstacles], pose,
                                 obs_pos[:K])
     return _record(scenario, params, solver, model, controller, rows, run, state, pose, clearance,
                    obs_pos[:K], obs_vel[:K])

@@ -181,7 +181,7 @@ class DeadlockDetector:
         """
         if not delta_d > self.slack_tol:
             return MOVING, float("nan")
-        still = bool(np.all(np.abs(u) < self.u_tol))
+        still = all(abs(v) < self.u_tol for v in np.asarray(u, dtype=float).tolist())  # False for a NaN
         if not still and len(self._distances) >= self.window:
             still = self._distances[0] - distance < self.progress_tol
         if not still:
