@@ -233,6 +233,7 @@ class CLFCBFQP:
         self._slack_eye = -np.eye(self.k)  # the slack columns of the CLF rows
         self._n_z = m + self.k
         self._reserve(64)
+        self._daqp_step = self._daqp_solver() if self._daqp is not None else None
 
     def _reserve(self, n_cbf: int) -> None:
         """Preallocate the packed QP for up to ``n_cbf`` CBF rows (grown, never shrunk).
@@ -403,6 +404,55 @@ class CLFCBFQP:
         _, _, G, h = self._pack(x, goal, rows)
         return self.P.copy(), self.q.copy(), G.copy(), h.copy(), self.lb.copy(), self.ub.copy()
 
+    def _daqp_solver(self):
+        """:meth:`solve` for the daqp backend as one closure over what it needs (no per-step attribute lookups).
+
+        The same operations as the general path of :meth:`solve`, in the same order (so the same
+        solution bit for bit); a step with more rows than the buffers hold, a failure or a
+        violation goes through the general path's code.
+        """
+        P, q, daqp_solve, options = self.P, self.q, self._daqp, self.options
+        alpha, m, nz, tol = self.alpha, self.model.m, self._n_z, self.feasibility_tol
+        u_max = self._u_max_list
+        clf_into, views_for = self._clf_into, self._views_for
+        negative, multiply, add, dot, subtract = np.negative, np.multiply, np.add, np.dot, np.subtract
+        isfinite = math.isfinite
+
+        def solve(x: np.ndarray, goal: np.ndarray, rows: CBFRows, step: int = -1) -> QPSolution:
+            n_cbf = rows.h.shape[0]
+            if n_cbf > self._cap:
+                self._reserve(2 * n_cbf)
+            nc, V = clf_into(x, goal, self._G, self._bupper[nz:])
+            G, h, G_cbf, h_cbf, bupper, blower, sense, residual = views_for(nc, n_cbf)
+            # (24d): -L_g h u <= L_f h + dh/dt + alpha h
+            negative(rows.Lgh, out=G_cbf)
+            multiply(rows.h, alpha, out=h_cbf)
+            add(h_cbf, rows.Lfh, out=h_cbf)
+            add(h_cbf, rows.dh_dt, out=h_cbf)
+            if options:
+                z, _, exitflag, _ = daqp_solve(P, q, G, bupper, blower, sense, **options)
+            else:
+                z, _, exitflag, _ = daqp_solve(P, q, G, bupper, blower, sense)
+            zl = z.tolist()
+            if exitflag <= 0 or not all(map(isfinite, zl)):
+                self._raise_failure(x, rows, G_cbf.copy(), h_cbf.copy(), step,
+                                    f"backend 'daqp': found=False; exitflag {exitflag}")
+            # Largest violation of any row: the inequalities G z <= h and the input box (24e).
+            dot(G, z, out=residual)
+            subtract(residual, h, out=residual)
+            violation = float(residual.max()) if n_cbf + nc else 0.0
+            for i in range(m):
+                violation = max(violation, abs(zl[i]) - u_max[i])
+            violation = max(violation, 0.0)
+            if violation > tol:
+                raise SolverError(
+                    f"backend 'daqp' returned a point violating a constraint by {violation:.3g} "
+                    f"(> feasibility_tol {tol:g})", step=step, state=x, min_h=_min(rows.h), status="backend 'daqp'",
+                )
+            return QPSolution(z[:m], z[m:], V, violation)
+
+        return solve
+
     def solve(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows, step: int = -1) -> QPSolution:
         """Solve eq. (24) at state x.
 
@@ -435,31 +485,21 @@ class CLFCBFQP:
             The backend failed for another reason, or returned a point that violates a
             constraint by more than ``feasibility_tol``.
         """
+        if self._daqp_step is not None:
+            return self._daqp_step(x, goal, rows, step)
         m = self.model.m
         n_cbf = rows.h.shape[0]
         if n_cbf > self._cap:
             self._reserve(2 * n_cbf)
         nc, V = self._clf_into(x, goal, self._G, self._bupper[self._n_z:])
-        G, h, G_cbf, h_cbf, bupper, blower, sense, residual = self._views_for(nc, n_cbf)
+        G, h, G_cbf, h_cbf, _, _, _, residual = self._views_for(nc, n_cbf)
         # (24d): -L_g h u <= L_f h + dh/dt + alpha h
         np.negative(rows.Lgh, out=G_cbf)
         np.multiply(rows.h, self.alpha, out=h_cbf)
         h_cbf += rows.Lfh
         h_cbf += rows.dh_dt
-        if self._daqp is not None:
-            if self.options:
-                z, _, exitflag, _ = self._daqp(self.P, self.q, G, bupper, blower, sense, **self.options)
-            else:
-                z, _, exitflag, _ = self._daqp(self.P, self.q, G, bupper, blower, sense)
-            zl = z.tolist()
-            if exitflag <= 0 or not all(map(math.isfinite, zl)):
-                self._raise_failure(x, rows, G_cbf.copy(), h_cbf.copy(), step,
-                                    f"backend 'daqp': found=False; exitflag {exitflag}")
-            caught: list = []
-            solution = None
-        else:
-            z, solution, caught = self._solve_qpsolvers(x, rows, G, h, nc, step)
-            zl = z.tolist()
+        z, solution, caught = self._solve_qpsolvers(x, rows, G, h, nc, step)
+        zl = z.tolist()
         # Largest violation of any row: the inequalities G z <= h and the input box (24e).
         np.dot(G, z, out=residual)
         residual -= h
@@ -468,7 +508,7 @@ class CLFCBFQP:
             violation = max(violation, abs(zl[i]) - self._u_max_list[i])
         violation = max(violation, 0.0)
         if violation > self.feasibility_tol:
-            status = f"backend {self.solver!r}" if solution is None else _status(self.solver, solution, caught)
+            status = _status(self.solver, solution, caught)
             raise SolverError(
                 f"backend {self.solver!r} returned a point violating a constraint by {violation:.3g} "
                 f"(> feasibility_tol {self.feasibility_tol:g})",

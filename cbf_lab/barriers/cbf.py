@@ -506,6 +506,7 @@ class BoxUnionRows:
         self._R = np.empty((2, 2))
         if not self.unicycle:
             self._fill_rotations(*cos_sin(model.heading))
+        self._rows = self._make_rows()
 
     @classmethod
     def for_robot(cls, model: RobotModel, robot: Shape, local: np.ndarray, owner: np.ndarray, offset: np.ndarray,
@@ -571,70 +572,87 @@ class BoxUnionRows:
 
         return rows_at
 
-    def _rows(self, x: np.ndarray, flipped_v: np.ndarray | None) -> CBFRows:
-        """The rows from ``self._drep`` (q_w - p per part) and the points' velocities (v_x, -v_y) (N, 2).
+    def _make_rows(self) -> Callable[[np.ndarray, np.ndarray | None], CBFRows]:
+        """The kernel as one closure over its buffers: ``rows(x, flipped_v) -> CBFRows``.
 
-        ``flipped_v`` None: no dh/dt. The y velocity comes negated so that dh/dt = dx v_x + dy v_y
-        is one subtraction, dx v_x - dy (-v_y) (exact: the same rounding as the sum).
+        It reads q_w - p per part from ``self._drep`` and takes the points' velocities as
+        (v_x, -v_y) (N, 2), so that dh/dt = dx v_x + dy v_y is one subtraction, dx v_x - dy (-v_y)
+        (exact: the same rounding as the sum); ``flipped_v`` None: no dh/dt. A closure, because
+        at these sizes (tens of points) a numpy call costs about 0.3 us and an attribute lookup
+        a tenth of that: the buffers are bound once here instead of looked up every step.
         """
-        matmul, subtract, multiply = np.matmul, np.subtract, np.multiply
-        if self.unicycle:
-            c, s = cos_sin(float(x[2]))
-            self._fill_rotations(c, s)
-        r, a, dpos, h2, grad = self._r, self._a, self._dpos, self._h2, self._grad
-        matmul(self._drep2, self._Rt, out=self._qb2)  # eq. (15), as frames.unrotate
-        # Box fields of every part (Rectangle.sdf): a = |r| - half, h = |max(a, 0)| outside,
-        # max(a_x, a_y) inside; the gradient max(a, 0) / h outside, the nearer edge's normal
-        # inside (ties toward x), signed like r.
-        subtract(self._qb, self._centers_full, out=r)
-        np.abs(r, out=a)
-        subtract(a, self._halves_full, out=a)
-        np.maximum(a, 0.0, out=dpos)
-        multiply(dpos, dpos, out=self._sq)
-        matmul(self._sq2, self._ones, out=self._h22)  # |max(a, 0)|^2 in both columns
-        np.sqrt(h2, out=h2)
-        P = self.n_parts
-        if h2.min() > 0.0:
-            # Every point outside every part (the usual case; False for a NaN too).
-            np.divide(dpos, h2, out=grad)
-            np.copysign(grad, r, out=grad)
-            if P == 2:
-                second = np.less(h2[1], h2[0], out=self._second)
-                h = np.minimum(h2[0, :, 0], h2[1, :, 0])  # = where(second, h_1, h_0) for positive h
-                g = np.where(second, grad[1], grad[0])
-            elif P == 1:
-                h, g = h2[0, :, 0], grad[0]
+        matmul, subtract, multiply, divide = np.matmul, np.subtract, np.multiply, np.divide
+        absolute, maximum, minimum, sqrt, copysign, less, where = (np.abs, np.maximum, np.minimum, np.sqrt,
+                                                                   np.copysign, np.less, np.where)
+        unicycle, fill_rotations, inside_fields = self.unicycle, self._fill_rotations, self._inside_fields
+        drep2, qb, qb2, Rt, R = self._drep2, self._qb, self._qb2, self._Rt, self._R
+        centers_full, halves_full, ones = self._centers_full, self._halves_full, self._ones
+        r, a, dpos, sq, sq2, h2, h22, grad = (self._r, self._a, self._dpos, self._sq, self._sq2, self._h2,
+                                             self._h22, self._grad)
+        h2_0, h2_1, hout, grad_0, grad_1 = h2[0, :, 0], h2[-1, :, 0], h2[..., 0], grad[0], grad[-1]
+        second_buf, dq_buf, vq_buf, T, drev, cs = self._second, self._dq, self._vq, self._T, self._drev, self._cs
+        T0, T1, T2, T_a, T_b, T_a2, T_b2 = T[:, 0], T[:, 1], T[:, 2], T[..., 0], T[..., 1], T[:, :2, 0], T[:, :2, 1]
+        P, N, owner, offset = self.n_parts, self.n_points, self.owner, self.offset
+        zeros = np.zeros
+        with_offset = bool(np.any(offset != 0.0))
+
+        def rows(x: np.ndarray, flipped_v: np.ndarray | None) -> CBFRows:
+            if unicycle:
+                c, s = cos_sin(float(x[2]))
+                fill_rotations(c, s)
+            matmul(drep2, Rt, out=qb2)  # eq. (15), as frames.unrotate
+            # Box fields of every part (Rectangle.sdf): a = |r| - half, h = |max(a, 0)| outside,
+            # max(a_x, a_y) inside; the gradient max(a, 0) / h outside, the nearer edge's normal
+            # inside (ties toward x), signed like r.
+            subtract(qb, centers_full, out=r)
+            absolute(r, out=a)
+            subtract(a, halves_full, out=a)
+            maximum(a, 0.0, out=dpos)
+            multiply(dpos, dpos, out=sq)
+            matmul(sq2, ones, out=h22)  # |max(a, 0)|^2 in both columns
+            sqrt(h2, out=h2)
+            if h2.min() > 0.0:
+                # Every point outside every part (the usual case; False for a NaN too).
+                divide(dpos, h2, out=grad)
+                copysign(grad, r, out=grad)
+                if P == 2:
+                    second = less(h2[1], h2[0], out=second_buf)
+                    h = minimum(h2_0, h2_1)  # = where(second, h_1, h_0) for positive h
+                    g = where(second, grad_1, grad_0)
+                elif P == 1:
+                    h, g = h2_0.copy(), grad_0
+                else:
+                    k = np.argmin(hout, axis=0)
+                    idx = np.arange(N)
+                    h, g = hout[k, idx], grad[k, idx]
             else:
-                hP = h2[..., 0]
-                k = np.argmin(hP, axis=0)
-                idx = np.arange(self.n_points)
-                h, g = hP[k, idx], grad[k, idx]
-        else:
-            h, g = self._inside_fields(r, a, dpos, h2[..., 0])
-        h = h - self.offset
-        # eqs. (19)-(20) exactly as pose_partials and model.lie_g_h take them (same roundings).
-        dq = matmul(g, self._R, out=self._dq)  # dh/dq_w, eq. (20), as frames.rotate
-        if self.unicycle:
-            # T[:, 0] = (dx (-c), dy s), T[:, 1] = (d_y dx, d_x dy), T[:, 2] = (dx v_x, dy (-v_y)):
-            # one subtraction of T's columns gives L_g h = (dh/dp . (cos, sin), dh/dtheta) and dh/dt.
-            T = self._T
-            multiply(dq, self._cs, out=T[:, 0])
-            multiply(self._drev, dq, out=T[:, 1])
-            if flipped_v is None:
-                Lgh = subtract(T[:, :2, 0], T[:, :2, 1])
-                dh_dt = np.zeros(self.n_points)
+                h, g = inside_fields(r, a, dpos, hout)
+            if with_offset:
+                h = h - offset
+            # eqs. (19)-(20) exactly as pose_partials and model.lie_g_h take them (same roundings).
+            dq = matmul(g, R, out=dq_buf)  # dh/dq_w, eq. (20), as frames.rotate
+            if unicycle:
+                # T[:, 0] = (dx (-c), dy s), T[:, 1] = (d_y dx, d_x dy), T[:, 2] = (dx v_x, dy (-v_y)):
+                # one subtraction of T's columns gives L_g h = (dh/dp . (cos, sin), dh/dtheta) and dh/dt.
+                multiply(dq, cs, out=T0)
+                multiply(drev, dq, out=T1)
+                if flipped_v is None:
+                    Lgh = subtract(T_a2, T_b2)
+                    dh_dt = zeros(N)
+                else:
+                    multiply(dq, flipped_v, out=T2)
+                    both = subtract(T_a, T_b)
+                    Lgh, dh_dt = both[:, :2], both[:, 2]
             else:
-                multiply(dq, flipped_v, out=T[:, 2])
-                both = subtract(T[..., 0], T[..., 1])
-                Lgh, dh_dt = both[:, :2], both[:, 2]
-        else:
-            Lgh = np.negative(dq)  # dh/dp
-            if flipped_v is None:
-                dh_dt = np.zeros(self.n_points)
-            else:
-                vq = multiply(dq, flipped_v, out=self._vq)
-                dh_dt = subtract(vq[:, 0], vq[:, 1])  # dh/dq_w . v_o
-        return CBFRows(h, np.zeros(self.n_points), Lgh, dh_dt, self.owner)
+                Lgh = np.negative(dq)  # dh/dp
+                if flipped_v is None:
+                    dh_dt = zeros(N)
+                else:
+                    vq = multiply(dq, flipped_v, out=vq_buf)
+                    dh_dt = subtract(vq[:, 0], vq[:, 1])  # dh/dq_w . v_o
+            return CBFRows(h, zeros(N), Lgh, dh_dt, owner)
+
+        return rows
 
     def _inside_fields(self, r: np.ndarray, a: np.ndarray, dpos: np.ndarray,
                        hout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
