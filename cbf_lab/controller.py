@@ -233,6 +233,7 @@ class CLFCBFQP:
         self._slack_eye = -np.eye(self.k)  # the slack columns of the CLF rows
         self._n_z = m + self.k
         self._reserve(64)
+        self._clf = self._make_clf()
         self._daqp_step = self._daqp_solver() if self._daqp is not None else None
 
     def _reserve(self, n_cbf: int) -> None:
@@ -305,71 +306,90 @@ class CLFCBFQP:
     def _clf_into(self, x: np.ndarray, goal: np.ndarray, G: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
         """Write the CLF rows (24b)-(24c) into the first rows of G and b; return their count and V.
 
-        When this step has fewer CLF rows than the last (the authors' rule dropped (24c)), the
-        rows that held them become CBF rows: their slack columns are cleared here, or the first
-        CBF row would keep the -1 of delta_theta and could be bought off with slack.
+        The same numbers as :meth:`clf_rows` (bit for bit), without its temporaries (see
+        :meth:`_make_clf`). When this step has fewer CLF rows than the last (the authors' rule
+        dropped (24c)), the rows that held them become CBF rows: their slack columns are
+        cleared, or the first CBF row would keep the -1 of delta_theta and could be bought off
+        with slack.
         """
-        nc, V = self._clf_write(x, goal, G, b)
-        if nc < self._nc_last:
-            G[nc:self._nc_last, self.model.m:] = 0.0
-        self._nc_last = nc
-        return nc, V
+        return self._clf(x, goal, G, b)
 
-    def _clf_write(self, x: np.ndarray, goal: np.ndarray, G: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
-        """The CLF rows written into G and b (see :meth:`_clf_into`); their count and V.
+    def _make_clf(self):
+        """:meth:`_clf_into` as a closure over the controller's constants and buffers.
 
-        The same numbers as :meth:`clf_rows` (bit for bit), without its temporaries: for the
-        paper's two robots V and dV/dx are written out (eqs. 12-14); the unicycle's L_g V of
-        both CLFs is one (2, 3) @ (3, 2) product with g(x), rounded as :meth:`clf_rows`
-        rounds it (this matters: the authors' rule drops (24c) when L_g V_theta is exactly
-        0). Any other model goes through :func:`~cbf_lab.barriers.clf.V_d` / ``V_theta``.
+        For the paper's two robots V and dV/dx are written out (eqs. 12-14); the unicycle's
+        L_g V of both CLFs is one (2, 3) @ (3, 2) product with g(x), rounded as
+        :meth:`clf_rows` rounds it (this matters: the authors' rule drops (24c) when
+        L_g V_theta is exactly 0). Any other model goes through
+        :func:`~cbf_lab.barriers.clf.V_d` / ``V_theta``. The slack columns of the CLF rows
+        are written only when the number of CLF rows changes (or the buffers were regrown).
         """
-        m = self.model.m
-        if self._clf_kind == "general":
-            G_clf, h_clf, V = self.clf_rows(x, goal)
-            nc = G_clf.shape[0]
-            G[:nc] = G_clf
-            b[:nc] = h_clf
-            return nc, V
-        kind = self._clf_kind
-        if kind == "unicycle":
-            x0, x1, theta = x.tolist()
-        else:
-            x0, x1 = x.tolist()
-        g0, g1 = goal[:2].tolist()
-        dx, dy = x0 - g0, x1 - g1
-        Vd = dx * dx + dy * dy
-        b[0] = -self.gamma_d * Vd
-        if kind == "single_integrator":
-            row = G[0]
-            row[0], row[1], row[m] = 2.0 * dx, 2.0 * dy, -1.0
-            return 1, np.array((Vd,))
-        c, s = cos_sin(theta)
-        gx, dV = self._gx, self._dV
-        gx[0, 0], gx[1, 0] = c, s  # g(x) of eq. (2)
-        dV[0, 0], dV[0, 1] = 2.0 * dx, 2.0 * dy
-        if not self.heading_clf:
-            row = G[0]
-            row[0], row[1] = np.matmul(dV[0], gx).tolist()  # (3,) @ (3, 2), as clf_rows
-            row[m] = -1.0
-            return 1, np.array((Vd,))
-        # eq. (13) corrected (errata 2-3): e = c (y_d - y) - s (x_d - x), dV/dx = 2 e [s, -c, -s ey - c ex]
-        ex, ey = -dx, -dy
-        e = c * ey - s * ex
-        dV[1, 0], dV[1, 1], dV[1, 2] = 2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * ey - c * ex)
-        Vt = e * e
-        # L_g V = dV/dx g(x) for both CLFs in one product, rounded as clf_rows rounds it.
-        LgV = np.matmul(dV, gx, out=self._LgV)
-        if self.drop_degenerate_heading_row:
-            (Ld0, Ld1), (Lg0, Lg1) = LgV.tolist()
-            if Lg0 == 0.0 and Lg1 == 0.0:
+        m, kind, gamma_d, gamma_theta = self.model.m, self._clf_kind, self.gamma_d, self.gamma_theta
+        heading, drop = self.heading_clf, self.drop_degenerate_heading_row
+        gx, dV, LgV_buf, slack_eye, matmul, array = self._gx, self._dV, self._LgV, self._slack_eye, np.matmul, np.array
+
+        def layout(G: np.ndarray, nc: int) -> None:
+            """The slack columns of the first rows for nc CLF rows (rows after them hold CBF rows: 0)."""
+            last = self._nc_last
+            if nc != last:
+                G[:max(nc, last), m:] = 0.0
+                if nc == 1:
+                    G[0, m] = -1.0
+                else:
+                    G[:nc, m:] = slack_eye  # row 0 takes delta_d, row 1 delta_theta
+                self._nc_last = nc
+
+        def clf(x: np.ndarray, goal: np.ndarray, G: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
+            if kind == "general":
+                G_clf, h_clf, V = self.clf_rows(x, goal)
+                nc = G_clf.shape[0]
+                if nc < self._nc_last:
+                    G[nc:self._nc_last, m:] = 0.0
+                G[:nc] = G_clf
+                b[:nc] = h_clf
+                self._nc_last = nc
+                return nc, V
+            if kind == "unicycle":
+                x0, x1, theta = x.tolist()
+            else:
+                x0, x1 = x.tolist()
+            g0, g1 = goal[:2].tolist()
+            dx, dy = x0 - g0, x1 - g1
+            Vd = dx * dx + dy * dy
+            b[0] = -gamma_d * Vd
+            if kind == "single_integrator":
+                layout(G, 1)
                 row = G[0]
-                row[0], row[1], row[m], row[m + 1] = Ld0, Ld1, -1.0, 0.0
-                return 1, np.array((Vd, Vt))
-        G[:2, :m] = LgV
-        G[:2, m:] = self._slack_eye  # row 0 takes delta_d, row 1 delta_theta
-        b[1] = -self.gamma_theta * Vt
-        return 2, np.array((Vd, Vt))
+                row[0], row[1] = 2.0 * dx, 2.0 * dy
+                return 1, array((Vd,))
+            c, s = cos_sin(theta)
+            gx[0, 0], gx[1, 0] = c, s  # g(x) of eq. (2)
+            dV[0, 0], dV[0, 1] = 2.0 * dx, 2.0 * dy
+            if not heading:
+                layout(G, 1)
+                row = G[0]
+                row[0], row[1] = matmul(dV[0], gx).tolist()  # (3,) @ (3, 2), as clf_rows
+                return 1, array((Vd,))
+            # eq. (13) corrected (errata 2-3): e = c (y_d - y) - s (x_d - x), dV/dx = 2 e [s, -c, -s ey - c ex]
+            ex, ey = -dx, -dy
+            e = c * ey - s * ex
+            dV[1, 0], dV[1, 1], dV[1, 2] = 2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * ey - c * ex)
+            Vt = e * e
+            # L_g V = dV/dx g(x) for both CLFs in one product, rounded as clf_rows rounds it.
+            LgV = matmul(dV, gx, out=LgV_buf)
+            if drop:
+                (Ld0, Ld1), (Lg0, Lg1) = LgV.tolist()
+                if Lg0 == 0.0 and Lg1 == 0.0:
+                    layout(G, 1)
+                    row = G[0]
+                    row[0], row[1] = Ld0, Ld1
+                    return 1, array((Vd, Vt))
+            layout(G, 2)
+            G[:2, :m] = LgV
+            b[1] = -gamma_theta * Vt
+            return 2, array((Vd, Vt))
+
+        return clf
 
     def _pack(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         """Write eq. (24)'s rows into the preallocated arrays: (number of CLF rows, V, G, h) as views."""
