@@ -110,6 +110,11 @@ class RobotModel:
         """f(x) + g(x) u, shape (n,)."""
         return self.f(x) + self.g(x) @ u
 
+    def _euler(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray | None:
+        """x + dt xdot(x, u) on Python floats for a model that writes it out (the same roundings as
+        the array expression), or None: :meth:`step` then evaluates the array expression."""
+        return None
+
     def step(self, x: np.ndarray, u: np.ndarray, dt: float, integrator: str = "euler") -> np.ndarray:
         """Advance one step of length dt (seconds) with u held constant.
 
@@ -137,7 +142,8 @@ class RobotModel:
         _check_finite("state", x)
         _check_finite("control", u)
         if integrator == "euler":
-            return x + dt * self.xdot(x, u)
+            fast = self._euler(x, u, dt)
+            return x + dt * self.xdot(x, u) if fast is None else fast
         if integrator == "rk4":
             k1 = self.xdot(x, u)
             k2 = self.xdot(x + 0.5 * dt * k1, u)
@@ -178,6 +184,10 @@ class SingleIntegrator(RobotModel):
     def xdot(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         return np.asarray(u, dtype=float)
 
+    def _euler(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray | None:
+        (x0, x1), (u0, u1) = np.asarray(x, dtype=float).tolist(), np.asarray(u, dtype=float).tolist()
+        return np.array((x0 + dt * u0, x1 + dt * u1))
+
 
 @dataclass(frozen=True)
 class Unicycle(RobotModel):
@@ -211,8 +221,13 @@ class Unicycle(RobotModel):
 
     def xdot(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         c, s = cos_sin(x[2])
-        v, omega = u.tolist() if isinstance(u, np.ndarray) else (float(u[0]), float(u[1]))
+        v, omega = np.asarray(u, dtype=float).tolist()
         return np.array((v * c, v * s, omega))
+
+    def _euler(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray | None:
+        (x0, x1, theta), (v, omega) = np.asarray(x, dtype=float).tolist(), np.asarray(u, dtype=float).tolist()
+        c, s = cos_sin(theta)
+        return np.array((x0 + dt * (v * c), x1 + dt * (v * s), theta + dt * omega))
 
 
 ROBOT_MODELS: dict[str, type[RobotModel]] = {"single_integrator": SingleIntegrator, "unicycle": Unicycle}

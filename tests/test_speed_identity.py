@@ -297,3 +297,17 @@ def test_min_per_obstacle_of_all_steps_equals_the_per_step_method(case):
         np.testing.assert_array_equal(got[k], want)
     if case == "nan":
         assert np.isnan(got).any()
+
+
+def test_euler_on_floats_equals_the_array_expression_bit_for_bit():
+    """SingleIntegrator / Unicycle step x + dt xdot(x, u) on Python floats: the same numbers as the arrays."""
+    from cbf_lab.dynamics import SingleIntegrator, Unicycle
+
+    rng = np.random.default_rng(21)
+    for model in (SingleIntegrator(u_max=(2.0, 2.0)), Unicycle(u_max=(2.0, 1.0))):
+        for _ in range(500):
+            x = rng.normal(size=model.n) * 10.0
+            u = rng.uniform(-2.0, 2.0, size=model.m)
+            dt = float(rng.choice([0.1, 0.05, 0.013]))
+            assert np.array_equal(model.step(x, u, dt), x + dt * model.xdot(x, u))
+            assert np.array_equal(model.step(x, list(u), dt), x + dt * model.xdot(x, u))
