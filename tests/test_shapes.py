@@ -586,3 +586,18 @@ def test_polygon_batch_equals_each_polygon():
         np.testing.assert_array_equal(g[owner == i], gi)
     with pytest.raises(ShapeError, match="300 points"):
         PolygonBatch(polys, owner).sdf(pts[:10])
+
+
+def test_a_refused_polygon_is_refused_every_time_and_a_valid_one_is_remembered():
+    """The validation cache keeps only arrays that passed: a bow-tie fails on every construction."""
+    from cbf_lab.geometry import shapes
+
+    bow_tie = [(0.0, 0.0), (1.0, 1.0), (1.0, 0.0), (0.0, 1.0)]
+    for _ in range(2):
+        with pytest.raises(ShapeError, match="not simple"):
+            shapes.Polygon(bow_tie)
+    square = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]) + 0.123
+    first = shapes.Polygon(square)
+    assert square.tobytes() in shapes._VALID_POLYGONS
+    second = shapes.Polygon(square)
+    assert np.array_equal(first.vertices, second.vertices) and first.vertices is not second.vertices

@@ -1048,15 +1048,30 @@ def _fmt(v: np.ndarray) -> str:
     return "(" + ", ".join(f"{x:.6g}" for x in v) + ")"
 
 
+#: Vertex arrays (as bytes) that passed :func:`_validated_polygon`, most recent last: a run
+#: builds the same robot polygon several times, and its checks take about 60 numpy calls.
+_VALID_POLYGONS: dict[bytes, None] = {}
+_VALID_POLYGONS_MAX = 256
+
+
 def _validated_polygon(vertices: ArrayLike) -> np.ndarray:
-    """Check that vertices form a simple CCW polygon; return them as a float (V, 2) array."""
+    """Check that vertices form a simple CCW polygon; return them as a float (V, 2) array.
+
+    A vertex array that passed before (the same numbers, bit for bit) is not checked again.
+    """
     v = _vertex_array(vertices)
+    key = v.tobytes()
+    if key in _VALID_POLYGONS:
+        return v
     scale = float(np.ptp(v, axis=0).max())
     a, b = ring_edges(v)
     e = b - a
     _check_edges_and_collinearity(v, e, scale)
     _check_simple(v, a, b, e, scale)
     _check_orientation(v, scale)
+    if len(_VALID_POLYGONS) >= _VALID_POLYGONS_MAX:
+        del _VALID_POLYGONS[next(iter(_VALID_POLYGONS))]
+    _VALID_POLYGONS[key] = None
     return v
 
 
