@@ -68,8 +68,8 @@ from cbf_lab.geometry.frames import cos_sin
 SPARSE_BACKENDS = frozenset({"osqp", "clarabel", "highs", "scs", "ecos", "cvxopt", "mosek", "gurobi", "piqp_sparse"})
 
 #: Settings that make each backend meet the constraints to about 1e-7 or better, and keep it quiet.
+#: (osqp is called natively, :mod:`cbf_lab.osqp_native`, with its own OSQP_SETTINGS.)
 BACKEND_OPTIONS: dict[str, dict] = {
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 1_000_000, "polishing": False, "raise_error": False},
     "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
     # The slack term p delta^2 makes the objective ~1e7, so the interior-point methods need
     # gap tolerances far below their defaults to land on the active-set solution.
@@ -105,8 +105,8 @@ def available_solvers() -> list[str]:
 
 def _installed(solver: str) -> bool:
     """Whether qpsolvers can use ``solver`` here (daqp: whether daqp imports, without loading qpsolvers)."""
-    if solver == "daqp":
-        return importlib.util.find_spec("daqp") is not None
+    if solver in ("daqp", "osqp"):
+        return importlib.util.find_spec(solver) is not None
     import qpsolvers
 
     return solver in qpsolvers.available_solvers
@@ -214,6 +214,12 @@ class CLFCBFQP:
         self._sparse = solver in SPARSE_BACKENDS
         self._P_solver = None  # built on the first qpsolvers call (scipy.sparse only if needed)
         self._daqp = solver == "daqp"
+        self._osqp = None
+        self.osqp_answer = None  # the last native OSQP answer (attempts, iterations, status), for inspection
+        if solver == "osqp":  # OSQP natively: one rescaled, warm-started workspace (cbf_lab/osqp_native.py)
+            from cbf_lab.osqp_native import NativeOSQP
+
+            self._osqp = NativeOSQP(R, slack_weight, self.k, model.u_min_array, model.u_max_array, settings=solver_options)
         if isinstance(model, Unicycle):
             self._clf_kind = "unicycle"
         elif isinstance(model, SingleIntegrator) and not self.heading_clf:
@@ -393,6 +399,9 @@ class CLFCBFQP:
             z = self._solve_daqp(x, rows, G, h, nc, nz + n, step)
             caught: list = []
             solution = None
+        elif self._osqp is not None:
+            z = self._solve_osqp(x, rows, G, h, nc, step)
+            caught, solution = [], None
         else:
             z, solution, caught = self._solve_qpsolvers(x, rows, G, h, nc, step)
         # Largest violation of any row: the inequalities G z <= h and the input box (24e).
@@ -405,6 +414,8 @@ class CLFCBFQP:
         violation = max(violation, 0.0)
         if violation > self.feasibility_tol:
             status = f"backend {self.solver!r}" if solution is None else _status(self.solver, solution, caught)
+            if self._osqp is not None:
+                status = f"backend 'osqp': {self.osqp_answer.status}"
             raise SolverError(
                 f"backend {self.solver!r} returned a point violating a constraint by {violation:.3g} "
                 f"(> feasibility_tol {self.feasibility_tol:g})",
@@ -424,6 +435,15 @@ class CLFCBFQP:
             self._raise_failure(x, rows, G[nc:, :m].copy(), h[nc:].copy(), step,
                                 f"backend 'daqp': found=False; exitflag {exitflag}")
         return z
+
+    def _solve_osqp(self, x, rows: CBFRows, G: np.ndarray, h: np.ndarray, nc: int, step: int) -> np.ndarray:
+        """OSQP natively (:class:`~cbf_lab.osqp_native.NativeOSQP`); an unverified point goes on to the violation check."""
+        answer = self._osqp.solve(G, h, nc)
+        self.osqp_answer = answer
+        if answer.z is None:
+            m = self.model.m
+            self._raise_failure(x, rows, G[nc:, :m].copy(), h[nc:].copy(), step, f"backend 'osqp': {answer.status}")
+        return answer.z
 
     def _solve_qpsolvers(self, x, rows: CBFRows, G: np.ndarray, h: np.ndarray, nc: int, step: int):
         """Any other backend through ``qpsolvers.solve_problem`` (fresh copies: backends may keep them)."""
