@@ -231,6 +231,7 @@ class NativeOSQP:
         self._R_max = float(np.max(self.R))
         self._tol = tuple(KKT_TOL.values())
         self._ext = None
+        self._cold = False
         self.setups = 0
         self._layout(int(capacity))
 
@@ -323,11 +324,16 @@ class NativeOSQP:
         # The wrapper's update()/solve() add ~40 us of Python per step (bound clipping, an info
         # namespace); the extension object it holds takes the same calls directly.
         self._ext = getattr(self._solver, "_solver", None)
+        status = self._osqp.SolverStatus
+        self._no_point = {int(status[name]) for name in ("OSQP_PRIMAL_INFEASIBLE", "OSQP_PRIMAL_INFEASIBLE_INACCURATE",
+                                                          "OSQP_DUAL_INFEASIBLE", "OSQP_DUAL_INFEASIBLE_INACCURATE",
+                                                          "OSQP_NON_CVX")}
         self.setups += 1
 
     def reset(self) -> None:
-        """Forget the previous solution (the next solve starts cold)."""
+        """Forget the previous solution: the next solve starts cold, from x = 0, y = 0."""
         self._previous = None
+        self._cold = True
 
     def solve(self, G: np.ndarray, h: np.ndarray, nc: int) -> OSQPAnswer:
         """Solve eq. (24) for these rows: rescale, update the workspace, warm start, solve, check.
@@ -381,6 +387,9 @@ class NativeOSQP:
             self._ext.update_data_vec(q=None, l=None, u=up)
         else:
             self._solver.update(Px=Px, Ax=self._Ax, u=up)
+        if self._cold and self._solver is not None:
+            self._solver.warm_start(x=np.zeros(m + k), y=np.zeros(self._rows))
+        self._cold = False
         if self._previous is not None:
             z0, y0 = self._previous  # z in eq. (24)'s units, multipliers in the workspace's row order
             x0 = z0.copy()
@@ -399,10 +408,11 @@ class NativeOSQP:
             attempts += 1
             iterations += int(info.iter)
             x = np.asarray(solution.x, dtype=float)
-            if x.shape != (m + k,) or not math.isfinite(sum(x.tolist())):
+            if info.status_val in self._no_point or x.shape != (m + k,) or not math.isfinite(sum(x.tolist())):
+                # infeasible (certificate) or no finite point: try the tighter tolerances, then give up
                 answer = OSQPAnswer(None, False, attempts, iterations, info.status, int(info.status_polish), ())
                 self._previous = None
-                break
+                continue
             z = x
             z[m:] *= sigma
             lam = np.asarray(solution.y, dtype=float)

@@ -192,7 +192,7 @@ def infeasible_rows():
 
 
 @pytest.mark.parametrize("model", MODELS)
-@pytest.mark.parametrize("solver", ["daqp", "quadprog"])
+@pytest.mark.parametrize("solver", ["daqp", "quadprog", "osqp"])
 def test_infeasible_qp_raises_with_details(model, solver):
     scenario = load_scenario(model)
     params = load_params("paper", model)
