@@ -229,6 +229,8 @@ class NativeOSQP:
         self._cap = 0
         self._previous: tuple[np.ndarray, np.ndarray] | None = None  # z, multipliers (workspace's rows)
         self._R_max = float(np.max(self.R))
+        #: smallest slack scale: where 2 p sigma^2 = max R, the slack weight meets the control weight
+        self.sigma_min = 1.0
         self._tol = tuple(KKT_TOL.values())
         self._ext = None
         self._cold = False
@@ -242,13 +244,18 @@ class NativeOSQP:
         return self._cap
 
     def _layout(self, cap: int) -> None:
-        """The fixed pattern for ``cap`` CBF rows: CSC of A (rows [box; CLF; CBF], columns [u; w])."""
+        """The fixed pattern for ``cap`` CBF rows: CSC of A (rows [box; CLF; CBF; 0 = 0], columns [u; w]).
+
+        The last row has no entries and bounds 0..0: an equality that always holds, so that
+        OSQP's polish always finds an active set (with none it prints a line on stdout and
+        skips polishing); it changes neither the feasible set nor the solution.
+        """
         m, k = self.m, self.k
         self._cap = cap
-        self._rows = m + k + cap
+        self._rows = m + k + cap + 1
         stride = 1 + k + cap  # entries of one u column: its box row, every CLF row, every CBF row
         self._stride = stride
-        col = np.concatenate(([0], np.arange(m, self._rows)))
+        col = np.concatenate(([0], np.arange(m, m + k + cap)))
         self._A_indices = np.concatenate([np.where(col == 0, j, col) for j in range(m)] + [np.arange(m, m + k)])
         self._A_indptr = np.concatenate((np.arange(m + 1) * stride, m * stride + np.arange(1, k + 1)))
         self._Ax = np.zeros(m * stride + k)
@@ -259,6 +266,7 @@ class NativeOSQP:
         self._lower[:m] = self.u_min
         self._upper = np.full(self._rows, OSQP_INF)
         self._upper[:m] = self.u_max
+        self._lower[-1] = self._upper[-1] = 0.0
         self._Px = np.empty(m + k)
         self._y_scale = np.empty(self._rows)  # y = lam * _y_scale
         self._filled = (-1, -1)  # (CLF rows, CBF rows) whose values the arrays hold; the rest is padding
@@ -286,7 +294,7 @@ class NativeOSQP:
             The objective is divided by c.
         """
         sigma = np.ones(self.k)
-        np.maximum(np.abs(h_clf), 1.0, out=sigma[: h_clf.shape[0]])
+        np.maximum(np.abs(h_clf), self.sigma_min, out=sigma[: h_clf.shape[0]])
         c = max(2.0 * self.p * float(np.max(sigma)) ** 2, self._R_max)
         return sigma, c
 
@@ -355,7 +363,8 @@ class NativeOSQP:
         if n_cbf > self._cap:
             self._layout(2 * n_cbf)
         hl = h[:nc].tolist()
-        sigma = [max(abs(v), 1.0) for v in hl] + [1.0] * (k - nc)
+        floor = self.sigma_min
+        sigma = [max(abs(v), floor) for v in hl] + [1.0] * (k - nc)
         c = max(2.0 * self.p * max(sigma) ** 2, self._R_max)
         # P = diag(R, 2 p sigma^2) / c
         Px = self._Px
@@ -374,7 +383,7 @@ class NativeOSQP:
             self._Ax_w[nc:] = 0.0
             up[m + nc:m + k] = OSQP_INF
             Au[:, 1 + k + n_cbf:] = 0.0
-            up[m + k + n_cbf:] = OSQP_INF
+            up[m + k + n_cbf:m + k + self._cap] = OSQP_INF
             self._filled = (nc, n_cbf)
         # y = lam * scale: 1 / c for the box and CBF rows, sigma_i / c for CLF row i
         ys = self._y_scale
