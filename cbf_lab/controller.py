@@ -1,4 +1,4 @@
-"""The CLF-CBF-QP of eq. (24): daqp called directly, every other backend through qpsolvers.
+"""The CLF-CBF-QP of eq. (24): daqp and OSQP called directly, every other backend through qpsolvers.
 
 Decision variable z = (u, delta) with u in R^m and one slack per CLF:
 
@@ -26,7 +26,7 @@ daqp       0.086           0.094           1.5e-10
 quadprog   0.101           0.110           8.3e-12
 piqp       0.148           0.162           1.7e-11
 clarabel   1.12            1.16            1.9e-12
-osqp       0.83            10.3            2.6e-07
+osqp       0.18            0.20            2.8e-14
 proxqp     refused (see UNSUPPORTED_BACKENDS)
 =========  ==============  ==============  =================
 
@@ -39,8 +39,10 @@ rows than any before): the CLF rows are written in place, the CBF rows copied in
 call each. With daqp the backend is called directly on those arrays
 (``daqp.solve(H, f, A, bupper, blower, sense)``, the call qpsolvers' wrapper makes, so the
 same solution bit for bit); any other backend goes through ``qpsolvers.solve_problem``,
-which is imported on first use together with scipy.sparse. ``benchmarks/speed.py`` measures
-the step against daqp alone on the same packed QPs.
+which is imported on first use together with scipy.sparse. OSQP is called natively on a
+rescaled copy of the same QP, with one warm-started workspace (:mod:`cbf_lab.osqp_native`;
+the table's osqp row before that, through qpsolvers: 0.83 ms, 10.3 ms, 2.6e-07).
+``benchmarks/speed.py`` measures the step against daqp alone on the same packed QPs.
 
 Failure is never hidden: if the backend finds no solution, :class:`InfeasibleQPError`
 (when a phase-1 linear program confirms that no u in the box meets every CBF row) or
