@@ -162,7 +162,8 @@ class CLFCBFQP:
     feasibility_tol : float
         Largest accepted constraint violation of a returned solution.
     solver_options : dict or None
-        Extra keyword arguments for the backend (override :data:`BACKEND_OPTIONS`).
+        Extra keyword arguments for the backend (override :data:`BACKEND_OPTIONS`; for
+        ``"osqp"``, OSQP settings that override :data:`cbf_lab.osqp_native.OSQP_SETTINGS`).
     """
 
     def __init__(

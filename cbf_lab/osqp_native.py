@@ -34,11 +34,16 @@ k/2 and every Hessian entry is at most 1.
 How OSQP is called
 ------------------
 * one ``osqp.OSQP`` workspace, set up once with a fixed sparsity pattern: rows [box on u (m);
-  CLF rows (k); CBF rows (capacity)], columns [u (m); w (k)]. A step with fewer CBF rows than
-  the capacity pads with rows of zeros and bounds -inf..inf (a dropped heading CLF row the
-  same way); a step with more grows the capacity (twice the rows) with a new setup;
-* each step updates P's and A's values and the upper bounds in place, then warm starts
-  primal and dual from the previous step's solution mapped into this step's scaling;
+  CLF rows (k); CBF rows (capacity); one row 0 = 0], columns [u (m); w (k)]. A step with fewer
+  CBF rows than the capacity pads with rows of zeros and bounds -inf..inf (a dropped heading
+  CLF row the same way); a step with more grows the capacity (twice the rows) with a new
+  setup. The row 0 = 0 (no entries, bounds 0..0) keeps OSQP's polish from ever finding no
+  active set, in which case it prints a line on stdout (into notebook outputs) and skips;
+* OSQP's own equilibration is off (``scaling=0``): the rescaling above does that job;
+* each step updates P's and A's values and the upper bounds in place (through the extension
+  object that ``osqp.OSQP`` holds, which skips ~40 us of Python per step; the public methods
+  otherwise), then warm starts primal and dual from the previous step's solution mapped into
+  this step's scaling;
 * loose ADMM tolerances (:data:`OSQP_SETTINGS`, 1e-3) with polishing on: the warm-started
   iterate already carries the right active set, and the polish (a reduced KKT solve) gives
   the exact solution for it;
