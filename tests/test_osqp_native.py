@@ -128,6 +128,18 @@ def test_osqp_runs_are_deterministic(osqp_run):
     np.testing.assert_array_equal(again.control, rec.control)
 
 
+@pytest.mark.parametrize("name, pset", [("single_integrator", "authors"), ("unicycle", "authors"), ("crossing", "paper"),
+                                        ("crossing", "authors"), ("large_obstacle", "paper")])
+def test_other_scenarios_and_the_authors_set_follow_daqp(name, pset):
+    """Beyond the targets' S1/S2: the other shipped scenarios and the authors' parameter set."""
+    scenario = load_scenario(name)
+    params = load_params(pset, scenario.dynamics)
+    ref, rec = simulate(scenario, params, solver="daqp"), simulate(scenario, params, solver="osqp")
+    assert (rec.outcome, rec.outcome_step) == (ref.outcome, ref.outcome_step)
+    assert float(rec.max_violation.max()) <= 1e-6
+    assert float(np.hypot(*(rec.pose[:, :2] - ref.pose[:, :2]).T).max()) <= 1e-6
+
+
 def test_every_answer_is_verified_and_matches_daqp(recorded):
     """The QPs of daqp's run in order (warm start from step to step): each answer passes the KKT check."""
     params, scenario, _, qps = recorded
