@@ -51,6 +51,7 @@ How OSQP is called
   (:func:`kkt_errors`). If the check fails (a changed active set the loose ADMM did not
   resolve, typically a row with a tiny multiplier such as a heading CLF row that is just
   met), OSQP is re-run from where it stopped at the tighter tolerances of :data:`RETRY_EPS`
+  (1e-4 down to 1e-11)
   and checked again. A point is never called verified unless it passes; the controller's
   ``feasibility_tol`` check stays the final judge of what is returned.
 """
@@ -79,8 +80,10 @@ OSQP_SETTINGS: dict = {
     "verbose": False,
 }
 
-#: Tolerances of the re-runs when the first answer fails the KKT check, in order.
-RETRY_EPS: tuple[float, ...] = (1e-7, 1e-9, 1e-11)
+#: Tolerances of the re-runs when the first answer fails the KKT check, in order: one decade
+#: at a time, so that a step whose active set shows at 1e-5 stops there (on S1 this halved the
+#: re-runs' ADMM iterations against the ladder 1e-7, 1e-9, 1e-11; S2's cost stayed the same).
+RETRY_EPS: tuple[float, ...] = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11)
 
 #: KKT check: largest constraint violation (same units as the rows), largest relative
 #: stationarity residual, largest relative complementarity product.
