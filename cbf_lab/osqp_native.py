@@ -66,9 +66,12 @@ import numpy as np
 #: with ``solver_options``). scaling is off: the rescaling above already makes the problem
 #: O(1), and OSQP's own equilibration (10 Ruiz passes) took more iterations on S1 / S2.
 #: check_dualgap is off: the gap check multiplies multipliers by the +-1e30 stand-in for an
-#: infinite bound.
+#: infinite bound. rho adapts every 50 iterations (OSQP 1.x's default, pinned): an adaptation
+#: by elapsed time would make the trajectory depend on the machine's load.
 OSQP_SETTINGS: dict = {
     "scaling": 0,
+    "adaptive_rho": 1,
+    "adaptive_rho_interval": 50,
     "eps_abs": 1e-3,
     "eps_rel": 1e-3,
     "max_iter": 20_000,
