@@ -219,6 +219,11 @@ class NativeOSQP:
     settings : dict or None
         OSQP settings that override :data:`OSQP_SETTINGS` (``eps_abs`` and ``eps_rel`` are the
         first attempt's; the re-runs use :data:`RETRY_EPS`).
+
+    Raises
+    ------
+    ValueError
+        If ``settings`` names a setting the installed OSQP does not have.
     capacity : int
         CBF rows the first setup makes room for (grown when a step brings more).
     """
@@ -235,6 +240,12 @@ class NativeOSQP:
         self.u_min = np.asarray(u_min, dtype=float).copy()
         self.u_max = np.asarray(u_max, dtype=float).copy()
         self.settings = {**OSQP_SETTINGS, **(settings or {})}
+        known = {k for k in vars(osqp.OSQP().ext.OSQPSettings) if not k.startswith("_")}
+        known |= {"solver_type", "cg_preconditioner"}  # the Python wrapper's own names
+        unknown = sorted(set(self.settings) - known)
+        if unknown:
+            raise ValueError(f"unknown OSQP setting(s) {unknown} for osqp {osqp.__version__}; "
+                             f"known settings: {', '.join(sorted(known))}")
         self.P_diag = np.concatenate((self.R, np.full(self.k, 2.0 * self.p)))
         self._solver = None
         self._cap = 0

@@ -248,3 +248,11 @@ def test_controller_uses_the_native_path():
     assert ctrl.osqp_answer is not None and ctrl.osqp_answer.verified
     np.testing.assert_allclose(sol.u, ref.solve(x, scenario.goal, rows).u, rtol=0, atol=1e-8)
     assert "OSQP status 'solved'" in ctrl.osqp_answer.status
+
+
+def test_an_unknown_osqp_setting_is_refused_at_construction():
+    scenario, params = load_scenario("single_integrator"), load_params("paper", "single_integrator")
+    with pytest.raises(ValueError, match=r"unknown OSQP setting\(s\) \['no_such_setting'\]") as info:
+        native_for(params, scenario, settings={"no_such_setting": 1})
+    assert "eps_abs" in str(info.value) and "\n" not in str(info.value)
+    assert native_for(params, scenario, settings={"eps_abs": 1e-4}).settings["eps_abs"] == 1e-4
