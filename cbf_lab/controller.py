@@ -1,4 +1,4 @@
-"""The CLF-CBF-QP of eq. (24): daqp called directly, every other backend through qpsolvers.
+"""The CLF-CBF-QP of eq. (24): daqp and OSQP called directly, every other backend through qpsolvers.
 
 Decision variable z = (u, delta) with u in R^m and one slack per CLF:
 
@@ -26,7 +26,7 @@ daqp       0.086           0.094           1.5e-10
 quadprog   0.101           0.110           8.3e-12
 piqp       0.148           0.162           1.7e-11
 clarabel   1.12            1.16            1.9e-12
-osqp       0.83            10.3            2.6e-07
+osqp       0.18            0.20            2.8e-14
 proxqp     refused (see UNSUPPORTED_BACKENDS)
 =========  ==============  ==============  =================
 
@@ -39,8 +39,10 @@ rows than any before): the CLF rows are written in place, the CBF rows copied in
 call each. With daqp the backend is called directly on those arrays
 (``daqp.solve(H, f, A, bupper, blower, sense)``, the call qpsolvers' wrapper makes, so the
 same solution bit for bit); any other backend goes through ``qpsolvers.solve_problem``,
-which is imported on first use together with scipy.sparse. ``benchmarks/speed.py`` measures
-the step against daqp alone on the same packed QPs.
+which is imported on first use together with scipy.sparse. OSQP is called natively on a
+rescaled copy of the same QP, with one warm-started workspace (:mod:`cbf_lab.osqp_native`;
+the table's osqp row before that, through qpsolvers: 0.83 ms, 10.3 ms, 2.6e-07).
+``benchmarks/speed.py`` measures the step against daqp alone on the same packed QPs.
 
 Failure is never hidden: if the backend finds no solution, :class:`InfeasibleQPError`
 (when a phase-1 linear program confirms that no u in the box meets every CBF row) or
@@ -69,8 +71,8 @@ from cbf_lab.geometry.frames import cos_sin
 SPARSE_BACKENDS = frozenset({"osqp", "clarabel", "highs", "scs", "ecos", "cvxopt", "mosek", "gurobi", "piqp_sparse"})
 
 #: Settings that make each backend meet the constraints to about 1e-7 or better, and keep it quiet.
+#: (osqp is called natively, :mod:`cbf_lab.osqp_native`, with its own OSQP_SETTINGS.)
 BACKEND_OPTIONS: dict[str, dict] = {
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 1_000_000, "polishing": False, "raise_error": False},
     "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
     # The slack term p delta^2 makes the objective ~1e7, so the interior-point methods need
     # gap tolerances far below their defaults to land on the active-set solution.
@@ -106,8 +108,8 @@ def available_solvers() -> list[str]:
 
 def _installed(solver: str) -> bool:
     """Whether qpsolvers can use ``solver`` here (daqp: whether daqp imports, without loading qpsolvers)."""
-    if solver == "daqp":
-        return importlib.util.find_spec("daqp") is not None
+    if solver in ("daqp", "osqp"):
+        return importlib.util.find_spec(solver) is not None
     import qpsolvers
 
     return solver in qpsolvers.available_solvers
@@ -161,7 +163,8 @@ class CLFCBFQP:
     feasibility_tol : float
         Largest accepted constraint violation of a returned solution.
     solver_options : dict or None
-        Extra keyword arguments for the backend (override :data:`BACKEND_OPTIONS`).
+        Extra keyword arguments for the backend (override :data:`BACKEND_OPTIONS`; for
+        ``"osqp"``, OSQP settings that override :data:`cbf_lab.osqp_native.OSQP_SETTINGS`).
     """
 
     def __init__(
@@ -219,6 +222,12 @@ class CLFCBFQP:
             import daqp
 
             self._daqp = daqp.solve
+        self._osqp = None
+        self.osqp_answer = None  # the last native OSQP answer (attempts, iterations, status), for inspection
+        if solver == "osqp":  # OSQP natively: one rescaled, warm-started workspace (cbf_lab/osqp_native.py)
+            from cbf_lab.osqp_native import NativeOSQP
+
+            self._osqp = NativeOSQP(R, slack_weight, self.k, model.u_min_array, model.u_max_array, settings=solver_options)
         if isinstance(model, Unicycle):
             self._clf_kind = "unicycle"
         elif isinstance(model, SingleIntegrator) and not self.heading_clf:
@@ -518,7 +527,11 @@ class CLFCBFQP:
         np.multiply(rows.h, self.alpha, out=h_cbf)
         h_cbf += rows.Lfh
         h_cbf += rows.dh_dt
-        z, solution, caught = self._solve_qpsolvers(x, rows, G, h, nc, step)
+        if self._osqp is not None:
+            z = self._solve_osqp(x, rows, G, h, nc, step)
+            caught, solution = [], None
+        else:
+            z, solution, caught = self._solve_qpsolvers(x, rows, G, h, nc, step)
         zl = z.tolist()
         # Largest violation of any row: the inequalities G z <= h and the input box (24e).
         np.dot(G, z, out=residual)
@@ -528,13 +541,25 @@ class CLFCBFQP:
             violation = max(violation, abs(zl[i]) - self._u_max_list[i])
         violation = max(violation, 0.0)
         if violation > self.feasibility_tol:
-            status = _status(self.solver, solution, caught)
+            if self._osqp is not None:
+                status = f"backend 'osqp': {self.osqp_answer.status}"
+            else:
+                status = _status(self.solver, solution, caught)
             raise SolverError(
                 f"backend {self.solver!r} returned a point violating a constraint by {violation:.3g} "
                 f"(> feasibility_tol {self.feasibility_tol:g})",
                 step=step, state=x, min_h=_min(rows.h), status=status,
             )
         return QPSolution(z[:m], z[m:], V, violation)
+
+    def _solve_osqp(self, x, rows: CBFRows, G: np.ndarray, h: np.ndarray, nc: int, step: int) -> np.ndarray:
+        """OSQP natively (:class:`~cbf_lab.osqp_native.NativeOSQP`); an unverified point goes on to the violation check."""
+        answer = self._osqp.solve(G, h, nc)
+        self.osqp_answer = answer
+        if answer.z is None:
+            m = self.model.m
+            self._raise_failure(x, rows, G[nc:, :m].copy(), h[nc:].copy(), step, f"backend 'osqp': {answer.status}")
+        return answer.z
 
     def _solve_qpsolvers(self, x, rows: CBFRows, G: np.ndarray, h: np.ndarray, nc: int, step: int):
         """Any other backend through ``qpsolvers.solve_problem`` (fresh copies: backends may keep them)."""
