@@ -264,6 +264,7 @@ class CLFCBFQP:
         self._residual = np.empty(cap)
         self._views: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
         self._nc_last = 0  # CLF rows written last (fresh zeros: nothing to clear)
+        self._b_all = self._bupper[nz:]  # right-hand sides of the CLF and CBF rows
 
     def _views_for(self, nc: int, n_cbf: int) -> tuple[np.ndarray, ...]:
         """Views of the packed arrays for nc CLF rows and n_cbf CBF rows (made once per pair, then reused).
@@ -436,14 +437,14 @@ class CLFCBFQP:
     def _daqp_solver(self):
         """:meth:`solve` for the daqp backend as one closure over what it needs (no per-step attribute lookups).
 
-        The same operations as the general path of :meth:`solve`, in the same order (so the same
-        solution bit for bit); a step with more rows than the buffers hold, a failure or a
-        violation goes through the general path's code.
+        The same packing and checks as the general path of :meth:`solve`, in the same order (so
+        the same solution bit for bit). The controller's settings are read here, once: they are
+        fixed when the controller is built.
         """
         P, q, daqp_solve, options = self.P, self.q, self._daqp, self.options
         alpha, m, nz, tol = self.alpha, self.model.m, self._n_z, self.feasibility_tol
         u_max = self._u_max_list
-        clf_into, views_for = self._clf_into, self._views_for
+        clf, views_for = self._clf, self._views_for
         negative, multiply, add, dot, subtract = np.negative, np.multiply, np.add, np.dot, np.subtract
         isfinite = math.isfinite
 
@@ -451,8 +452,9 @@ class CLFCBFQP:
             n_cbf = rows.h.shape[0]
             if n_cbf > self._cap:
                 self._reserve(2 * n_cbf)
-            nc, V = clf_into(x, goal, self._G, self._bupper[nz:])
-            G, h, G_cbf, h_cbf, bupper, blower, sense, residual = views_for(nc, n_cbf)
+            nc, V = clf(x, goal, self._G, self._b_all)
+            views = self._views.get((nc, n_cbf))
+            G, h, G_cbf, h_cbf, bupper, blower, sense, residual = views or views_for(nc, n_cbf)
             # (24d): -L_g h u <= L_f h + dh/dt + alpha h
             negative(rows.Lgh, out=G_cbf)
             multiply(rows.h, alpha, out=h_cbf)
