@@ -46,10 +46,17 @@ def table(report: dict) -> str:
         if key in report["trees"]:
             lines.extend(_tree_rows(names[key], report["trees"][key]))
     lines.append("")
-    lines.append("| start-up (median wall) | s |")
+    runs = f" of {report['startup_runs']} alternated rounds" if "startup_runs" in report else ""
+    lines.append(f"| start-up (median wall{runs}) | s |")
     lines.append("|---|---|")
     for what, seconds in report["startup_s"].items():
         lines.append(f"| `{what}` | {seconds:.3f} |")
+    if report.get("startup_cost_s"):
+        lines.append("")
+        lines.append("| import cost (median of the per-round differences) | s |")
+        lines.append("|---|---|")
+        for what, seconds in report["startup_cost_s"].items():
+            lines.append(f"| `{what}` | {seconds:.3f} |")
     return "\n".join(lines)
 
 

@@ -11,14 +11,21 @@ One run measures, per scenario (S1, S2; the paper's parameter set; daqp):
 * **simulate()**: the wall time of a whole run against the sum of its recorded step times;
 * **osqp**: the median step with ``solver="osqp"``, its largest constraint violation and its
   largest distance (m) from daqp's trajectory;
-* **import**: ``python -c "import cbf_lab"`` beside ``python -c pass`` (median wall of several
-  alternated runs), and ``python -m cbf_lab simulate <S2> --no-figures`` wall time.
+* **start-up**: the wall time of ``python -c pass``, ``python -c "import numpy"``,
+  ``python -c "import cbf_lab"``, ``python -c "from cbf_lab import simulate, load_scenario,
+  load_params"`` and ``python -m cbf_lab simulate <S2> --out DIR --no-figures``, run in turn
+  over ``--startup-runs`` rounds (medians), with the package's bytecode cached as an install
+  has it, and ``import cbf_lab`` once more compiling cbf_lab's source at every start (no
+  bytecode cache, e.g. ``PYTHONDONTWRITEBYTECODE=1``); and the **import cost**: the median of
+  the per-round differences ``import cbf_lab`` - ``python -c pass`` (and - ``import numpy``,
+  the floor of any package built on numpy).
 
 With ``--baseline REF`` the package at git commit REF (extracted with ``git archive``) is
 measured in the same run: workers for the current code and for REF alternate, round by
 round, so a slow spell of this shared machine falls on both.
 
     .venv/bin/python benchmarks/speed.py [--rounds N] [--baseline REF] [--out benchmarks/results/speed.json]
+    .venv/bin/python benchmarks/speed.py --startup-only [--baseline REF]   # start-up only, printed
     .venv/bin/python benchmarks/readme_table.py     # README's speed table from the JSON
 
 Timings are wall clock; the JSON keeps every median, the machine and the command.
@@ -31,6 +38,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
@@ -191,6 +199,7 @@ def worker(rounds: int, osqp: bool) -> dict:
 def _baseline_tree(ref: str, where: Path) -> Path:
     """The package at git commit ``ref`` extracted into ``where`` (cbf_lab/ with its data)."""
     archive = subprocess.run(["git", "archive", ref, "cbf_lab"], cwd=ROOT, capture_output=True, check=True).stdout
+    where.mkdir(parents=True, exist_ok=True)
     subprocess.run(["tar", "-x", "-C", str(where)], input=archive, check=True)
     return where
 
@@ -213,25 +222,89 @@ def _run_worker(pythonpath: Path | None, rounds: int, osqp: bool) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def _wall(cmd: list[str], env: dict) -> float:
+def _wall(cmd: list[str], env: dict, cwd: str) -> float:
     t0 = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=tempfile.gettempdir())
+    subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=cwd)
     return time.perf_counter() - t0
 
 
-def measure_startup(trees: dict[str, Path | None], runs: int, out_dir: Path) -> dict:
-    """Median wall (s) of ``python -c pass``, ``import cbf_lab`` per tree and the --no-figures CLI."""
+#: The import line of a user's script (the whole public entry point of a simulation).
+FROM_LINE = "from cbf_lab import simulate, load_scenario, load_params"
+
+
+def _startup_copy(tree: Path | None, where: Path) -> Path:
+    """A copy of the package of ``tree`` (None: this checkout's ``cbf_lab/``) in ``where``, no bytecode."""
+    source = ROOT if tree is None else tree
+    shutil.copytree(source / "cbf_lab", where / "cbf_lab", ignore=shutil.ignore_patterns("__pycache__"))
+    return where
+
+
+def startup_commands(trees: dict[str, Path | None], work: Path) -> dict[str, tuple[list[str], dict, str]]:
+    """The interpreter starts that :func:`measure_startup` times: label -> (argv, environment, cwd).
+
+    Every tree's package is copied twice into ``work``: one copy keeps the bytecode its first
+    (warm-up) start writes, as an installed wheel or a used checkout has it; the other is run
+    with ``PYTHONDONTWRITEBYTECODE=1``, so each start compiles cbf_lab's source again (numpy and
+    the other dependencies are read from the same bytecode cache in both). ``python -c pass``
+    and ``import numpy`` run beside them with the same interpreter, site-packages and cache.
+    """
     py = sys.executable
-    s2 = str(ROOT / "cbf_lab" / "data" / "scenarios" / "unicycle.toml")
-    walls: dict[str, list[float]] = {"python -c pass": []}
-    for _ in range(runs):
-        walls["python -c pass"].append(_wall([py, "-c", "pass"], _env(None)))
-        walls.setdefault("python -c 'import numpy'", []).append(_wall([py, "-c", "import numpy"], _env(None)))
-        for name, tree in trees.items():
-            walls.setdefault(f"import cbf_lab ({name})", []).append(_wall([py, "-c", "import cbf_lab"], _env(tree)))
-        walls.setdefault("cli simulate S2 --no-figures (current)", []).append(
-            _wall([py, "-m", "cbf_lab", "simulate", s2, "--out", str(out_dir), "--no-figures"], _env(None)))
-    return {k: statistics.median(v) for k, v in walls.items()}
+    cwd = str(work)
+    # All bytecode goes to (and is read from) one folder inside ``work``: nothing is written
+    # beside the sources or into site-packages, and the no-cache copies never get any there.
+    cached_env = {k: v for k, v in _env(None).items() if k != "PYTHONDONTWRITEBYTECODE"}
+    cached_env["PYTHONPYCACHEPREFIX"] = str(work / "pycache")
+    cmds: dict[str, tuple[list[str], dict, str]] = {
+        "python -c pass": ([py, "-c", "pass"], cached_env, cwd),
+        "python -c 'import numpy'": ([py, "-c", "import numpy"], cached_env, cwd),
+    }
+    for name, tree in trees.items():
+        cached = _startup_copy(tree, work / name / "cached")
+        cold = _startup_copy(tree, work / name / "cold")
+        env = {**cached_env, "PYTHONPATH": str(cached)}
+        s2 = str(cached / "cbf_lab" / "data" / "scenarios" / "unicycle.toml")
+        cmds[f"import cbf_lab ({name})"] = ([py, "-c", "import cbf_lab"], env, cwd)
+        cmds[f"{FROM_LINE} ({name})"] = ([py, "-c", FROM_LINE], env, cwd)
+        cmds[f"cli simulate S2 --no-figures ({name})"] = (
+            [py, "-m", "cbf_lab", "simulate", s2, "--out", str(work / name / "cli"), "--no-figures"], env, cwd)
+        cmds[f"import cbf_lab, no bytecode cache ({name})"] = (
+            [py, "-c", "import cbf_lab"], {**cached_env, "PYTHONPATH": str(cold), "PYTHONDONTWRITEBYTECODE": "1"}, cwd)
+    return cmds
+
+
+def measure_startup(trees: dict[str, Path | None], runs: int, work: Path) -> tuple[dict, dict]:
+    """Median wall (s) of every start of :func:`startup_commands`, ``runs`` alternated rounds.
+
+    One warm-up round first (it writes the cached copies' bytecode). Each round runs every
+    command once, in an order rotated by one from round to round, so that neither a slow spell
+    of the machine nor the position in the round falls on one command only.
+
+    Returns
+    -------
+    walls : dict
+        Label -> median wall time, s.
+    costs : dict
+        Per tree, the import cost: the median over the rounds of ``import cbf_lab`` minus
+        ``python -c pass`` of the same round (and minus ``import numpy``, the floor of any
+        numpy package), s.
+    """
+    cmds = startup_commands(trees, work)
+    labels = list(cmds)
+    for label in labels:  # warm-up: bytecode of the cached copies, file-system caches
+        _wall(*cmds[label])
+    walls: dict[str, list[float]] = {label: [] for label in labels}
+    for r in range(runs):
+        order = labels[r % len(labels):] + labels[: r % len(labels)]
+        for label in order:
+            walls[label].append(_wall(*cmds[label]))
+    costs: dict[str, float] = {}
+    for name in trees:
+        for what in (f"import cbf_lab ({name})", f"{FROM_LINE} ({name})", f"import cbf_lab, no bytecode cache ({name})"):
+            for floor in ("python -c pass", "python -c 'import numpy'"):
+                base = what.rsplit(" (", 1)[0]
+                paired = [a - b for a, b in zip(walls[what], walls[floor])]
+                costs[f"{base} - {floor.removeprefix('python -c ').strip(chr(39))} ({name})"] = statistics.median(paired)
+    return {k: statistics.median(v) for k, v in walls.items()}, costs
 
 
 def _median_of(results: list[dict], *path: str) -> float:
@@ -266,7 +339,10 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="worker rounds per tree (default 3)")
     parser.add_argument("--replays", type=int, default=5, help="replays of each trajectory per round (default 5)")
     parser.add_argument("--baseline", default=None, help="git commit to measure beside the current code")
-    parser.add_argument("--startup-runs", type=int, default=9, help="alternated interpreter starts (default 9)")
+    parser.add_argument("--startup-runs", type=int, default=15,
+                        help="alternated rounds of interpreter starts (default 15)")
+    parser.add_argument("--startup-only", action="store_true",
+                        help="time the interpreter starts only and print them (writes no JSON)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "speed.json")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--osqp", action="store_true", help=argparse.SUPPRESS)
@@ -277,12 +353,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         trees: dict[str, Path | None] = {"current": None}
         if args.baseline:
-            trees["baseline"] = _baseline_tree(args.baseline, Path(tmp))
+            trees["baseline"] = _baseline_tree(args.baseline, Path(tmp) / "baseline-tree")
+        if args.startup_only:
+            walls, costs = measure_startup(trees, args.startup_runs, Path(tmp) / "startup")
+            print(startup_summary(walls, costs, args.startup_runs))
+            return
         per_tree: dict[str, list[dict]] = {name: [] for name in trees}
         for _ in range(args.rounds):
-            for name, tree in trees.items():
-                per_tree[name].append(_run_worker(tree, args.replays, osqp=True))
-        startup = measure_startup(trees, args.startup_runs, Path(tmp) / "cli")
+            for name, tree in trees.items():  # the current tree is this checkout, whatever is installed
+                per_tree[name].append(_run_worker(tree or ROOT, args.replays, osqp=True))
+        walls, costs = measure_startup(trees, args.startup_runs, Path(tmp) / "startup")
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
     report = {
@@ -291,7 +371,9 @@ def main() -> None:
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "trees": {name: aggregate(res) for name, res in per_tree.items()},
-        "startup_s": startup,
+        "startup_runs": args.startup_runs,
+        "startup_s": walls,
+        "startup_cost_s": costs,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = args.out.with_suffix(".json.tmp")
@@ -315,7 +397,18 @@ def summary(report: dict) -> str:
                 line += (f"; osqp {o['step_ms']:.3f} ms/step, violation {o['max_violation']:.1e}, "
                          f"{o['max_distance_from_daqp_m']:.1e} m from daqp")
             lines.append(line)
-    lines.extend(f"{k}: {1e3 * v:.0f} ms" for k, v in report["startup_s"].items())
+    lines.append(startup_summary(report["startup_s"], report.get("startup_cost_s", {}),
+                                 report.get("startup_runs")))
+    return "\n".join(lines)
+
+
+def startup_summary(walls: dict, costs: dict, runs: int | None) -> str:
+    """The start-up medians (ms), walls first, then the import costs (same rounds, paired)."""
+    head = f"start-up, median wall of {runs} alternated rounds:" if runs else "start-up, median wall:"
+    lines = [head] + [f"  {k}: {1e3 * v:.0f} ms" for k, v in walls.items()]
+    if costs:
+        lines.append("import cost, median of the per-round differences:")
+        lines.extend(f"  {k}: {1e3 * v:.0f} ms" for k, v in costs.items())
     return "\n".join(lines)
 
 
