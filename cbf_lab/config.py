@@ -21,7 +21,6 @@ The lists of allowed choices (:data:`DYNAMICS`, :data:`SAMPLING`, :data:`CBF_MET
 
 from __future__ import annotations
 
-import difflib
 import math
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -160,6 +159,8 @@ def check_string(value: Any, file: str, key: str, *, nonempty: bool = True) -> s
 def check_choice(value: Any, file: str, key: str, choices: Sequence[str]) -> str:
     """One of ``choices`` (the message lists them, and the closest one)."""
     if not isinstance(value, str) or value not in choices:
+        import difflib  # only for the message of a refused value
+
         close = difflib.get_close_matches(value, choices, n=1) if isinstance(value, str) else []
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise ScenarioError(file, key, value, f"must be one of {', '.join(choices)}{hint}")
@@ -280,6 +281,8 @@ class Table:
             if refused and key in refused:
                 raise ScenarioError(self.file, self.where(key), value, refused[key])
             if key not in allowed:
+                import difflib  # only for the message of an unknown key
+
                 close = difflib.get_close_matches(str(key), allowed, n=1)
                 hint = f"did you mean {close[0]!r}? " if close else ""
                 raise ScenarioError(self.file, self.where(key), value,

@@ -11,11 +11,15 @@ evidence are listed in ``docs/reference.md`` (section 4).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from numpy.typing import ArrayLike
 
 from cbf_lab.geometry.frames import cos_sin
 from cbf_lab.geometry.shapes import as_points, positive
+
+if TYPE_CHECKING:  # annotations only (numpy.typing costs ~1 ms of start-up)
+    from numpy.typing import ArrayLike
 
 
 def rectangle_sdf_as_printed(points: ArrayLike, half_length: float, half_width: float) -> np.ndarray:

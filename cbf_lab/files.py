@@ -23,8 +23,6 @@ import ctypes
 import itertools
 import os
 import re
-import shutil
-import signal
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import BinaryIO, Callable, Iterable, Iterator, Mapping
@@ -78,6 +76,8 @@ def safe_name(name: object, source: str, key: str = "name") -> str:
 @contextmanager
 def hold_signals() -> Iterator[None]:
     """Hold SIGINT and SIGTERM off for the duration (they are delivered when it ends)."""
+    import signal  # here, not at the top: `import cbf_lab` writes nothing (start-up, issue 12)
+
     if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - Windows
         yield
         return
@@ -192,6 +192,8 @@ def check_out_dir(out: str | Path, flag: str = "--out") -> Path:
 
 
 def _rmtree(path: Path) -> None:
+    import shutil  # only a results folder's clean-up removes trees
+
     shutil.rmtree(path, ignore_errors=True)
 
 

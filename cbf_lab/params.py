@@ -18,7 +18,6 @@ import dataclasses
 import tomllib
 from dataclasses import dataclass, fields
 from functools import partial
-from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -29,10 +28,11 @@ from cbf_lab.config import (
 from cbf_lab.errors import ScenarioError
 
 #: The data the package ships (parameter sets, scenarios, the paper's reference numbers, the
-#: study's seeds and saved results), found with :mod:`importlib.resources`, so it works from a
-#: wheel, a non-editable install or the source tree alike. The repository's top-level ``data/``
-#: is a link to this folder.
-DATA_DIR = Path(str(resources.files("cbf_lab") / "data"))
+#: study's seeds and saved results): the folder beside this module, so it works from a wheel,
+#: a non-editable install or the source tree alike (the package is always installed as files,
+#: never zipped; ``importlib.resources.files`` gives this same folder but costs ~8 ms of
+#: imports at start-up). The repository's top-level ``data/`` is a link to this folder.
+DATA_DIR = Path(__file__).parent / "data"
 PARAMS_DIR = DATA_DIR / "params"
 SCENARIOS_DIR = DATA_DIR / "scenarios"
 MODELS = DYNAMICS

@@ -29,10 +29,7 @@ frames), the goal, the parameters and the outcome.
 
 from __future__ import annotations
 
-import json
 import os
-import zipfile
-import zlib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -267,6 +264,8 @@ class Record:
     # ------------------------------------------------------------------ files
     def write_npz(self, fh: BinaryIO) -> None:
         """Write the record as ``.npz`` content to an open binary file (what :meth:`save` writes)."""
+        import json  # here, not at the top: a simulation that saves nothing never needs it
+
         meta = {
             "scenario": self.scenario, "title": self.title, "dynamics": self.dynamics,
             "params": self.params.to_dict(), "solver": self.solver, "obstacle_names": self.obstacle_names,
@@ -301,6 +300,8 @@ class Record:
     @staticmethod
     def _read(data: Any, file: str) -> tuple[dict[str, Any], dict[str, np.ndarray], list[np.ndarray]]:
         """Meta, arrays and outlines of an open ``.npz``, with the meta checked."""
+        import json
+
         if "meta" not in data.files:
             raise RecordError(file, "no 'meta' entry: an .npz file not written by cbf_lab's Record.save")
         try:
@@ -337,6 +338,9 @@ class Record:
         FileNotFoundError, OSError
             The file cannot be opened.
         """
+        import zipfile  # here, not at the top: only reading a record needs them
+        import zlib
+
         path = Path(path)
         file = str(path)
         with open(path, "rb") as fh:  # opened here, so that it is closed whatever np.load raises

@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cbf_lab.barriers.cbf import CBFRows, SampledCBF, smallest_per_obstacle
 from cbf_lab.barriers.clf import V_d
-from cbf_lab.barriers.exact_cbf import ExactCBF
 from cbf_lab.controller import CLFCBFQP
 from cbf_lab.dynamics import RobotModel
 from cbf_lab.errors import InfeasibleQPError, SolverError, StateError
@@ -41,6 +41,9 @@ from cbf_lab.params import Params
 from cbf_lab.preflight import check_run
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
+
+if TYPE_CHECKING:  # imported by make_cbf when params.cbf = "exact" (the parameter sets' default is "sampled")
+    from cbf_lab.barriers.exact_cbf import ExactCBF
 
 
 def make_cbf(scenario: Scenario, params: Params, model: RobotModel, robot: Shape) -> SampledCBF | ExactCBF:
@@ -61,6 +64,8 @@ def make_cbf(scenario: Scenario, params: Params, model: RobotModel, robot: Shape
     """
     shapes = [obs.shape for obs in scenario.obstacles]
     if params.cbf == "exact":
+        from cbf_lab.barriers.exact_cbf import ExactCBF
+
         return ExactCBF(model, robot, shapes, margin=params.margin, include_dh_dt=params.dh_dt,
                         discrete_guard=params.discrete_guard)
     return SampledCBF(model, robot, shapes, M=params.M, sampling=params.sampling,

@@ -40,13 +40,16 @@ from __future__ import annotations
 import abc
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from cbf_lab.errors import ShapeError
 from cbf_lab.geometry.frames import body_to_world, directions, rotation
 from cbf_lab.lazy import lazy_import
+
+if TYPE_CHECKING:  # annotations only (numpy.typing costs ~1 ms of start-up)
+    from numpy.typing import ArrayLike
 
 shapely = lazy_import("shapely")  # imported on first use, not by `import cbf_lab` (issue 12)
 
