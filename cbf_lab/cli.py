@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import signal
 import sys
 import threading
@@ -115,6 +116,10 @@ def check_solver(solver: str, source: str) -> str:
     ScenarioError
         Naming the source, the key ``solver`` and the value, and listing the usable backends.
     """
+    if solver == "daqp" and importlib.util.find_spec("daqp") is not None:
+        # The controller calls daqp directly (cbf_lab.controller): usable without qpsolvers, whose
+        # import loads scipy.sparse and every installed backend (about a third of a second).
+        return solver
     from cbf_lab.controller import available_solvers
 
     usable = available_solvers()

@@ -8,10 +8,11 @@ import json
 import numpy as np
 import pytest
 
+from cbf_lab import config
 from cbf_lab.cli import main
 from cbf_lab.controller import CLFCBFQP
 from cbf_lab.errors import ScenarioError
-from cbf_lab.liveness import ESCAPES, make_escape
+from cbf_lab.liveness import ESCAPE_CLASSES, ESCAPES, Escape, escape_class, make_escape
 from cbf_lab.liveness.bakeoff import BakeoffResult, bakeoff, run_pair
 from cbf_lab.liveness.scenarios import FAMILIES, deadlock_mapping, deadlock_scenario, deadlock_seeds
 from cbf_lab.params import SCENARIOS_DIR, load_params, params_from_mapping
@@ -27,6 +28,15 @@ LIVE = [e for e in ESCAPES if e != "none"]
 
 def test_three_escapes_besides_none():
     assert len(LIVE) >= 3 and ESCAPES["none"].name == "none"
+
+
+def test_escape_registry_matches_the_accepted_names_and_loads_each_class_by_its_name():
+    """The names Params and --escape accept are the registry's; each entry is the class of that name."""
+    assert tuple(ESCAPE_CLASSES) == tuple(ESCAPES) == config.ESCAPES
+    for name in ESCAPES:
+        assert escape_class(name) is ESCAPES[name] and issubclass(ESCAPES[name], Escape) and ESCAPES[name].name == name
+    with pytest.raises(ValueError, match="unknown escape 'nope'; use one of none, tangent"):
+        escape_class("nope")
 
 
 @pytest.mark.parametrize("escape", LIVE)
