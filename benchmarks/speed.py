@@ -13,7 +13,7 @@ One run measures, per scenario (S1, S2; the paper's parameter set; daqp):
   largest distance (m) from daqp's trajectory;
 * **start-up**: the wall time of ``python -c pass``, ``python -c "import numpy"``,
   ``python -c "import cbf_lab"``, ``python -c "from cbf_lab import simulate, load_scenario,
-  load_params"`` and ``python -m cbf_lab simulate <S2> --out DIR --no-figures``, run in turn
+  load_params"`` and ``python -m cbf_lab simulate <S1 or S2> --out DIR --no-figures``, run in turn
   over ``--startup-runs`` rounds (medians), with the package's bytecode cached as an install
   has it, and ``import cbf_lab`` once more compiling cbf_lab's source at every start (no
   bytecode cache, e.g. ``PYTHONDONTWRITEBYTECODE=1``); and the **import cost**: the median of
@@ -262,11 +262,12 @@ def startup_commands(trees: dict[str, Path | None], work: Path) -> dict[str, tup
         cached = _startup_copy(tree, work / name / "cached")
         cold = _startup_copy(tree, work / name / "cold")
         env = {**cached_env, "PYTHONPATH": str(cached)}
-        s2 = str(cached / "cbf_lab" / "data" / "scenarios" / "unicycle.toml")
         cmds[f"import cbf_lab ({name})"] = ([py, "-c", "import cbf_lab"], env, cwd)
         cmds[f"{FROM_LINE} ({name})"] = ([py, "-c", FROM_LINE], env, cwd)
-        cmds[f"cli simulate S2 --no-figures ({name})"] = (
-            [py, "-m", "cbf_lab", "simulate", s2, "--out", str(work / name / "cli"), "--no-figures"], env, cwd)
+        for label, key in SCENARIOS.items():
+            toml = str(cached / "cbf_lab" / "data" / "scenarios" / f"{key}.toml")
+            cmds[f"cli simulate {label} --no-figures ({name})"] = (
+                [py, "-m", "cbf_lab", "simulate", toml, "--out", str(work / name / "cli"), "--no-figures"], env, cwd)
         cmds[f"import cbf_lab, no bytecode cache ({name})"] = (
             [py, "-c", "import cbf_lab"], {**cached_env, "PYTHONPATH": str(cold), "PYTHONDONTWRITEBYTECODE": "1"}, cwd)
     return cmds
