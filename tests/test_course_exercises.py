@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import nbformat
@@ -121,6 +123,29 @@ def test_hidden_reaches_from_imports_and_restores_after_an_error() -> None:
     import cbf_lab.controller as controller_module
 
     assert controller_module.V_d is original
+
+
+#: A fresh interpreter: the exact CBF (loaded on first use) is first imported inside the block.
+LATE_IMPORT_PROBE = """
+import sys
+import cbf_lab.barriers.cbf as cbf
+from cbf_lab.course.exercises import LibraryCallError, hidden
+assert "cbf_lab.barriers.exact_cbf" not in sys.modules, "the probe needs the exact CBF not yet loaded"
+original = cbf.rows_from_partials
+with hidden(["cbf_lab.barriers.cbf:rows_from_partials"]):
+    import cbf_lab.barriers.exact_cbf as exact
+    try:
+        exact.rows_from_partials()
+        raise SystemExit("the hidden function was callable inside the block")
+    except LibraryCallError:
+        pass
+assert exact.rows_from_partials is original, exact.rows_from_partials
+"""
+
+
+def test_hidden_restores_what_a_module_first_imported_inside_the_block_took() -> None:
+    proc = subprocess.run([sys.executable, "-c", LATE_IMPORT_PROBE], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
 
 
 def test_hiding_an_inherited_method_removes_the_override_afterwards() -> None:

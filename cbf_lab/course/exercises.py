@@ -243,7 +243,8 @@ def hidden(specs: Sequence[str], namespaces: Sequence[dict] = ()) -> Iterator[No
     :class:`LibraryCallError`: on its owner (module or class), in every loaded ``cbf_lab``
     module that imported it by name, and in the given ``namespaces`` (the student's
     globals, where ``from cbf_lab... import f`` put a reference). Everything is restored
-    on exit, also when the block raises.
+    on exit, also when the block raises, and so is a reference that a ``cbf_lab`` module first
+    imported inside the block took (some load on first use, e.g. the exact CBF or an escape).
 
     Parameters
     ----------
@@ -254,6 +255,7 @@ def hidden(specs: Sequence[str], namespaces: Sequence[dict] = ()) -> Iterator[No
         Extra dictionaries to scan for references (``func.__globals__``).
     """
     undo: list[tuple[Any, str, Any]] = []
+    unblock: dict[int, tuple[Any, Any]] = {}  # id(blocked function) -> (it, the module attribute it hides)
     try:
         for spec in specs:
             owner, attr, original, target = _resolve(spec)
@@ -262,10 +264,8 @@ def hidden(specs: Sequence[str], namespaces: Sequence[dict] = ()) -> Iterator[No
             setattr(owner, attr, blocked)
             if isinstance(owner, type):
                 continue
-            dicts = [vars(m) for name, m in list(sys.modules.items())
-                     if m is not None and (name == "cbf_lab" or name.startswith("cbf_lab."))]
-            dicts.extend(namespaces)
-            for d in dicts:
+            unblock[id(blocked)] = (blocked, target)
+            for d in [*_library_namespaces(), *namespaces]:
                 for key, value in list(d.items()):
                     if value is target and d is not vars(owner):
                         undo.append((d, key, value))
@@ -279,6 +279,18 @@ def hidden(specs: Sequence[str], namespaces: Sequence[dict] = ()) -> Iterator[No
                 delattr(owner, attr)
             else:
                 setattr(owner, attr, original)
+        if unblock:  # modules imported inside the block took the blocked functions by name
+            for d in _library_namespaces():
+                for key, value in list(d.items()):
+                    hit = unblock.get(id(value))
+                    if hit is not None and hit[0] is value:
+                        d[key] = hit[1]
+
+
+def _library_namespaces() -> list[dict]:
+    """The globals of every loaded ``cbf_lab`` module."""
+    return [vars(m) for name, m in list(sys.modules.items())
+            if m is not None and (name == "cbf_lab" or name.startswith("cbf_lab."))]
 
 
 # --------------------------------------------------------------------------------------
