@@ -29,9 +29,9 @@ ESCAPE_CLASSES: dict[str, tuple[str, str]] = {
     "planner": ("cbf_lab.liveness.planner", "PlannerEscape"),
 }
 
-#: Names that :func:`__getattr__` provides on first use: the escape classes and :data:`ESCAPES`,
-#: the escape methods by name (``{"none": NoEscape, "tangent": TangentEscape, ...}``), which
-#: imports every escape module.
+#: Escape class name -> escape name: the classes that :func:`__getattr__` imports on first use.
+#: It also provides ``ESCAPES``, the escape classes by name (``{"none": NoEscape, "tangent":
+#: TangentEscape, ...}``, the order of :data:`ESCAPE_CLASSES`), which imports every escape module.
 _LAZY = {cls: name for name, (_, cls) in ESCAPE_CLASSES.items()}
 
 __all__ = ["ESCAPES", "ESCAPE_CLASSES", "DeadlockDetector", "Escape", "EscapeContext", "in_kkt_cone",
