@@ -30,6 +30,14 @@ def _tree_rows(name: str, tree: dict) -> list[str]:
     return rows
 
 
+def _startup_rows(title: str, wall: dict, cpu: dict) -> list[str]:
+    """A start-up table: wall seconds, and CPU seconds (user + system) when the report has them."""
+    if not cpu:
+        return [f"| {title} | s |", "|---|---|", *(f"| `{k}` | {v:.3f} |" for k, v in wall.items())]
+    return [f"| {title} | wall (s) | CPU (s) |", "|---|---|---|",
+            *(f"| `{k}` | {v:.3f} | {cpu[k]:.3f} |" for k, v in wall.items())]
+
+
 def table(report: dict) -> str:
     """The markdown between the markers, from one benchmark report."""
     names = {"current": f"this code ({report['commit']})", "baseline": f"before ({report['baseline']})"}
@@ -47,16 +55,12 @@ def table(report: dict) -> str:
             lines.extend(_tree_rows(names[key], report["trees"][key]))
     lines.append("")
     runs = f" of {report['startup_runs']} alternated rounds" if "startup_runs" in report else ""
-    lines.append(f"| start-up (median wall{runs}) | s |")
-    lines.append("|---|---|")
-    for what, seconds in report["startup_s"].items():
-        lines.append(f"| `{what}` | {seconds:.3f} |")
+    cpu = report.get("startup_cpu_s", {})
+    lines.extend(_startup_rows(f"start-up (medians{runs})" if cpu else "start-up (median wall)", report["startup_s"], cpu))
     if report.get("startup_cost_s"):
         lines.append("")
-        lines.append("| import cost (median of the per-round differences) | s |")
-        lines.append("|---|---|")
-        for what, seconds in report["startup_cost_s"].items():
-            lines.append(f"| `{what}` | {seconds:.3f} |")
+        lines.extend(_startup_rows("import cost (median of the per-round differences)", report["startup_cost_s"],
+                                   report.get("startup_cost_cpu_s", {})))
     return "\n".join(lines)
 
 

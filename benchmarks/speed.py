@@ -18,7 +18,8 @@ One run measures, per scenario (S1, S2; the paper's parameter set; daqp):
   has it, and ``import cbf_lab`` once more compiling cbf_lab's source at every start (no
   bytecode cache, e.g. ``PYTHONDONTWRITEBYTECODE=1``); and the **import cost**: the median of
   the per-round differences ``import cbf_lab`` - ``python -c pass`` (and - ``import numpy``,
-  the floor of any package built on numpy).
+  the floor of any package built on numpy). Each start's CPU time (user + system) is kept
+  beside its wall time: on a busy machine it is the steadier of the two.
 
 With ``--baseline REF`` the package at git commit REF (extracted with ``git archive``) is
 measured in the same run: workers for the current code and for REF alternate, round by
@@ -38,6 +39,7 @@ import json
 import math
 import os
 import platform
+import resource
 import shutil
 import statistics
 import subprocess
@@ -222,10 +224,14 @@ def _run_worker(pythonpath: Path | None, rounds: int, osqp: bool) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def _wall(cmd: list[str], env: dict, cwd: str) -> float:
+def _timed(cmd: list[str], env: dict, cwd: str) -> tuple[float, float]:
+    """Wall time and CPU time (user + system, of the child) of one run, s."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=cwd)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the runs are sequential: the delta is this one's
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 #: The import line of a user's script (the whole public entry point of a simulation).
@@ -273,39 +279,48 @@ def startup_commands(trees: dict[str, Path | None], work: Path) -> dict[str, tup
     return cmds
 
 
-def measure_startup(trees: dict[str, Path | None], runs: int, work: Path) -> tuple[dict, dict]:
-    """Median wall (s) of every start of :func:`startup_commands`, ``runs`` alternated rounds.
+def measure_startup(trees: dict[str, Path | None], runs: int, work: Path) -> dict[str, dict[str, float]]:
+    """Medians (s) of every start of :func:`startup_commands` over ``runs`` alternated rounds.
 
     One warm-up round first (it writes the cached copies' bytecode). Each round runs every
     command once, in an order rotated by one from round to round, so that neither a slow spell
-    of the machine nor the position in the round falls on one command only.
+    of the machine nor the position in the round falls on one command only. Besides the wall
+    time, each start's CPU time (user + system) is kept: on a shared machine it is far less
+    disturbed by the other processes than the wall time.
 
     Returns
     -------
-    walls : dict
-        Label -> median wall time, s.
-    costs : dict
-        Per tree, the import cost: the median over the rounds of ``import cbf_lab`` minus
-        ``python -c pass`` of the same round (and minus ``import numpy``, the floor of any
-        numpy package), s.
+    dict
+        ``"wall"`` and ``"cpu"``: label -> median, s. ``"cost_wall"`` and ``"cost_cpu"``: per
+        tree, the import cost, i.e. the median over the rounds of ``import cbf_lab`` (and of the
+        from-line, and of the no-cache import) minus ``python -c pass`` of the same round (and
+        minus ``import numpy``, the floor of any package built on numpy), s.
     """
     cmds = startup_commands(trees, work)
     labels = list(cmds)
     for label in labels:  # warm-up: bytecode of the cached copies, file-system caches
-        _wall(*cmds[label])
-    walls: dict[str, list[float]] = {label: [] for label in labels}
+        _timed(*cmds[label])
+    samples: dict[str, dict[str, list[float]]] = {"wall": {k: [] for k in labels}, "cpu": {k: [] for k in labels}}
     for r in range(runs):
         order = labels[r % len(labels):] + labels[: r % len(labels)]
         for label in order:
-            walls[label].append(_wall(*cmds[label]))
-    costs: dict[str, float] = {}
-    for name in trees:
-        for what in (f"import cbf_lab ({name})", f"{FROM_LINE} ({name})", f"import cbf_lab, no bytecode cache ({name})"):
-            for floor in ("python -c pass", "python -c 'import numpy'"):
-                base = what.rsplit(" (", 1)[0]
-                paired = [a - b for a, b in zip(walls[what], walls[floor])]
-                costs[f"{base} - {floor.removeprefix('python -c ').strip(chr(39))} ({name})"] = statistics.median(paired)
-    return {k: statistics.median(v) for k, v in walls.items()}, costs
+            wall, cpu = _timed(*cmds[label])
+            samples["wall"][label].append(wall)
+            samples["cpu"][label].append(cpu)
+    out: dict[str, dict[str, float]] = {}
+    for kind, runs_of in samples.items():
+        out[kind] = {k: statistics.median(v) for k, v in runs_of.items()}
+        costs: dict[str, float] = {}
+        for name in trees:
+            for what in (f"import cbf_lab ({name})", f"{FROM_LINE} ({name})",
+                         f"import cbf_lab, no bytecode cache ({name})"):
+                for floor in ("python -c pass", "python -c 'import numpy'"):
+                    base = what.rsplit(" (", 1)[0]
+                    paired = [a - b for a, b in zip(runs_of[what], runs_of[floor])]
+                    costs[f"{base} - {floor.removeprefix('python -c ').strip(chr(39))} ({name})"] = (
+                        statistics.median(paired))
+        out[f"cost_{kind}"] = costs
+    return out
 
 
 def _median_of(results: list[dict], *path: str) -> float:
@@ -356,14 +371,14 @@ def main() -> None:
         if args.baseline:
             trees["baseline"] = _baseline_tree(args.baseline, Path(tmp) / "baseline-tree")
         if args.startup_only:
-            walls, costs = measure_startup(trees, args.startup_runs, Path(tmp) / "startup")
-            print(startup_summary(walls, costs, args.startup_runs))
+            startup = measure_startup(trees, args.startup_runs, Path(tmp) / "startup")
+            print(startup_summary({"startup_runs": args.startup_runs, **_startup_keys(startup)}))
             return
         per_tree: dict[str, list[dict]] = {name: [] for name in trees}
         for _ in range(args.rounds):
             for name, tree in trees.items():  # the current tree is this checkout, whatever is installed
                 per_tree[name].append(_run_worker(tree or ROOT, args.replays, osqp=True))
-        walls, costs = measure_startup(trees, args.startup_runs, Path(tmp) / "startup")
+        startup = measure_startup(trees, args.startup_runs, Path(tmp) / "startup")
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
     report = {
@@ -373,8 +388,7 @@ def main() -> None:
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "trees": {name: aggregate(res) for name, res in per_tree.items()},
         "startup_runs": args.startup_runs,
-        "startup_s": walls,
-        "startup_cost_s": costs,
+        **_startup_keys(startup),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = args.out.with_suffix(".json.tmp")
@@ -398,18 +412,27 @@ def summary(report: dict) -> str:
                 line += (f"; osqp {o['step_ms']:.3f} ms/step, violation {o['max_violation']:.1e}, "
                          f"{o['max_distance_from_daqp_m']:.1e} m from daqp")
             lines.append(line)
-    lines.append(startup_summary(report["startup_s"], report.get("startup_cost_s", {}),
-                                 report.get("startup_runs")))
+    lines.append(startup_summary(report))
     return "\n".join(lines)
 
 
-def startup_summary(walls: dict, costs: dict, runs: int | None) -> str:
-    """The start-up medians (ms), walls first, then the import costs (same rounds, paired)."""
-    head = f"start-up, median wall of {runs} alternated rounds:" if runs else "start-up, median wall:"
-    lines = [head] + [f"  {k}: {1e3 * v:.0f} ms" for k, v in walls.items()]
-    if costs:
-        lines.append("import cost, median of the per-round differences:")
-        lines.extend(f"  {k}: {1e3 * v:.0f} ms" for k, v in costs.items())
+def _startup_keys(startup: dict) -> dict:
+    """The report's start-up entries (``startup_s`` holds the wall medians, as before)."""
+    return {"startup_s": startup["wall"], "startup_cpu_s": startup["cpu"],
+            "startup_cost_s": startup["cost_wall"], "startup_cost_cpu_s": startup["cost_cpu"]}
+
+
+def startup_summary(report: dict) -> str:
+    """The start-up medians (ms): wall and CPU of every start, then the import costs (paired per round)."""
+    runs = report.get("startup_runs")
+    cpu, cost, cost_cpu = (report.get(k, {}) for k in ("startup_cpu_s", "startup_cost_s", "startup_cost_cpu_s"))
+    lines = [f"start-up, medians of {runs} alternated rounds (wall, CPU):" if runs else "start-up, median wall:"]
+    for k, v in report["startup_s"].items():
+        lines.append(f"  {k}: {1e3 * v:.0f} ms" + (f", CPU {1e3 * cpu[k]:.0f} ms" if k in cpu else ""))
+    if cost:
+        lines.append("import cost, median of the per-round differences (wall, CPU):")
+        for k, v in cost.items():
+            lines.append(f"  {k}: {1e3 * v:.0f} ms" + (f", CPU {1e3 * cost_cpu[k]:.0f} ms" if k in cost_cpu else ""))
     return "\n".join(lines)
 
 
