@@ -11,14 +11,22 @@ One run measures, per scenario (S1, S2; the paper's parameter set; daqp):
 * **simulate()**: the wall time of a whole run against the sum of its recorded step times;
 * **osqp**: the median step with ``solver="osqp"``, its largest constraint violation and its
   largest distance (m) from daqp's trajectory;
-* **import**: ``python -c "import cbf_lab"`` beside ``python -c pass`` (median wall of several
-  alternated runs), and ``python -m cbf_lab simulate <S2> --no-figures`` wall time.
+* **start-up**: the wall time of ``python -c pass``, ``python -c "import numpy"``,
+  ``python -c "import cbf_lab"``, ``python -c "from cbf_lab import simulate, load_scenario,
+  load_params"`` and ``python -m cbf_lab simulate <S1 or S2> --out DIR --no-figures``, run in turn
+  over ``--startup-runs`` rounds (medians), with the package's bytecode cached as an install
+  has it, and ``import cbf_lab`` once more compiling cbf_lab's source at every start (no
+  bytecode cache, e.g. ``PYTHONDONTWRITEBYTECODE=1``); and the **import cost**: the median of
+  the per-round differences ``import cbf_lab`` - ``python -c pass`` (and - ``import numpy``,
+  the floor of any package built on numpy). Each start's CPU time (user + system) is kept
+  beside its wall time: on a busy machine it is the steadier of the two.
 
 With ``--baseline REF`` the package at git commit REF (extracted with ``git archive``) is
 measured in the same run: workers for the current code and for REF alternate, round by
 round, so a slow spell of this shared machine falls on both.
 
     .venv/bin/python benchmarks/speed.py [--rounds N] [--baseline REF] [--out benchmarks/results/speed.json]
+    .venv/bin/python benchmarks/speed.py --startup-only [--baseline REF]   # start-up only, printed
     .venv/bin/python benchmarks/readme_table.py     # README's speed table from the JSON
 
 Timings are wall clock; the JSON keeps every median, the machine and the command.
@@ -31,6 +39,8 @@ import json
 import math
 import os
 import platform
+import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -198,6 +208,7 @@ def worker(rounds: int, osqp: bool) -> dict:
 def _baseline_tree(ref: str, where: Path) -> Path:
     """The package at git commit ``ref`` extracted into ``where`` (cbf_lab/ with its data)."""
     archive = subprocess.run(["git", "archive", ref, "cbf_lab"], cwd=ROOT, capture_output=True, check=True).stdout
+    where.mkdir(parents=True, exist_ok=True)
     subprocess.run(["tar", "-x", "-C", str(where)], input=archive, check=True)
     return where
 
@@ -224,25 +235,103 @@ def _run_worker(pythonpath: Path | None, rounds: int, osqp: bool) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def _wall(cmd: list[str], env: dict) -> float:
+def _timed(cmd: list[str], env: dict, cwd: str) -> tuple[float, float]:
+    """Wall time and CPU time (user + system, of the child) of one run, s."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=tempfile.gettempdir())
-    return time.perf_counter() - t0
+    subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=cwd)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the runs are sequential: the delta is this one's
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def measure_startup(trees: dict[str, Path | None], runs: int, out_dir: Path) -> dict:
-    """Median wall (s) of ``python -c pass``, ``import cbf_lab`` per tree and the --no-figures CLI."""
+#: The import line of a user's script (the whole public entry point of a simulation).
+FROM_LINE = "from cbf_lab import simulate, load_scenario, load_params"
+
+
+def _startup_copy(tree: Path | None, where: Path) -> Path:
+    """A copy of the package of ``tree`` (None: this checkout's ``cbf_lab/``) in ``where``, no bytecode."""
+    source = ROOT if tree is None else tree
+    shutil.copytree(source / "cbf_lab", where / "cbf_lab", ignore=shutil.ignore_patterns("__pycache__"))
+    return where
+
+
+def startup_commands(trees: dict[str, Path | None], work: Path) -> dict[str, tuple[list[str], dict, str]]:
+    """The interpreter starts that :func:`measure_startup` times: label -> (argv, environment, cwd).
+
+    Every tree's package is copied twice into ``work``: one copy keeps the bytecode its first
+    (warm-up) start writes, as an installed wheel or a used checkout has it; the other is run
+    with ``PYTHONDONTWRITEBYTECODE=1``, so each start compiles cbf_lab's source again (numpy and
+    the other dependencies are read from the same bytecode cache in both). ``python -c pass``
+    and ``import numpy`` run beside them with the same interpreter, site-packages and cache.
+    """
     py = sys.executable
-    s2 = str(ROOT / "cbf_lab" / "data" / "scenarios" / "unicycle.toml")
-    walls: dict[str, list[float]] = {"python -c pass": []}
-    for _ in range(runs):
-        walls["python -c pass"].append(_wall([py, "-c", "pass"], _env(None)))
-        walls.setdefault("python -c 'import numpy'", []).append(_wall([py, "-c", "import numpy"], _env(None)))
-        for name, tree in trees.items():
-            walls.setdefault(f"import cbf_lab ({name})", []).append(_wall([py, "-c", "import cbf_lab"], _env(tree)))
-        walls.setdefault("cli simulate S2 --no-figures (current)", []).append(
-            _wall([py, "-m", "cbf_lab", "simulate", s2, "--out", str(out_dir), "--no-figures"], _env(None)))
-    return {k: statistics.median(v) for k, v in walls.items()}
+    cwd = str(work)
+    # All bytecode goes to (and is read from) one folder inside ``work``: nothing is written
+    # beside the sources or into site-packages, and the no-cache copies never get any there.
+    cached_env = {k: v for k, v in _env(None).items() if k != "PYTHONDONTWRITEBYTECODE"}
+    cached_env["PYTHONPYCACHEPREFIX"] = str(work / "pycache")
+    cmds: dict[str, tuple[list[str], dict, str]] = {
+        "python -c pass": ([py, "-c", "pass"], cached_env, cwd),
+        "python -c 'import numpy'": ([py, "-c", "import numpy"], cached_env, cwd),
+    }
+    for name, tree in trees.items():
+        cached = _startup_copy(tree, work / name / "cached")
+        cold = _startup_copy(tree, work / name / "cold")
+        env = {**cached_env, "PYTHONPATH": str(cached)}
+        cmds[f"import cbf_lab ({name})"] = ([py, "-c", "import cbf_lab"], env, cwd)
+        cmds[f"{FROM_LINE} ({name})"] = ([py, "-c", FROM_LINE], env, cwd)
+        for label, key in SCENARIOS.items():
+            toml = str(cached / "cbf_lab" / "data" / "scenarios" / f"{key}.toml")
+            cmds[f"cli simulate {label} --no-figures ({name})"] = (
+                [py, "-m", "cbf_lab", "simulate", toml, "--out", str(work / name / "cli"), "--no-figures"], env, cwd)
+        cmds[f"import cbf_lab, no bytecode cache ({name})"] = (
+            [py, "-c", "import cbf_lab"], {**cached_env, "PYTHONPATH": str(cold), "PYTHONDONTWRITEBYTECODE": "1"}, cwd)
+    return cmds
+
+
+def measure_startup(trees: dict[str, Path | None], runs: int, work: Path) -> dict[str, dict[str, float]]:
+    """Medians (s) of every start of :func:`startup_commands` over ``runs`` alternated rounds.
+
+    One warm-up round first (it writes the cached copies' bytecode). Each round runs every
+    command once, in an order rotated by one from round to round, so that neither a slow spell
+    of the machine nor the position in the round falls on one command only. Besides the wall
+    time, each start's CPU time (user + system) is kept: on a shared machine it is far less
+    disturbed by the other processes than the wall time.
+
+    Returns
+    -------
+    dict
+        ``"wall"`` and ``"cpu"``: label -> median, s. ``"cost_wall"`` and ``"cost_cpu"``: per
+        tree, the import cost, i.e. the median over the rounds of ``import cbf_lab`` (and of the
+        from-line, and of the no-cache import) minus ``python -c pass`` of the same round (and
+        minus ``import numpy``, the floor of any package built on numpy), s.
+    """
+    cmds = startup_commands(trees, work)
+    labels = list(cmds)
+    for label in labels:  # warm-up: bytecode of the cached copies, file-system caches
+        _timed(*cmds[label])
+    samples: dict[str, dict[str, list[float]]] = {"wall": {k: [] for k in labels}, "cpu": {k: [] for k in labels}}
+    for r in range(runs):
+        order = labels[r % len(labels):] + labels[: r % len(labels)]
+        for label in order:
+            wall, cpu = _timed(*cmds[label])
+            samples["wall"][label].append(wall)
+            samples["cpu"][label].append(cpu)
+    out: dict[str, dict[str, float]] = {}
+    for kind, runs_of in samples.items():
+        out[kind] = {k: statistics.median(v) for k, v in runs_of.items()}
+        costs: dict[str, float] = {}
+        for name in trees:
+            for what in (f"import cbf_lab ({name})", f"{FROM_LINE} ({name})",
+                         f"import cbf_lab, no bytecode cache ({name})"):
+                for floor in ("python -c pass", "python -c 'import numpy'"):
+                    base = what.rsplit(" (", 1)[0]
+                    paired = [a - b for a, b in zip(runs_of[what], runs_of[floor])]
+                    costs[f"{base} - {floor.removeprefix('python -c ').strip(chr(39))} ({name})"] = (
+                        statistics.median(paired))
+        out[f"cost_{kind}"] = costs
+    return out
 
 
 def _median_of(results: list[dict], *path: str) -> float:
@@ -277,7 +366,10 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="worker rounds per tree (default 3)")
     parser.add_argument("--replays", type=int, default=5, help="replays of each trajectory per round (default 5)")
     parser.add_argument("--baseline", default=None, help="git commit to measure beside the current code")
-    parser.add_argument("--startup-runs", type=int, default=9, help="alternated interpreter starts (default 9)")
+    parser.add_argument("--startup-runs", type=int, default=15,
+                        help="alternated rounds of interpreter starts (default 15)")
+    parser.add_argument("--startup-only", action="store_true",
+                        help="time the interpreter starts only and print them (writes no JSON)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "speed.json")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--osqp", action="store_true", help=argparse.SUPPRESS)
@@ -288,12 +380,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         trees: dict[str, Path | None] = {"current": None}
         if args.baseline:
-            trees["baseline"] = _baseline_tree(args.baseline, Path(tmp))
+            trees["baseline"] = _baseline_tree(args.baseline, Path(tmp) / "baseline-tree")
+        if args.startup_only:
+            startup = measure_startup(trees, args.startup_runs, Path(tmp) / "startup")
+            print(startup_summary({"startup_runs": args.startup_runs, **_startup_keys(startup)}))
+            return
         per_tree: dict[str, list[dict]] = {name: [] for name in trees}
         for _ in range(args.rounds):
-            for name, tree in trees.items():
-                per_tree[name].append(_run_worker(tree, args.replays, osqp=True))
-        startup = measure_startup(trees, args.startup_runs, Path(tmp) / "cli")
+            for name, tree in trees.items():  # the current tree is this checkout, whatever is installed
+                per_tree[name].append(_run_worker(tree or ROOT, args.replays, osqp=True))
+        startup = measure_startup(trees, args.startup_runs, Path(tmp) / "startup")
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
     report = {
@@ -302,7 +398,8 @@ def main() -> None:
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "trees": {name: aggregate(res) for name, res in per_tree.items()},
-        "startup_s": startup,
+        "startup_runs": args.startup_runs,
+        **_startup_keys(startup),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = args.out.with_suffix(".json.tmp")
@@ -326,7 +423,27 @@ def summary(report: dict) -> str:
                 line += (f"; osqp {o['step_ms']:.3f} ms/step, violation {o['max_violation']:.1e}, "
                          f"{o['max_distance_from_daqp_m']:.1e} m from daqp")
             lines.append(line)
-    lines.extend(f"{k}: {1e3 * v:.0f} ms" for k, v in report["startup_s"].items())
+    lines.append(startup_summary(report))
+    return "\n".join(lines)
+
+
+def _startup_keys(startup: dict) -> dict:
+    """The report's start-up entries (``startup_s`` holds the wall medians, as before)."""
+    return {"startup_s": startup["wall"], "startup_cpu_s": startup["cpu"],
+            "startup_cost_s": startup["cost_wall"], "startup_cost_cpu_s": startup["cost_cpu"]}
+
+
+def startup_summary(report: dict) -> str:
+    """The start-up medians (ms): wall and CPU of every start, then the import costs (paired per round)."""
+    runs = report.get("startup_runs")
+    cpu, cost, cost_cpu = (report.get(k, {}) for k in ("startup_cpu_s", "startup_cost_s", "startup_cost_cpu_s"))
+    lines = [f"start-up, medians of {runs} alternated rounds (wall, CPU):" if runs else "start-up, median wall:"]
+    for k, v in report["startup_s"].items():
+        lines.append(f"  {k}: {1e3 * v:.0f} ms" + (f", CPU {1e3 * cpu[k]:.0f} ms" if k in cpu else ""))
+    if cost:
+        lines.append("import cost, median of the per-round differences (wall, CPU):")
+        for k, v in cost.items():
+            lines.append(f"  {k}: {1e3 * v:.0f} ms" + (f", CPU {1e3 * cost_cpu[k]:.0f} ms" if k in cost_cpu else ""))
     return "\n".join(lines)
 
 
