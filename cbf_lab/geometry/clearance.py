@@ -230,18 +230,27 @@ def clearance_many(robot_world: Shape, obstacles_world: Sequence[Shape]) -> np.n
 
 
 # --------------------------------------------------------------------------- all steps at once
-def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """|p - segment(a, b)| for points p (K, n, 2) and segments a, b (K, m, 2): shape (K, n, m)."""
-    e = (b - a)[:, None, :, :]  # (K, 1, m, 2)
-    w = p[:, :, None, :] - a[:, None, :, :]  # (K, n, m, 2)
-    len2 = np.einsum("...i,...i->...", e, e)
-    t = np.clip(np.einsum("...i,...i->...", w, e) / len2, 0.0, 1.0)
-    r = w - t[..., None] * e
-    return np.sqrt(np.einsum("...i,...i->...", r, r))
+def _min_point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K,) smallest distance |p - segment(a, b)| of each step, points p (K, n, 2), segments a, b (K, m, 2).
 
-
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    On the x and y components separately (a trailing axis of length 2 makes every numpy call,
+    einsum above all, several times slower at these sizes), the square root taken once, of the
+    minimum (sqrt is monotone: the same number as the minimum of the square roots).
+    """
+    K = p.shape[0]
+    ax, ay = a[:, None, :, 0], a[:, None, :, 1]  # (K, 1, m)
+    ex, ey = b[:, None, :, 0] - ax, b[:, None, :, 1] - ay
+    wx, wy = p[:, :, None, 0] - ax, p[:, :, None, 1] - ay  # (K, n, m)
+    t = wx * ex
+    t += wy * ey
+    t /= ex * ex + ey * ey
+    np.clip(t, 0.0, 1.0, out=t)
+    wx -= t * ex
+    wy -= t * ey
+    wx *= wx
+    wy *= wy
+    wx += wy
+    return np.sqrt(wx.reshape(K, -1).min(axis=1))
 
 
 def _edges_meet(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
@@ -249,14 +258,22 @@ def _edges_meet(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) 
 
     Closed segments, orientation test: a pair meets when each segment's end points are not
     strictly on one side of the other's line (collinear pairs are counted as meeting, which
-    only sends them to the exact path).
+    only sends them to the exact path). On x and y components, as :func:`_point_segment_distance`.
     """
-    p1, p2 = a0[:, :, None, :], a1[:, :, None, :]
-    q1, q2 = b0[:, None, :, :], b1[:, None, :, :]
-    ea, eb = p2 - p1, q2 - q1
-    o1, o2 = _cross(ea, q1 - p1), _cross(ea, q2 - p1)
-    o3, o4 = _cross(eb, p1 - q1), _cross(eb, p2 - q1)
-    return ((o1 * o2 <= 0.0) & (o3 * o4 <= 0.0)).any(axis=(1, 2))
+    p1x, p1y = a0[:, :, None, 0], a0[:, :, None, 1]  # (K, ma, 1)
+    p2x, p2y = a1[:, :, None, 0], a1[:, :, None, 1]
+    q1x, q1y = b0[:, None, :, 0], b0[:, None, :, 1]  # (K, 1, mb)
+    q2x, q2y = b1[:, None, :, 0], b1[:, None, :, 1]
+    eax, eay, ebx, eby = p2x - p1x, p2y - p1y, q2x - q1x, q2y - q1y
+
+    def cross(ux, uy, vx, vy):
+        return ux * vy - uy * vx
+
+    o1 = cross(eax, eay, q1x - p1x, q1y - p1y)
+    o1 *= cross(eax, eay, q2x - p1x, q2y - p1y)
+    o3 = cross(ebx, eby, p1x - q1x, p1y - q1y)
+    o3 *= cross(ebx, eby, p2x - q1x, p2y - q1y)
+    return ((o1 <= 0.0) & (o3 <= 0.0)).any(axis=(1, 2))
 
 
 def _inside(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -337,6 +354,7 @@ def clearance_track(robot: Shape, obstacles: Sequence[Shape], pose: np.ndarray,
         rv = np.asarray(robot.vertices, dtype=float)
         rw = _world_vertices(rv, pose)  # (K, V, 2)
         rw_next = np.roll(rw, -1, axis=1)
+        robot_reach = float(np.hypot(rv[:, 0], rv[:, 1]).max())  # every vertex within this of p
     for i, raw in enumerate(obstacles):
         obs = _check_shape(raw, f"obstacles[{i}]")
         pos = obstacle_position[:, i]
@@ -352,10 +370,17 @@ def clearance_track(robot: Shape, obstacles: Sequence[Shape], pose: np.ndarray,
             ov = np.asarray(obs.vertices, dtype=float)
             ow = ov[None, :, :] + pos[:, None, :]
             ow_next = np.roll(ow, -1, axis=1)
-            gap = np.minimum(_point_segment_distance(rw, ow, ow_next).min(axis=(1, 2)),
-                             _point_segment_distance(ow, rw, rw_next).min(axis=(1, 2)))
-            exact = (_edges_meet(rw, rw_next, ow, ow_next) | _inside(rw[:, 0], ow, ow_next)
-                     | _inside(ow[:, 0], rw, rw_next))
+            gap = np.minimum(_min_point_segment_distance(rw, ow, ow_next),
+                             _min_point_segment_distance(ow, rw, rw_next))
+            # Touching, crossing or containment needs the bounding circles (about p and about the
+            # obstacle's reference point) to meet: only those steps are tested.
+            reach = robot_reach + float(np.hypot(ov[:, 0], ov[:, 1]).max())
+            centres = pose[:, :2] - pos
+            near = np.flatnonzero(np.hypot(centres[:, 0], centres[:, 1]) <= reach * (1.0 + 1e-9) + 1e-12)
+            exact = np.zeros(K, dtype=bool)
+            if near.size:
+                r0, r1, o0, o1 = rw[near], rw_next[near], ow[near], ow_next[near]
+                exact[near] = _edges_meet(r0, r1, o0, o1) | _inside(r0[:, 0], o0, o1) | _inside(o0[:, 0], r0, r1)
             out[:, i] = gap
         else:
             exact = np.ones(K, dtype=bool)
