@@ -227,6 +227,7 @@ def run_loop(
         run.outcome, run.outcome_step, n_steps = "arrived", 0, 0
     gx, gy = goal[:2].tolist()
     rows_at = track_rows(cbf, obstacle_position, obstacle_velocity)
+    xl = x.tolist()
     min_h_rows: list[tuple[np.ndarray, np.ndarray]] = []  # (h, owner) per step, reduced after the loop
     for k in range(n_steps):
         t0 = time.perf_counter()
@@ -241,7 +242,7 @@ def run_loop(
             run.outcome = "infeasible" if isinstance(exc, InfeasibleQPError) else "solver_failure"
             run.outcome_step, run.message = k, str(exc)
             break
-        status = detector.update(float(np.hypot(x[0] - gx, x[1] - gy)), sol.u, float(sol.delta[0]),
+        status = detector.update(float(np.hypot(xl[0] - gx, xl[1] - gy)), sol.u, float(sol.delta[0]),
                                  lambda: V_d(model, x, clf_goal)[2], qp_rows, params.alpha)
         run.step_time.append(time.perf_counter() - t0)
         run.liveness.append(STATUSES.index(status))
@@ -253,10 +254,11 @@ def run_loop(
         run.max_violation.append(sol.max_violation)
         x = model.step(x, sol.u, params.dt, params.integrator)
         run.states.append(x)
-        if not all(map(math.isfinite, x.tolist())):
+        xl = x.tolist()
+        if not all(map(math.isfinite, xl)):
             raise StateError(f"state became non-finite at step {k + 1}: {x}")
-        ex, ey = x[0] - gx, x[1] - gy
-        if float(ex * ex + ey * ey) <= tol2:  # np.sum((x[:2] - goal[:2]) ** 2) without the temporaries
+        ex, ey = xl[0] - gx, xl[1] - gy
+        if ex * ex + ey * ey <= tol2:  # np.sum((x[:2] - goal[:2]) ** 2) without the temporaries
             run.outcome, run.outcome_step = "arrived", k + 1
             break
     run.min_h = min_per_obstacle_steps(min_h_rows, n_obs)
