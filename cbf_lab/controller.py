@@ -386,7 +386,7 @@ class CLFCBFQP:
             dV[1, 0], dV[1, 1], dV[1, 2] = 2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * ey - c * ex)
             Vt = e * e
             # L_g V = dV/dx g(x) for both CLFs in one product, rounded as clf_rows rounds it.
-            LgV = matmul(dV, gx, out=LgV_buf)
+            LgV = np.dot(dV, gx, out=LgV_buf)  # BLAS gemm, as matmul (np.dot is the cheaper call)
             if drop:
                 (Ld0, Ld1), (Lg0, Lg1) = LgV.tolist()
                 if Lg0 == 0.0 and Lg1 == 0.0:

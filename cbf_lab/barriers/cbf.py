@@ -581,7 +581,8 @@ class BoxUnionRows:
         at these sizes (tens of points) a numpy call costs about 0.3 us and an attribute lookup
         a tenth of that: the buffers are bound once here instead of looked up every step.
         """
-        matmul, subtract, multiply, divide = np.matmul, np.subtract, np.multiply, np.divide
+        # np.dot: the same BLAS gemm as the @ of frames.rotate / unrotate (same numbers), a cheaper call.
+        dot, subtract, multiply, divide = np.dot, np.subtract, np.multiply, np.divide
         absolute, maximum, minimum, sqrt, copysign, less, where = (np.abs, np.maximum, np.minimum, np.sqrt,
                                                                    np.copysign, np.less, np.where)
         unicycle, fill_rotations, inside_fields = self.unicycle, self._fill_rotations, self._inside_fields
@@ -600,7 +601,7 @@ class BoxUnionRows:
             if unicycle:
                 c, s = cos_sin(float(x[2]))
                 fill_rotations(c, s)
-            matmul(drep2, Rt, out=qb2)  # eq. (15), as frames.unrotate
+            dot(drep2, Rt, out=qb2)  # eq. (15), as frames.unrotate
             # Box fields of every part (Rectangle.sdf): a = |r| - half, h = |max(a, 0)| outside,
             # max(a_x, a_y) inside; the gradient max(a, 0) / h outside, the nearer edge's normal
             # inside (ties toward x), signed like r.
@@ -609,7 +610,7 @@ class BoxUnionRows:
             subtract(a, halves_full, out=a)
             maximum(a, 0.0, out=dpos)
             multiply(dpos, dpos, out=sq)
-            matmul(sq2, ones, out=h22)  # |max(a, 0)|^2 in both columns
+            dot(sq2, ones, out=h22)  # |max(a, 0)|^2 in both columns
             sqrt(h2, out=h2)
             if h2.min() > 0.0:
                 # Every point outside every part (the usual case; False for a NaN too).
@@ -630,7 +631,7 @@ class BoxUnionRows:
             if with_offset:
                 h = h - offset
             # eqs. (19)-(20) exactly as pose_partials and model.lie_g_h take them (same roundings).
-            dq = matmul(g, R, out=dq_buf)  # dh/dq_w, eq. (20), as frames.rotate
+            dq = dot(g, R, out=dq_buf)  # dh/dq_w, eq. (20), as frames.rotate
             if unicycle:
                 # T[:, 0] = (dx (-c), dy s), T[:, 1] = (d_y dx, d_x dy), T[:, 2] = (dx v_x, dy (-v_y)):
                 # one subtraction of T's columns gives L_g h = (dh/dp . (cos, sin), dh/dtheta) and dh/dt.
