@@ -303,3 +303,76 @@ def test_clearance_track_refuses_wrong_shapes():
         clearance_track(Polygon(L_VERTICES), [Circle(0.5)], np.zeros((3, 3)), np.zeros((3, 2, 2)))
     with pytest.raises(ShapeError, match="Shape"):
         clearance_track(Polygon(L_VERTICES), ["circle"], np.zeros((3, 3)), np.zeros((3, 1, 2)))
+
+
+# ------------------------------------------- the depth computes only the samples it needs (issue 12, item 6)
+def _dense_depth(a: Shape, b: Shape) -> float:
+    """The definition of the penetration depth, by brute force: every vertex and a sample every
+    1 mm along every edge of each region (``ceil(length / 1 mm)`` per edge), the deepest inside the
+    other's bounding box by the exact signed distance of its ring edges."""
+    from cbf_lab.geometry.clearance import SAMPLE_SPACING, _region_edges
+    from cbf_lab.geometry.shapes import signed_distance_to_rings
+
+    def samples(a0: np.ndarray, a1: np.ndarray) -> np.ndarray:
+        e = a1 - a0
+        n = np.maximum(1, np.ceil(np.hypot(e[:, 0], e[:, 1]) / SAMPLE_SPACING).astype(int))
+        return np.concatenate([a0[i] + (np.arange(n[i]) / n[i])[:, None] * e[i] for i in range(len(a0))])
+
+    def deepest(pts: np.ndarray, other: Shape, edges: tuple[np.ndarray, np.ndarray]) -> float:
+        xmin, ymin, xmax, ymax = other.bounds
+        pts = pts[(pts[:, 0] >= xmin) & (pts[:, 0] <= xmax) & (pts[:, 1] >= ymin) & (pts[:, 1] <= ymax)]
+        return max(0.0, float(-signed_distance_to_rings(pts, *edges).min())) if len(pts) else 0.0
+
+    ea, eb = _region_edges(a), _region_edges(b)
+    return max(deepest(samples(*ea), b, eb), deepest(samples(*eb), a, ea))
+
+
+def _random_placed(rng: np.random.Generator, kind: int) -> Shape:
+    c, theta = rng.uniform(-1.2, 1.2, 2), rng.uniform(-np.pi, np.pi)
+    if kind == 0:  # axis-aligned: edges parallel to the L's at heading 0 (flat depth profiles)
+        return Rectangle(*rng.uniform(0.2, 1.5, 2), center=c)
+    if kind == 1:  # a turned rectangle with vertices rounded to 1 mm (as the study's)
+        return Polygon(np.round(Rectangle(*rng.uniform(0.2, 1.5, 2)).transformed(c, theta).vertices, 3))
+    if kind == 2:
+        return _random_obstacle(rng, "polygon").transformed(c, theta)
+    return paper_L("union" if kind == 3 else "polygon").transformed(c, theta)
+
+
+@pytest.mark.parametrize("robot_model", ["polygon", "union"])
+def test_penetration_depth_is_the_dense_definition_bit_for_bit(robot_model):
+    """_penetration_depth (coarse pass, then only the samples that can be deepest) against every sample."""
+    from cbf_lab.geometry.clearance import _penetration_depth
+
+    rng = np.random.default_rng(11 if robot_model == "polygon" else 12)
+    robot = paper_L(robot_model)
+    overlapping = 0
+    for trial in range(120):
+        obs = _random_placed(rng, trial % 5)
+        heading = 0.0 if trial % 3 == 0 else rng.uniform(-np.pi, np.pi)
+        placed = robot.transformed(rng.uniform(-0.6, 0.6, 2), heading)
+        want = _dense_depth(placed, obs)
+        assert _penetration_depth(placed, obs) == want, trial
+        overlapping += want > 0.0
+    assert overlapping > 60
+
+
+def test_clearance_track_overlaps_equal_clearance_exactly():
+    """Overlapping polygon steps (depths of all steps in one pass) are clearance()'s numbers bit for bit,
+    for a polygon robot and a rectangle robot (placed as a Rectangle at heading 0, else a Polygon)."""
+    from cbf_lab.geometry.clearance import clearance_track
+
+    rng = np.random.default_rng(5)
+    obstacles = [Rectangle(0.8, 0.4, center=(0.1, 0.2)), _random_placed(rng, 1), _random_obstacle(rng, "polygon")]
+    K = 80
+    for robot in (Polygon(L_VERTICES), Rectangle(0.7, 0.4, center=(0.2, 0.1))):
+        pose = np.column_stack((rng.uniform(-0.8, 0.8, (K, 2)), np.where(np.arange(K) % 4 == 0, 0.0,
+                                                                         rng.uniform(-3, 3, K))))
+        positions = rng.uniform(-0.5, 0.5, (K, len(obstacles), 2))
+        got = clearance_track(robot, obstacles, pose, positions)
+        for k in range(K):
+            placed = robot.transformed(pose[k, :2], pose[k, 2])
+            for i, obs in enumerate(obstacles):
+                ref = clearance(placed, obs.transformed(positions[k, i], 0.0))
+                if ref < 0.0:
+                    assert got[k, i] == ref, (k, i)
+        assert (got < -1e-3).sum() > K

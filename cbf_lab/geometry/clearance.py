@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from cbf_lab.errors import ShapeError
-from cbf_lab.geometry.frames import directions, unrotate_each
+from cbf_lab.geometry.frames import body_to_world, directions, unrotate_each
 from cbf_lab.geometry.shapes import (
     Circle,
     Polygon,
@@ -27,6 +27,7 @@ from cbf_lab.geometry.shapes import (
     Shape,
     Union,
 )
+from cbf_lab.geometry.shapes import _edge_field
 from cbf_lab.geometry.shapes import ring_edges as _ring_edges
 from cbf_lab.geometry.shapes import shapely_rings as _shapely_rings
 from cbf_lab.geometry.shapes import signed_distance_to_rings as _signed_distance_to_rings
@@ -44,6 +45,18 @@ SAMPLE_SPACING = 1e-3
 MIN_DEPTH = 1e-12
 
 _CHUNK_ENTRIES = 262_144  # (points x edges) per block when evaluating samples against edges
+#: Regions with at most this many vertices are bounded by their convex hull when the depth's
+#: samples are clipped (:func:`_support_planes`), larger ones by their bounding box only.
+_HULL_MAX_VERTICES = 32
+#: Metres by which the clipping half-planes are widened: far above rounding (1e-15 m), so no
+#: sample that the signed distance would call inside is ever left out.
+_CLIP_MARGIN = 1e-6
+#: Samples per edge of the depth's coarse pass (:func:`_penetration_depth`).
+_COARSE_PER_EDGE = 16
+#: A penetration depth above this (metres) is an overlap beyond any rounding: a boundary point
+#: of one shape lies in the other's interior, so the interiors meet and :func:`clearance` is
+#: minus the depth (:func:`clearance_track` then skips its other tests).
+_SURE_DEPTH = 1e-9
 
 
 def _flat_parts(shape: Shape) -> list[Shape]:
@@ -100,44 +113,243 @@ def _exact_sdf(shape: Shape, points: np.ndarray) -> np.ndarray:
     return _signed_distance_to_rings(points, a, b)
 
 
-def _dense_boundary(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
-    """Every vertex plus points at most ``spacing`` apart along every edge, shape (K, 2)."""
+def _edge_counts(a: np.ndarray, b: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Edge vectors (..., E, 2) and samples per edge (..., E): ``ceil(length / spacing)``, at least 1."""
     e = b - a
-    n = np.maximum(1, np.ceil(np.hypot(e[:, 0], e[:, 1]) / spacing).astype(int))
+    return e, np.maximum(1, np.ceil(np.hypot(e[..., 0], e[..., 1]) / spacing).astype(int))
+
+
+def _dense_boundary(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
+    """Every vertex plus points at most ``spacing`` apart along every edge, shape (K, 2).
+
+    Sample ``j`` of edge ``i`` (``0 <= j < n_i``) is ``a_i + (j / n_i) (b_i - a_i)``; the
+    penetration depth evaluates only the samples it needs (:func:`_sample_ranges`, :func:`_samples`), by this
+    same formula, so they are these points bit for bit.
+    """
+    e, n = _edge_counts(a, b, spacing)
     edge = np.repeat(np.arange(len(a)), n)
     start = np.repeat(np.cumsum(n) - n, n)
     t = (np.arange(int(n.sum())) - start) / n[edge]
     return a[edge] + t[:, None] * e[edge]
 
 
-def _max_depth(samples: np.ndarray, other: Shape, edges: tuple[np.ndarray, np.ndarray]) -> float:
-    """``max(0, max(-sdf_other(x)))`` over boundary samples x, with the other's region edges.
+def _edge_table(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:func:`cbf_lab.geometry.shapes._edge_data` of the edges from ``a`` to ``b``, each (..., E, 2).
 
-    Only samples inside the other's bounding box can be inside it; they are evaluated in
-    blocks of at most ``_CHUNK_ENTRIES`` (point, edge) pairs.
+    The same elementwise operations, so the same numbers bit for bit, with any leading axes
+    (one ring per step).
     """
-    xmin, ymin, xmax, ymax = other.bounds
-    box = (
-        (samples[:, 0] >= xmin) & (samples[:, 0] <= xmax) & (samples[:, 1] >= ymin) & (samples[:, 1] <= ymax)
-    )
-    pts = samples[box]
-    chunk = max(1, _CHUNK_ENTRIES // len(edges[0]))
-    best = 0.0
+    ax, ay, by = a[..., 0], a[..., 1], b[..., 1]
+    ex, ey = b[..., 0] - ax, by - ay
+    return ax, ay, by, ex, ey, 1.0 / (ex * ex + ey * ey), by > ay
+
+
+def _support_planes(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Half-planes ``normal . x <= offset`` that hold every vertex, for K vertex sets at once.
+
+    Always the four sides of the bounding box; for at most :data:`_HULL_MAX_VERTICES`
+    vertices also every line through two vertices with all the others on its left (up to
+    1e-12 of the size), so their intersection is the convex hull (pairs that are not such a
+    line get a zero normal and an infinite offset: no constraint). Any region whose
+    boundary is made of these vertices' edges lies inside it.
+
+    Parameters
+    ----------
+    vertices : numpy.ndarray
+        (K, V, 2) vertices, metres.
+
+    Returns
+    -------
+    normals : numpy.ndarray
+        (K, H, 2) outward unit normals (H = 4, or 4 + V^2).
+    offsets : numpy.ndarray
+        (K, H) offsets, metres.
+    """
+    K, V = vertices.shape[:2]
+    lo, hi = vertices.min(axis=1), vertices.max(axis=1)
+    box_normals = np.broadcast_to(np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]]), (K, 4, 2))
+    box_offsets = np.stack((-lo[:, 0], hi[:, 0], -lo[:, 1], hi[:, 1]), axis=1)
+    if V > _HULL_MAX_VERTICES:
+        return box_normals, box_offsets
+    d = vertices[:, None, :, :] - vertices[:, :, None, :]  # d[k, i, j] = v_j - v_i
+    length = np.hypot(d[..., 0], d[..., 1])  # (K, V, V)
+    w = vertices[:, None, None, :, :] - vertices[:, :, None, None, :]  # w[k, i, 0, m] = v_m - v_i
+    left = d[..., None, 0] * w[..., 1] - d[..., None, 1] * w[..., 0]  # (K, V, V, V)
+    tol = 1e-12 * (hi - lo).max(axis=1)
+    ok = (length > 0.0) & (left >= -tol[:, None, None, None] * length[..., None]).all(axis=3)
+    normals = np.stack((d[..., 1], -d[..., 0]), axis=-1) / np.where(ok, length, 1.0)[..., None]
+    normals = np.where(ok[..., None], normals, 0.0)
+    offsets = np.where(ok, np.einsum("kijx,kix->kij", normals, vertices), np.inf)
+    return (np.concatenate((box_normals, normals.reshape(K, V * V, 2)), axis=1),
+            np.concatenate((box_offsets, offsets.reshape(K, V * V)), axis=1))
+
+
+def _sample_ranges(a: np.ndarray, b: np.ndarray, spacing: float, planes: tuple[np.ndarray, np.ndarray],
+                   depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Which samples of :func:`_dense_boundary` can lie at least ``depth`` inside the region of ``planes``.
+
+    A point x of a region at depth d (its distance to the region's boundary) is at least d
+    inside every supporting line of the region (the perpendicular from x to the line
+    crosses the boundary), so ``normal . x <= offset - d`` for every plane of
+    :func:`_support_planes`. Each edge is clipped to those half-planes, moved out by
+    :data:`_CLIP_MARGIN` (Liang-Barsky); its samples in the clipped parameter range, one
+    more at each end, are kept. Every sample left out is less deep than ``depth`` by far more
+    than rounding: its signed distance is below ``depth - _CLIP_MARGIN / 2``.
+
+    Parameters
+    ----------
+    a, b : numpy.ndarray
+        (K, E, 2) start and end points of the edges, one ring per step, metres.
+    spacing : float
+        Sample spacing, metres.
+    planes : tuple of numpy.ndarray
+        :func:`_support_planes` of the other region at each step.
+    depth : numpy.ndarray
+        (K,) depth (>= 0) below which samples are not wanted at each step, metres.
+
+    Returns
+    -------
+    e : numpy.ndarray
+        (K, E, 2) edge vectors.
+    n : numpy.ndarray
+        (K, E) samples per edge (as :func:`_dense_boundary`).
+    j0, count : numpy.ndarray
+        (K, E) first kept sample of each edge and how many follow it (0: none).
+    """
+    e, n = _edge_counts(a, b, spacing)
+    normals, offsets = planes
+    num = (offsets + (_CLIP_MARGIN - depth)[:, None])[:, None, :] - np.einsum("kex,khx->keh", a, normals)
+    den = np.einsum("kex,khx->keh", e, normals)  # kept: t den <= num
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = num / den
+    t_hi = np.minimum(1.0, np.where(den > 0.0, ratio, np.inf).min(axis=2))
+    t_lo = np.maximum(0.0, np.where(den < 0.0, ratio, -np.inf).max(axis=2))
+    keep = (t_lo <= t_hi) & ~((den == 0.0) & (num < 0.0)).any(axis=2)
+    j0 = np.maximum(0, np.floor(np.minimum(t_lo, 1.0) * n).astype(int) - 1)
+    j1 = np.minimum(n - 1, np.ceil(np.maximum(t_hi, 0.0) * n).astype(int) + 1)
+    return e, n, j0, np.where(keep, np.maximum(0, j1 - j0 + 1), 0)
+
+
+def _samples(a: np.ndarray, ranges: tuple[np.ndarray, ...], stride: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of :func:`_sample_ranges`' ranges, by the formula of :func:`_dense_boundary`.
+
+    Parameters
+    ----------
+    a : numpy.ndarray
+        (K, E, 2) start points of the edges, metres.
+    ranges : tuple of numpy.ndarray
+        :func:`_sample_ranges` of these edges.
+    stride : int, optional
+        Take only every ``max(1, count // stride)``-th sample of each range and its last one
+        (a coarse pass, about ``stride`` per edge); None: all of them.
+
+    Returns
+    -------
+    points : numpy.ndarray
+        (N, 2) samples, metres.
+    step : numpy.ndarray
+        (N,) int, the step (index into K) of each sample.
+    """
+    e, n, j0, count = (x.reshape(-1, *x.shape[2:]) for x in ranges)
+    E = a.shape[1]
+    step_size = np.ones_like(count) if stride is None else np.maximum(1, count // stride)
+    taken = np.where(count > 0, (count - 1) // step_size + 1 + ((count - 1) % step_size > 0), 0)
+    edge = np.repeat(np.arange(len(count)), taken)
+    k = np.arange(int(taken.sum())) - np.repeat(np.cumsum(taken) - taken, taken)
+    j = np.minimum(j0[edge] + k * step_size[edge], j0[edge] + count[edge] - 1)
+    t = j / n[edge]
+    return a.reshape(-1, 2)[edge] + t[:, None] * e[edge], edge // E
+
+
+def _max_depths(points: np.ndarray, step: np.ndarray, edges: tuple[np.ndarray, ...], bounds: np.ndarray) -> np.ndarray:
+    """Per step, ``max(0, max(-sdf_other(x)))`` over the samples x of that step, metres.
+
+    The signed distance is that of :func:`cbf_lab.geometry.shapes.signed_distance_to_rings`
+    (the same operations, each sample against its own step's ring); only samples inside the
+    other's bounding box count, as in the step-by-step definition. Evaluated in blocks of at
+    most ``_CHUNK_ENTRIES`` (point, edge) pairs.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        (N, 2) samples, metres.
+    step : numpy.ndarray
+        (N,) step of each sample.
+    edges : tuple of numpy.ndarray
+        :func:`_edge_table` of the other region's edges, each (K, E).
+    bounds : numpy.ndarray
+        (K, 4) the other's ``(xmin, ymin, xmax, ymax)`` at each step.
+
+    Returns
+    -------
+    numpy.ndarray
+        (K,) depths, metres (>= 0).
+    """
+    lo, hi = bounds[step, :2], bounds[step, 2:]
+    box = (points[:, 0] >= lo[:, 0]) & (points[:, 0] <= hi[:, 0]) & (points[:, 1] >= lo[:, 1]) & (points[:, 1] <= hi[:, 1])
+    pts, st = points[box], step[box]
+    best = np.zeros(len(bounds))
+    chunk = max(1, _CHUNK_ENTRIES // edges[0].shape[1])
     for i in range(0, len(pts), chunk):
-        best = max(best, float(-_signed_distance_to_rings(pts[i : i + chunk], *edges).min()))
+        s = st[i : i + chunk]
+        d2, _, _, _, inside = _edge_field(pts[i : i + chunk], tuple(x[s] for x in edges))
+        dist = np.sqrt(d2.min(axis=1))
+        np.maximum.at(best, s, np.where(inside, dist, -dist))  # -sdf
     return best
 
 
+def _penetration_depths(ea: tuple[np.ndarray, np.ndarray], eb: tuple[np.ndarray, np.ndarray],
+                        bounds_a: np.ndarray, bounds_b: np.ndarray) -> np.ndarray:
+    """Penetration depth of two polygonal regions at K steps: the deepest 1 mm boundary sample.
+
+    At each step, ``max(max_{x in dA} -sdf_B(x), max_{y in dB} -sdf_A(y), 0)`` over the
+    samples of :func:`_dense_boundary` (every vertex, edges every :data:`SAMPLE_SPACING`),
+    found without computing most of them: a coarse pass (about :data:`_COARSE_PER_EDGE`
+    samples of each edge where it can be inside the other region) gives a depth that some
+    sample reaches; then only the samples that can be at least that deep are evaluated
+    (:func:`_sample_ranges`). Every sample is computed by the same formula and measured by
+    the same signed distance, so each step's result is the full pass's bit for bit.
+
+    Parameters
+    ----------
+    ea, eb : tuple of numpy.ndarray
+        Start and end points, each (K, E_a, 2) and (K, E_b, 2), of every edge of each
+        region at each step (the same number of edges at every step), metres.
+    bounds_a, bounds_b : numpy.ndarray
+        (K, 4) each region's ``(xmin, ymin, xmax, ymax)`` at each step, metres.
+
+    Returns
+    -------
+    numpy.ndarray
+        (K,) depths, metres (>= 0).
+    """
+    K = len(bounds_a)
+    pa, pb = _support_planes(ea[0]), _support_planes(eb[0])
+    ta, tb = _edge_table(*ea), _edge_table(*eb)
+    zero = np.zeros(K)
+
+    def deepest(depth: np.ndarray, stride: int | None) -> np.ndarray:
+        in_b = _max_depths(*_samples(ea[0], _sample_ranges(*ea, SAMPLE_SPACING, pb, depth), stride), tb, bounds_b)
+        in_a = _max_depths(*_samples(eb[0], _sample_ranges(*eb, SAMPLE_SPACING, pa, depth), stride), ta, bounds_a)
+        return np.maximum(in_b, in_a)
+
+    coarse = deepest(zero, _COARSE_PER_EDGE)
+    return np.maximum(coarse, deepest(coarse, None))
+
+
 def _penetration_depth(a: Shape, b: Shape) -> float:
-    """Depth of the deepest boundary point of either shape inside the other, metres (>= 0)."""
+    """Depth of the deepest boundary point of either shape inside the other, metres (>= 0).
+
+    Circles: from the centre (see :func:`clearance`); polygonal shapes: the deepest of the
+    1 mm boundary samples, :func:`_penetration_depths` of this one pair.
+    """
     if isinstance(a, Circle):
         return a.radius - float(_exact_sdf(b, a.center[None, :])[0])
     if isinstance(b, Circle):
         return b.radius - float(_exact_sdf(a, b.center[None, :])[0])
-    ea, eb = _region_edges(a), _region_edges(b)
-    sa = _dense_boundary(*ea, SAMPLE_SPACING)
-    sb = _dense_boundary(*eb, SAMPLE_SPACING)
-    return max(_max_depth(sa, b, eb), _max_depth(sb, a, ea))
+    (a0, a1), (b0, b1) = _region_edges(a), _region_edges(b)
+    return float(_penetration_depths((a0[None], a1[None]), (b0[None], b1[None]), np.array([a.bounds]),
+                                     np.array([b.bounds]))[0])
 
 
 def _check_shape(s: object, name: str) -> Shape:
@@ -277,6 +489,42 @@ def _world_vertices(vertices: np.ndarray, pose: np.ndarray) -> np.ndarray:
     return np.stack((pose[:, 0, None] + c * vx - s * vy, pose[:, 1, None] + s * vx + c * vy), axis=-1)
 
 
+def _placed_vertices(shape: Rectangle | Polygon, p: np.ndarray, theta: np.ndarray | None) -> np.ndarray:
+    """(K, V, 2) vertices of ``shape.transformed(p[k], theta[k])`` at every step, bit for bit.
+
+    As :meth:`Rectangle.transformed` and :meth:`Polygon.transformed` place them: a Rectangle
+    at heading exactly 0 (``theta`` None: translation only, all steps) as ``(p + c) + (+-l, +-w)``,
+    for all such steps at once; anything else through
+    :func:`cbf_lab.geometry.frames.body_to_world` step by step, the very call of those methods
+    (its matrix product is not re-derived).
+    """
+    K = len(p)
+    angles = np.zeros(K) if theta is None else np.asarray(theta, dtype=float)
+    v = np.asarray(shape.vertices, dtype=float)
+    out = np.empty((K, len(v), 2))
+    still = angles == 0.0 if isinstance(shape, Rectangle) else np.zeros(K, dtype=bool)
+    if still.any():
+        half = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) * np.array(
+            [shape.half_length, shape.half_width])
+        out[still] = (p[still] + shape.center)[:, None, :] + half[None, :, :]
+    for k in np.flatnonzero(~still):
+        out[k] = body_to_world(v, p[k], float(angles[k]))
+    return out
+
+
+def _track_depths(robot: Rectangle | Polygon, obs: Rectangle | Polygon, pose: np.ndarray,
+                  position: np.ndarray) -> np.ndarray:
+    """(K,) :func:`_penetration_depth` of the placed robot and obstacle at K steps, in one pass."""
+    rw = _placed_vertices(robot, pose[:, :2], pose[:, 2])
+    ow = _placed_vertices(obs, position, None)
+
+    def edges_bounds(v: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+        return (v, np.roll(v, -1, axis=1)), np.concatenate((v.min(axis=1), v.max(axis=1)), axis=1)
+
+    (ea, ba), (eb, bb) = edges_bounds(rw), edges_bounds(ow)
+    return _penetration_depths(ea, eb, ba, bb)
+
+
 def clearance_track(robot: Shape, obstacles: Sequence[Shape], pose: np.ndarray,
                     obstacle_position: np.ndarray) -> np.ndarray:
     """:func:`clearance` of a moving robot to translating obstacles at every step, in closed form.
@@ -360,7 +608,15 @@ def clearance_track(robot: Shape, obstacles: Sequence[Shape], pose: np.ndarray,
         else:
             exact = np.ones(K, dtype=bool)
             out[:, i] = 0.0
-        for k in np.flatnonzero(exact):
+        steps = np.flatnonzero(exact)
+        if polygonal and isinstance(obs, (Rectangle, Polygon)) and len(steps):
+            # overlapping polygons: the depth of all these steps in one pass; where it is clearly
+            # positive, clearance() would return exactly -depth (the interiors meet), else ask it
+            depth = _track_depths(robot, obs, pose[steps], pos[steps])
+            sure = depth > _SURE_DEPTH
+            out[steps[sure], i] = -depth[sure]
+            steps = steps[~sure]
+        for k in steps:
             out[k, i] = clearance(robot.transformed(pose[k, :2], pose[k, 2]), obs.transformed(pos[k], 0.0))
         # The closed forms agree with clearance() to rounding (a few 1e-16 m); the smallest
         # clearance of each obstacle, which studies and reports quote, is taken from clearance()
