@@ -11,15 +11,18 @@ the CBF's own h. The runs come back as a :class:`cbf_lab.study.results.StudyResu
 default (:class:`concurrent.futures.ProcessPoolExecutor`; "fork" when the calling process
 has one thread, else "spawn", which needs the usual ``if __name__ == "__main__":`` guard
 in a calling script), on a Dask cluster when given a :class:`distributed.Client` or a
-scheduler address, or serially with ``n_jobs=1``. Each task rebuilds its scenario from its
-seed, and the simulation is deterministic, so the rows are bit-identical whichever way they
-ran (:meth:`StudyResult.identity` leaves out only the wall-clock step times). Results are
-put back in task order, never in completion order.
+scheduler address, or serially with ``n_jobs=1``. A task is one scenario with all its methods:
+it rebuilds the scenario from its seed once, runs the methods in order, and simulates a method
+whose parameters equal an earlier one's only once (``exact_guard`` on a robot that does not
+turn). The simulation is deterministic, so the rows are bit-identical whichever way they ran
+(:meth:`StudyResult.identity` leaves out only the wall-clock step times). Results are put back
+in task order, never in completion order.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import time
@@ -31,7 +34,8 @@ from typing import Any
 import numpy as np
 
 from cbf_lab.config import ESCAPES
-from cbf_lab.params import MODELS, load_params
+from cbf_lab.params import MODELS, Params, load_params
+from cbf_lab.scenario import Scenario
 from cbf_lab.simulate import simulate
 from cbf_lab.study.generator import SEED_SET, check_seed, load_seed_set, random_scenario
 from cbf_lab.study.methods import DEFAULT_METHODS, Method, method_params
@@ -40,7 +44,21 @@ from cbf_lab.study.results import PENETRATION_TOL, RunResult, StudyResult
 __all__ = ["DEFAULT_METHODS", "run_one", "sampling_study"]
 
 
-def run_one(seed: int, dynamics: str, method: Method | str, params: str = "paper",
+@functools.lru_cache(maxsize=4)
+def _scenario(seed: int, dynamics: str) -> Scenario:
+    """:func:`random_scenario` of a seed, kept for the next few calls: a study runs every method on
+    it in turn (a scenario is a pure function of its seed, and nothing changes it)."""
+    return random_scenario(seed, dynamics)
+
+
+def _run_params(scenario: Scenario, params: str | Params, dynamics: str, method: Method,
+                t_max: float | None) -> Params:
+    """The parameters of one run: the set (loaded if named), the method's values, the horizon."""
+    p = method_params(scenario, params if isinstance(params, Params) else load_params(params, dynamics), method)
+    return dataclasses.replace(p, t_max=float(t_max)) if t_max is not None else p
+
+
+def run_one(seed: int, dynamics: str, method: Method | str, params: str | Params = "paper",
             t_max: float | None = None, escape: str = "none") -> RunResult:
     """Simulate one random scenario under one method and score it with the exact clearance.
 
@@ -52,8 +70,9 @@ def run_one(seed: int, dynamics: str, method: Method | str, params: str = "paper
         Robot model.
     method : Method or str
         The method, or its label (:meth:`~cbf_lab.study.methods.Method.parse`).
-    params : str
-        Parameter set name or .toml path (default the paper's).
+    params : str or Params
+        Parameter set name or .toml path (default the paper's), or the set itself (loaded
+        for ``dynamics``; the study loads each set once and passes it).
     t_max : float, optional
         Horizon in seconds (default the parameter set's, 20 s).
     escape : str
@@ -71,10 +90,8 @@ def run_one(seed: int, dynamics: str, method: Method | str, params: str = "paper
         On a negative seed, unknown dynamics or method name.
     """
     method = Method.parse(method)
-    scenario = random_scenario(seed, dynamics)
-    p = method_params(scenario, load_params(params, dynamics), method)
-    if t_max is not None:
-        p = dataclasses.replace(p, t_max=float(t_max))
+    scenario = _scenario(check_seed(seed), dynamics) if dynamics in MODELS else random_scenario(seed, dynamics)
+    p = _run_params(scenario, params, dynamics, method, t_max)
     rec = simulate(scenario, p, escape=escape)
     clearance = rec.clearance
     k, i = np.unravel_index(int(np.argmin(clearance)), clearance.shape)
@@ -89,13 +106,36 @@ def run_one(seed: int, dynamics: str, method: Method | str, params: str = "paper
     )
 
 
-def _run_task(task: tuple) -> RunResult:
-    """Worker entry point: ``run_one(*task)`` with the task named in any error."""
-    try:
-        return run_one(*task)
-    except Exception as exc:  # the worker's traceback is lost across processes: name the run
-        raise RuntimeError(f"study run seed={task[0]} dynamics={task[1]} method={task[2]} failed: "
-                           f"{type(exc).__name__}: {exc}") from exc
+def _same_run(p: Params) -> Params:
+    """A run's parameters without their name (two methods with equal ones give the same run)."""
+    return dataclasses.replace(p, name="")
+
+
+def _run_task(task: tuple) -> list[RunResult]:
+    """Worker entry point: every method of one scenario, ``run_one(seed, dynamics, m, ...)`` in order.
+
+    A method whose parameters equal an earlier one's on this scenario (the sized guard is 0 for
+    a robot that does not turn, so ``exact_guard`` is ``exact`` on single-integrator seeds) is
+    not simulated again: its row is the earlier run's under its own label (the same numbers bit
+    for bit, the step time included). A failing run is named in the error (the worker's
+    traceback is lost across processes).
+    """
+    seed, dynamics, methods, params, t_max, escape = task
+    out: list[RunResult] = []
+    done: dict[Params, RunResult] = {}
+    for label in methods:
+        try:
+            method = Method.parse(label)
+            key = _same_run(_run_params(_scenario(seed, dynamics), params, dynamics, method, t_max))
+            if key in done:
+                out.append(dataclasses.replace(done[key], method=method.label))
+                continue
+            out.append(run_one(seed, dynamics, method, params, t_max, escape))
+            done[key] = out[-1]
+        except Exception as exc:
+            raise RuntimeError(f"study run seed={seed} dynamics={dynamics} method={label} failed: "
+                               f"{type(exc).__name__}: {exc}") from exc
+    return out
 
 
 def _normalise_seeds(seeds: Any) -> list[tuple[int, str]]:
@@ -185,15 +225,16 @@ def sampling_study(
     pairs = _normalise_seeds(seeds)
     methods = _method_labels(methods)
     _check_options(t_max, n_jobs)
-    p0 = load_params(params, pairs[0][1])
+    p0 = load_params(params, pairs[0][1])  # refuses a bad set before any work
     if escape not in ESCAPES:
         raise ValueError(f"unknown escape {escape!r}; use one of {', '.join(ESCAPES)}")
-    tasks = [(seed, dyn, m, params, t_max, escape) for seed, dyn in pairs for m in methods]
-    results: list[RunResult | None] = [None] * len(tasks)
+    sets = {dyn: load_params(params, dyn) for dyn in dict.fromkeys(d for _, d in pairs)}  # each set read once
+    tasks = [(seed, dyn, tuple(methods), sets[dyn], t_max, escape) for seed, dyn in pairs]  # one per scenario
+    results: list[list[RunResult] | None] = [None] * len(tasks)
     t0 = time.perf_counter()
 
     def make_bar():
-        return _progress_bar(len(tasks), progress)
+        return _progress_bar(len(tasks) * len(methods), progress)
 
     if client is not None:
         backend, workers = _run_dask(client, tasks, results, make_bar)
@@ -217,7 +258,7 @@ def sampling_study(
         "wall_time_s": round(time.perf_counter() - t0, 3),
         "penetration_tol_m": PENETRATION_TOL,
     }
-    return StudyResult([r for r in results if r is not None], methods, meta)
+    return StudyResult([r for rows in results if rows is not None for r in rows], methods, meta)
 
 
 def _method_labels(methods: Sequence[Method | str]) -> list[str]:
@@ -244,7 +285,7 @@ def _run_serial(tasks: list[tuple], results: list, make_bar) -> None:
     try:
         for i, task in enumerate(tasks):
             results[i] = _run_task(task)
-            bar.update()
+            bar.update(len(results[i]))
     finally:
         bar.close()
 
@@ -270,8 +311,8 @@ def _run_pool(workers: int, tasks: list[tuple], results: list, make_bar) -> None
         bar = make_bar()  # after the workers exist: the bar may start a monitor thread
         try:
             for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                bar.update()
+                rows = results[futures[fut]] = fut.result()
+                bar.update(len(rows))
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)  # do not run the rest after a failure
             raise
@@ -319,8 +360,8 @@ def _run_dask(client: Any, tasks: list[tuple], results: list, make_bar) -> tuple
         bar = make_bar()
         try:
             for fut in dask_completed(futures):
-                results[index[fut.key]] = fut.result()
-                bar.update()
+                rows = results[index[fut.key]] = fut.result()
+                bar.update(len(rows))
         except BaseException:
             client.cancel(futures)
             raise
