@@ -132,3 +132,31 @@ def test_cli_exit_status_of_a_deadlocked_run(tmp_path, capsys):
 
     status = main(["simulate", str(SCENARIOS_DIR / "single_integrator.toml"), "--out", str(tmp_path), "--cbf", "exact"])
     assert status == 5 and "deadlocked at step" in capsys.readouterr().err
+
+
+def test_the_detector_cone_test_is_nnls_in_closed_form():
+    """The detector's planar cone test (issue 12, item 6) gives in_kkt_cone's verdict on random
+    normals, and its residual to 1e-12: inside sectors, outside, on rays, near the tolerance."""
+    from cbf_lab.liveness.detector import _in_cone_2d
+
+    rng = np.random.default_rng(3)
+    verdicts = set()
+    for trial in range(3000):
+        n = int(rng.integers(1, 6))
+        normals = rng.normal(size=(n, 2)) * rng.uniform(0.1, 3.0, (n, 1))
+        grad = rng.normal(size=2)
+        if trial % 5 == 0:  # -grad at a residual of about the tolerance from one normal's ray
+            angle = np.arctan2(normals[0, 1], normals[0, 0]) + rng.choice((-1, 1)) * np.arcsin(0.05 + rng.normal(0, 1e-3))
+            grad = -np.array((np.cos(angle), np.sin(angle))) * rng.uniform(0.5, 2.0)
+            normals = normals[:1]
+        if trial % 7 == 0:
+            normals[-1] = 0.0  # a zero row is left out by both
+        want = in_kkt_cone(grad, normals, 0.05)
+        got = _in_cone_2d(grad, normals, 0.05)
+        assert got[0] == want[0], trial
+        assert got[1] == pytest.approx(want[1], abs=1e-12), trial
+        verdicts.add(got[0])
+    assert verdicts == {True, False}
+    for grad, normals in ((np.array((1.0, 0.0)), np.array(((-1.0, 0.0),))), (np.zeros(2), np.zeros((0, 2))),
+                          (np.array((1.0, 0.0)), np.zeros((0, 2))), (np.array((1.0, 0.0)), np.zeros((2, 2)))):
+        assert _in_cone_2d(grad, normals, 0.05) == in_kkt_cone(grad, normals, 0.05)

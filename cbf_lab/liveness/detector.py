@@ -34,6 +34,7 @@ the last uninterrupted deadlocked stretch (:meth:`DeadlockDetector.deadlocked_si
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -83,6 +84,58 @@ def in_kkt_cone(grad_V: np.ndarray, normals: np.ndarray, tol: float = 0.05) -> t
 
     mu, rnorm = nnls((A[keep] / scale[keep, None]).T, -g / norm)
     residual = float(rnorm)
+    return residual <= tol, residual
+
+
+#: :func:`_in_cone_2d` leaves a residual this close to the tolerance to :func:`in_kkt_cone` (NNLS).
+_CLOSE_CALL = 1e-9
+
+
+def _in_cone_2d(grad_V: np.ndarray, normals: np.ndarray, tol: float) -> tuple[bool, float]:
+    """:func:`in_kkt_cone` for two inputs in closed form (the detector's per-step test).
+
+    In the plane the distance from the unit vector b = -grad_V / |grad_V| to the cone of unit
+    normals a_i is 0 when b lies in the sector between two of them (``a_i x a_j > 0``,
+    ``a_i x b >= 0``, ``b x a_j >= 0``; a planar cone is the union of such sectors), else the
+    distance to the nearest ray, ``|a_i x b|`` when ``a_i . b > 0`` and 1 otherwise (the
+    projection onto a closed planar cone that misses b lies on an extreme ray, a generator).
+    That is the NNLS residual up to rounding (1e-15); a residual within :data:`_CLOSE_CALL`
+    of ``tol`` is decided by :func:`in_kkt_cone` itself, so the verdict is always NNLS's.
+
+    Parameters
+    ----------
+    grad_V : numpy.ndarray
+        (2,) L_g V of the distance CLF.
+    normals : numpy.ndarray
+        (N, 2) normals of the active CBF rows.
+    tol : float
+        Largest accepted relative residual.
+
+    Returns
+    -------
+    inside : bool
+    residual : float
+        As :func:`in_kkt_cone` (0.0 inside a sector; 1.0 with no rows or only zero rows).
+    """
+    gx, gy = float(grad_V[0]), float(grad_V[1])
+    norm = math.hypot(gx, gy)
+    if norm == 0.0:
+        return True, 0.0
+    scale = np.hypot(normals[:, 0], normals[:, 1])
+    keep = scale > 0
+    if not keep.any():
+        return False, 1.0
+    a = normals[keep] / scale[keep, None]
+    bx, by = -gx / norm, -gy / norm
+    cross = a[:, 0] * by - a[:, 1] * bx  # a_i x b
+    ray = np.where(a[:, 0] * bx + a[:, 1] * by > 0.0, np.abs(cross), math.hypot(bx, by))
+    residual = float(ray.min())
+    if len(a) > 1 and residual > 0.0:
+        pair = a[:, None, 0] * a[None, :, 1] - a[:, None, 1] * a[None, :, 0]  # a_i x a_j
+        if ((pair > 0.0) & (cross[:, None] >= 0.0) & (cross[None, :] <= 0.0)).any():
+            residual = 0.0
+    if abs(residual - tol) <= _CLOSE_CALL:
+        return in_kkt_cone(grad_V, normals, tol)
     return residual <= tol, residual
 
 
@@ -174,7 +227,9 @@ class DeadlockDetector:
         status : str
             ``"moving"`` or ``"deadlocked"``.
         residual : float
-            The KKT-cone residual (NaN when the first two conditions already fail).
+            The KKT-cone residual (NaN when the first two conditions already fail); for two
+            inputs in closed form (the NNLS residual of :func:`in_kkt_cone` to rounding, and
+            always its verdict).
         """
         if not delta_d > self.slack_tol:
             return MOVING, float("nan")
@@ -184,7 +239,10 @@ class DeadlockDetector:
         if not still:
             return MOVING, float("nan")
         mask = active_rows(rows, u, alpha, self.active_tol) & (rows.h <= self.active_h)
-        inside, residual = in_kkt_cone(grad_V, -rows.Lgh[mask], self.cone_tol)
+        normals = -rows.Lgh[mask]
+        grad = np.asarray(grad_V, dtype=float).reshape(-1)
+        cone = _in_cone_2d if grad.size == 2 and normals.ndim == 2 and normals.shape[1] == 2 else in_kkt_cone
+        inside, residual = cone(grad, normals, self.cone_tol)
         return (DEADLOCKED if inside else MOVING), residual
 
     def update(self, distance: float, u: np.ndarray, delta_d: float, grad_V: np.ndarray,
