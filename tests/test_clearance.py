@@ -376,3 +376,21 @@ def test_clearance_track_overlaps_equal_clearance_exactly():
                 if ref < 0.0:
                     assert got[k, i] == ref, (k, i)
         assert (got < -1e-3).sum() > K
+
+
+def test_triangles_tile_a_non_convex_polygon():
+    """The depth's pieces: an ear-clipping triangulation (CCW triangles covering the polygon's area
+    exactly once, the same region as shapely's); none for a convex polygon."""
+    from cbf_lab.geometry.clearance import _triangles
+
+    star = np.array([[np.cos(a) * r, np.sin(a) * r] for a, r in zip(np.linspace(0, 2 * np.pi, 10, endpoint=False),
+                                                                      [1.0, 0.45] * 5)])
+    for vertices in (L_VERTICES, star):
+        tris = _triangles(vertices)
+        assert tris is not None and len(tris) == len(vertices) - 2
+        pieces = [shapely.Polygon(vertices[t]) for t in tris]
+        assert all(shapely.Polygon(vertices[t]).exterior.is_ccw for t in tris)
+        assert sum(p.area for p in pieces) == pytest.approx(shapely.Polygon(vertices).area, rel=1e-12)
+        assert shapely.union_all(pieces).symmetric_difference(shapely.Polygon(vertices)).area < 1e-12
+    assert _triangles(Rectangle(1.0, 0.5).vertices) is None
+    assert _triangles(np.array([[0.0, 0.0], [2.0, 0.0], [1.0, 1.0]])) is None

@@ -144,33 +144,72 @@ def _edge_table(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, ...]:
     return ax, ay, by, ex, ey, 1.0 / (ex * ex + ey * ey), by > ay
 
 
-def _support_planes(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Half-planes ``normal . x <= offset`` that hold every vertex, for K vertex sets at once.
+def _triangles(vertices: np.ndarray) -> np.ndarray | None:
+    """Ear-clipping triangulation (T, 3) of a simple CCW polygon's vertex indices; None if it is convex.
 
-    Always the four sides of the bounding box; for at most :data:`_HULL_MAX_VERTICES`
-    vertices also every line through two vertices with all the others on its left (up to
-    1e-12 of the size), so their intersection is the convex hull (pairs that are not such a
-    line get a zero normal and an infinite offset: no constraint). Any region whose
-    boundary is made of these vertices' edges lies inside it.
+    Also None when no ear is found (degenerate input: collinear runs), and the region is then
+    bounded by its hull only. A triangulation is a property of the vertex order, so it holds
+    for every rigid placement of the polygon (computed once, used at every step).
+    """
+    v = np.asarray(vertices, dtype=float)
+    V = len(v)
+    if V > _HULL_MAX_VERTICES or (_cross(np.roll(v, -1, axis=0) - v, np.roll(v, -2, axis=0) - np.roll(v, -1, axis=0))
+                                   >= 0.0).all():
+        return None
+    left = list(range(V))
+    out = []
+    while len(left) > 3:
+        for m in range(len(left)):
+            i0, i1, i2 = left[m - 1], left[m], left[(m + 1) % len(left)]
+            corners = v[[i0, i1, i2]]
+            edges = np.roll(corners, -1, axis=0) - corners
+            if _cross(edges[0], edges[1]) <= 0.0:
+                continue  # reflex or flat: not an ear
+            others = v[[j for j in left if j not in (i0, i1, i2)]]
+            side = (edges[:, None, 0] * (others[None, :, 1] - corners[:, None, 1])
+                    - edges[:, None, 1] * (others[None, :, 0] - corners[:, None, 0]))
+            if (side >= 0.0).all(axis=0).any():
+                continue  # another vertex in (or on) the triangle
+            out.append((i0, i1, i2))
+            del left[m]
+            break
+        else:
+            return None
+    out.append(tuple(left))
+    return np.array(out)
+
+
+def _support_planes(vertices: np.ndarray, triangles: np.ndarray | None = None) -> tuple[np.ndarray | None, ...]:
+    """Half-planes that bound a polygonal region whose boundary runs through these vertices, K sets at once.
+
+    The outer bound holds every vertex: always the four sides of the bounding box; for at
+    most :data:`_HULL_MAX_VERTICES` vertices also every line through two vertices with all
+    the others on its left (up to 1e-12 of the size), so their intersection is the convex
+    hull (pairs that are not such a line get a zero normal and an infinite offset: no
+    constraint). A non-convex polygon also gets its triangles (:func:`_triangles`), whose
+    union is the region itself.
 
     Parameters
     ----------
     vertices : numpy.ndarray
         (K, V, 2) vertices, metres.
+    triangles : numpy.ndarray, optional
+        (T, 3) vertex indices of a triangulation of the region (CCW), or None.
 
     Returns
     -------
-    normals : numpy.ndarray
-        (K, H, 2) outward unit normals (H = 4, or 4 + V^2).
-    offsets : numpy.ndarray
-        (K, H) offsets, metres.
+    normals, offsets : numpy.ndarray
+        (K, H, 2) outward unit normals and (K, H) offsets of the outer bound ``normal . x <= offset``
+        (H = 4, or 4 + V^2).
+    piece_normals, piece_offsets : numpy.ndarray or None
+        (K, T, 3, 2) and (K, T, 3): the triangles' edges as half-planes; None without triangles.
     """
     K, V = vertices.shape[:2]
     lo, hi = vertices.min(axis=1), vertices.max(axis=1)
     box_normals = np.broadcast_to(np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]]), (K, 4, 2))
     box_offsets = np.stack((-lo[:, 0], hi[:, 0], -lo[:, 1], hi[:, 1]), axis=1)
     if V > _HULL_MAX_VERTICES:
-        return box_normals, box_offsets
+        return box_normals, box_offsets, None, None
     d = vertices[:, None, :, :] - vertices[:, :, None, :]  # d[k, i, j] = v_j - v_i
     length = np.hypot(d[..., 0], d[..., 1])  # (K, V, V)
     w = vertices[:, None, None, :, :] - vertices[:, :, None, None, :]  # w[k, i, 0, m] = v_m - v_i
@@ -180,21 +219,41 @@ def _support_planes(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     normals = np.stack((d[..., 1], -d[..., 0]), axis=-1) / np.where(ok, length, 1.0)[..., None]
     normals = np.where(ok[..., None], normals, 0.0)
     offsets = np.where(ok, np.einsum("kijx,kix->kij", normals, vertices), np.inf)
-    return (np.concatenate((box_normals, normals.reshape(K, V * V, 2)), axis=1),
+    hull = (np.concatenate((box_normals, normals.reshape(K, V * V, 2)), axis=1),
             np.concatenate((box_offsets, offsets.reshape(K, V * V)), axis=1))
+    if triangles is None:
+        return (*hull, None, None)
+    corners = vertices[:, triangles]  # (K, T, 3, 2)
+    edge = np.roll(corners, -1, axis=2) - corners
+    piece_normals = np.stack((edge[..., 1], -edge[..., 0]), axis=-1) / np.hypot(edge[..., 0], edge[..., 1])[..., None]
+    return (*hull, piece_normals, np.einsum("ktjx,ktjx->ktj", piece_normals, corners))
 
 
-def _sample_ranges(a: np.ndarray, b: np.ndarray, spacing: float, planes: tuple[np.ndarray, np.ndarray],
+def _clip(a: np.ndarray, e: np.ndarray, normals: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Liang-Barsky: the parameter range [t_lo, t_hi] of segments ``a + t e`` (t in [0, 1]) with
+    ``normal . x <= bound`` for every half-plane (last axis of ``normals``, ``bound``); empty when t_lo > t_hi."""
+    num = bound - np.sum(a[..., None, :] * normals, axis=-1)  # kept: t den <= num
+    den = np.sum(e[..., None, :] * normals, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = num / den
+    t_hi = np.minimum(1.0, np.where(den > 0.0, ratio, np.inf).min(axis=-1))
+    t_lo = np.maximum(0.0, np.where(den < 0.0, ratio, -np.inf).max(axis=-1))
+    return np.where(((den == 0.0) & (num < 0.0)).any(axis=-1), 2.0, t_lo), t_hi
+
+
+def _sample_ranges(a: np.ndarray, b: np.ndarray, spacing: float, planes: tuple[np.ndarray | None, ...],
                    depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Which samples of :func:`_dense_boundary` can lie at least ``depth`` inside the region of ``planes``.
 
     A point x of a region at depth d (its distance to the region's boundary) is at least d
     inside every supporting line of the region (the perpendicular from x to the line
-    crosses the boundary), so ``normal . x <= offset - d`` for every plane of
-    :func:`_support_planes`. Each edge is clipped to those half-planes, moved out by
-    :data:`_CLIP_MARGIN` (Liang-Barsky); its samples in the clipped parameter range, one
-    more at each end, are kept. Every sample left out is less deep than ``depth`` by far more
-    than rounding: its signed distance is below ``depth - _CLIP_MARGIN / 2``.
+    crosses the boundary), so ``normal . x <= offset - d`` for every plane of the outer bound
+    of :func:`_support_planes`; and it lies in one of the region's triangles, if given. Each
+    edge is clipped (Liang-Barsky) to those half-planes, moved out by :data:`_CLIP_MARGIN`,
+    once per triangle (a range per edge and triangle; a sample in two ranges counts once in a
+    maximum); its samples in a clipped parameter range, one more at each end, are kept. Every
+    sample left out is either outside the region or less deep than ``depth``, by far more than
+    rounding (its signed distance is below ``depth - _CLIP_MARGIN / 2``).
 
     Parameters
     ----------
@@ -202,7 +261,7 @@ def _sample_ranges(a: np.ndarray, b: np.ndarray, spacing: float, planes: tuple[n
         (K, E, 2) start and end points of the edges, one ring per step, metres.
     spacing : float
         Sample spacing, metres.
-    planes : tuple of numpy.ndarray
+    planes : tuple
         :func:`_support_planes` of the other region at each step.
     depth : numpy.ndarray
         (K,) depth (>= 0) below which samples are not wanted at each step, metres.
@@ -214,20 +273,20 @@ def _sample_ranges(a: np.ndarray, b: np.ndarray, spacing: float, planes: tuple[n
     n : numpy.ndarray
         (K, E) samples per edge (as :func:`_dense_boundary`).
     j0, count : numpy.ndarray
-        (K, E) first kept sample of each edge and how many follow it (0: none).
+        (K, E, P) first kept sample of each edge in each of the P ranges (P = 1, or one per
+        triangle) and how many follow it (0: none).
     """
     e, n = _edge_counts(a, b, spacing)
-    normals, offsets = planes
-    num = (offsets + (_CLIP_MARGIN - depth)[:, None])[:, None, :] - np.einsum("kex,khx->keh", a, normals)
-    den = np.einsum("kex,khx->keh", e, normals)  # kept: t den <= num
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = num / den
-    t_hi = np.minimum(1.0, np.where(den > 0.0, ratio, np.inf).min(axis=2))
-    t_lo = np.maximum(0.0, np.where(den < 0.0, ratio, -np.inf).max(axis=2))
-    keep = (t_lo <= t_hi) & ~((den == 0.0) & (num < 0.0)).any(axis=2)
-    j0 = np.maximum(0, np.floor(np.minimum(t_lo, 1.0) * n).astype(int) - 1)
-    j1 = np.minimum(n - 1, np.ceil(np.maximum(t_hi, 0.0) * n).astype(int) + 1)
-    return e, n, j0, np.where(keep, np.maximum(0, j1 - j0 + 1), 0)
+    normals, offsets, piece_normals, piece_offsets = planes
+    t_lo, t_hi = _clip(a, e, normals[:, None], (offsets + (_CLIP_MARGIN - depth)[:, None])[:, None, :])
+    t_lo, t_hi = t_lo[..., None], t_hi[..., None]  # (K, E, 1)
+    if piece_normals is not None:
+        p_lo, p_hi = _clip(a[:, :, None], e[:, :, None], piece_normals[:, None], piece_offsets[:, None] + _CLIP_MARGIN)
+        t_lo, t_hi = np.maximum(t_lo, p_lo), np.minimum(t_hi, p_hi)  # (K, E, T)
+    nn = n[..., None]
+    j0 = np.maximum(0, np.floor(np.minimum(t_lo, 1.0) * nn).astype(int) - 1)
+    j1 = np.minimum(nn - 1, np.ceil(np.maximum(t_hi, 0.0) * nn).astype(int) + 1)
+    return e, n, j0, np.where(t_lo <= t_hi, np.maximum(0, j1 - j0 + 1), 0)
 
 
 def _samples(a: np.ndarray, ranges: tuple[np.ndarray, ...], stride: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -241,24 +300,26 @@ def _samples(a: np.ndarray, ranges: tuple[np.ndarray, ...], stride: int | None =
         :func:`_sample_ranges` of these edges.
     stride : int, optional
         Take only every ``max(1, count // stride)``-th sample of each range and its last one
-        (a coarse pass, about ``stride`` per edge); None: all of them.
+        (a coarse pass, about ``stride`` per range); None: all of them.
 
     Returns
     -------
     points : numpy.ndarray
-        (N, 2) samples, metres.
+        (N, 2) samples, metres (a sample in two ranges appears twice).
     step : numpy.ndarray
         (N,) int, the step (index into K) of each sample.
     """
-    e, n, j0, count = (x.reshape(-1, *x.shape[2:]) for x in ranges)
-    E = a.shape[1]
+    e, n, j0, count = ranges
+    K, E, P = count.shape
+    j0, count = j0.reshape(-1), count.reshape(-1)
     step_size = np.ones_like(count) if stride is None else np.maximum(1, count // stride)
     taken = np.where(count > 0, (count - 1) // step_size + 1 + ((count - 1) % step_size > 0), 0)
-    edge = np.repeat(np.arange(len(count)), taken)
+    rng = np.repeat(np.arange(len(count)), taken)  # index into (K, E, P)
     k = np.arange(int(taken.sum())) - np.repeat(np.cumsum(taken) - taken, taken)
-    j = np.minimum(j0[edge] + k * step_size[edge], j0[edge] + count[edge] - 1)
-    t = j / n[edge]
-    return a.reshape(-1, 2)[edge] + t[:, None] * e[edge], edge // E
+    j = np.minimum(j0[rng] + k * step_size[rng], j0[rng] + count[rng] - 1)
+    edge = rng // P  # index into (K, E)
+    t = j / n.reshape(-1)[edge]
+    return a.reshape(-1, 2)[edge] + t[:, None] * e.reshape(-1, 2)[edge], edge // E
 
 
 def _max_depths(points: np.ndarray, step: np.ndarray, edges: tuple[np.ndarray, ...], bounds: np.ndarray) -> np.ndarray:
@@ -299,7 +360,8 @@ def _max_depths(points: np.ndarray, step: np.ndarray, edges: tuple[np.ndarray, .
 
 
 def _penetration_depths(ea: tuple[np.ndarray, np.ndarray], eb: tuple[np.ndarray, np.ndarray],
-                        bounds_a: np.ndarray, bounds_b: np.ndarray) -> np.ndarray:
+                        bounds_a: np.ndarray, bounds_b: np.ndarray, triangles_a: np.ndarray | None = None,
+                        triangles_b: np.ndarray | None = None) -> np.ndarray:
     """Penetration depth of two polygonal regions at K steps: the deepest 1 mm boundary sample.
 
     At each step, ``max(max_{x in dA} -sdf_B(x), max_{y in dB} -sdf_A(y), 0)`` over the
@@ -317,6 +379,10 @@ def _penetration_depths(ea: tuple[np.ndarray, np.ndarray], eb: tuple[np.ndarray,
         region at each step (the same number of edges at every step), metres.
     bounds_a, bounds_b : numpy.ndarray
         (K, 4) each region's ``(xmin, ymin, xmax, ymax)`` at each step, metres.
+    triangles_a, triangles_b : numpy.ndarray, optional
+        (T, 3) :func:`_triangles` of a non-convex region's ring (indices into its edges' start
+        points), so that only samples inside the region itself are computed; None: bounded
+        by the hull only.
 
     Returns
     -------
@@ -324,7 +390,7 @@ def _penetration_depths(ea: tuple[np.ndarray, np.ndarray], eb: tuple[np.ndarray,
         (K,) depths, metres (>= 0).
     """
     K = len(bounds_a)
-    pa, pb = _support_planes(ea[0]), _support_planes(eb[0])
+    pa, pb = _support_planes(ea[0], triangles_a), _support_planes(eb[0], triangles_b)
     ta, tb = _edge_table(*ea), _edge_table(*eb)
     zero = np.zeros(K)
 
@@ -348,8 +414,9 @@ def _penetration_depth(a: Shape, b: Shape) -> float:
     if isinstance(b, Circle):
         return b.radius - float(_exact_sdf(a, b.center[None, :])[0])
     (a0, a1), (b0, b1) = _region_edges(a), _region_edges(b)
+    ta, tb = (_triangles(s.vertices) if isinstance(s, (Rectangle, Polygon)) else None for s in (a, b))
     return float(_penetration_depths((a0[None], a1[None]), (b0[None], b1[None]), np.array([a.bounds]),
-                                     np.array([b.bounds]))[0])
+                                     np.array([b.bounds]), ta, tb)[0])
 
 
 def _check_shape(s: object, name: str) -> Shape:
@@ -522,7 +589,7 @@ def _track_depths(robot: Rectangle | Polygon, obs: Rectangle | Polygon, pose: np
         return (v, np.roll(v, -1, axis=1)), np.concatenate((v.min(axis=1), v.max(axis=1)), axis=1)
 
     (ea, ba), (eb, bb) = edges_bounds(rw), edges_bounds(ow)
-    return _penetration_depths(ea, eb, ba, bb)
+    return _penetration_depths(ea, eb, ba, bb, _triangles(robot.vertices), _triangles(obs.vertices))
 
 
 def clearance_track(robot: Shape, obstacles: Sequence[Shape], pose: np.ndarray,
