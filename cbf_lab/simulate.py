@@ -233,7 +233,7 @@ def run_loop(
             run.outcome_step, run.message = k, str(exc)
             break
         status = detector.update(float(np.hypot(x[0] - goal[0], x[1] - goal[1])), sol.u, float(sol.delta[0]),
-                                 V_d(model, x, clf_goal)[2], qp_rows, params.alpha)
+                                 lambda: V_d(model, x, clf_goal)[2], qp_rows, params.alpha)  # L_g V_d if needed
         run.step_time.append(time.perf_counter() - t0)
         run.liveness.append(STATUSES.index(status))
         run.min_h.append(rows.min_per_obstacle(n_obs))

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -203,7 +204,7 @@ class DeadlockDetector:
         if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
             raise ValueError(f"DeadlockDetector.window must be a positive integer, got {self.window!r}")
 
-    def classify(self, distance: float, u: np.ndarray, delta_d: float, grad_V: np.ndarray,
+    def classify(self, distance: float, u: np.ndarray, delta_d: float, grad_V: np.ndarray | Callable[[], np.ndarray],
                  rows: CBFRows, alpha: float) -> tuple[str, float]:
         """Classify one solved step (does not change the detector's history).
 
@@ -215,8 +216,9 @@ class DeadlockDetector:
             (m,) the QP's control.
         delta_d : float
             The distance CLF's slack of the solution.
-        grad_V : numpy.ndarray
-            (m,) L_g V_d at this state (of the goal the CLF row saw).
+        grad_V : numpy.ndarray or callable
+            (m,) L_g V_d at this state (of the goal the CLF row saw), or a function of no
+            arguments that returns it (called only when the first two conditions hold).
         rows : CBFRows
             The CBF rows the QP saw.
         alpha : float
@@ -240,12 +242,12 @@ class DeadlockDetector:
             return MOVING, float("nan")
         mask = active_rows(rows, u, alpha, self.active_tol) & (rows.h <= self.active_h)
         normals = -rows.Lgh[mask]
-        grad = np.asarray(grad_V, dtype=float).reshape(-1)
+        grad = np.asarray(grad_V() if callable(grad_V) else grad_V, dtype=float).reshape(-1)
         cone = _in_cone_2d if grad.size == 2 and normals.ndim == 2 and normals.shape[1] == 2 else in_kkt_cone
         inside, residual = cone(grad, normals, self.cone_tol)
         return (DEADLOCKED if inside else MOVING), residual
 
-    def update(self, distance: float, u: np.ndarray, delta_d: float, grad_V: np.ndarray,
+    def update(self, distance: float, u: np.ndarray, delta_d: float, grad_V: np.ndarray | Callable[[], np.ndarray],
                rows: CBFRows, alpha: float) -> str:
         """:meth:`classify` one step and append it to :attr:`status`; returns the status."""
         status, residual = self.classify(distance, u, delta_d, grad_V, rows, alpha)
