@@ -52,7 +52,7 @@ _HULL_MAX_VERTICES = 32
 #: sample that the signed distance would call inside is ever left out.
 _CLIP_MARGIN = 1e-6
 #: Samples per edge of the depth's coarse pass (:func:`_penetration_depth`).
-_COARSE_PER_EDGE = 16
+_COARSE_PER_EDGE = 4
 #: A penetration depth above this (metres) is an overlap beyond any rounding: a boundary point
 #: of one shape lies in the other's interior, so the interiors meet and :func:`clearance` is
 #: minus the depth (:func:`clearance_track` then skips its other tests).
