@@ -1,7 +1,8 @@
 """The 60-seed sampling study's wall time, this code against a baseline commit in one run (issue 12).
 
 Runs ``python -m cbf_lab study sampling --n-jobs N --no-progress`` (every default method) with
-the current package and with the package of ``--baseline`` (extracted with ``git archive``),
+the package of this checkout (the tree holding this script, also from a git worktree) and with
+the package of ``--baseline`` (extracted with ``git archive``),
 alternately for ``--rounds`` rounds, and checks that both give the same runs, bit for bit,
 on every field but the wall-clock step time (``RunResult.identity``). Writes
 ``benchmarks/results/study_speed.json``.
@@ -41,7 +42,8 @@ def main() -> None:
     args = parser.parse_args()
     walls: dict[str, list[float]] = {"current": [], "baseline": []}
     with tempfile.TemporaryDirectory() as tmp:
-        trees = {"current": None, "baseline": _baseline_tree(args.baseline, Path(tmp))}
+        # "current" is this checkout's package (PYTHONPATH=ROOT), not whatever the editable install points to
+        trees = {"current": ROOT, "baseline": _baseline_tree(args.baseline, Path(tmp))}
         outs = {}
         for r in range(args.rounds):
             for name, tree in trees.items():
