@@ -27,7 +27,7 @@ from cbf_lab.geometry.shapes import (
     Shape,
     Union,
 )
-from cbf_lab.geometry.shapes import _edge_field
+from cbf_lab.geometry.shapes import edge_field
 from cbf_lab.geometry.shapes import ring_edges as _ring_edges
 from cbf_lab.geometry.shapes import shapely_rings as _shapely_rings
 from cbf_lab.geometry.shapes import signed_distance_to_rings as _signed_distance_to_rings
@@ -353,7 +353,7 @@ def _max_depths(points: np.ndarray, step: np.ndarray, edges: tuple[np.ndarray, .
     chunk = max(1, _CHUNK_ENTRIES // edges[0].shape[1])
     for i in range(0, len(pts), chunk):
         s = st[i : i + chunk]
-        d2, _, _, _, inside = _edge_field(pts[i : i + chunk], tuple(x[s] for x in edges))
+        d2, _, _, _, inside = edge_field(pts[i : i + chunk], tuple(x[s] for x in edges))
         dist = np.sqrt(d2.min(axis=1))
         np.maximum.at(best, s, np.where(inside, dist, -dist))  # -sdf
     return best

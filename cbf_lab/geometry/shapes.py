@@ -33,6 +33,9 @@ PolygonBatch
     The fields of several polygons at once, each point in its own polygon's field.
 ring_edges, shapely_rings, signed_distance_to_rings
     Edges of a closed ring, the rings of a shapely geometry, the signed distance to them.
+edge_field
+    Point-segment offsets and the even-odd test of points against edges (the clearance's
+    penetration depth evaluates its boundary samples with it, each against its own step's ring).
 """
 
 from __future__ import annotations
@@ -198,7 +201,7 @@ def ring_edges(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _edge_data(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Per-edge constants used by :func:`_edge_field`, for edges from a (E, 2) to b (E, 2).
+    """Per-edge constants used by :func:`edge_field`, for edges from a (E, 2) to b (E, 2).
 
     Returns ``(ax, ay, by, ex, ey, inv_len2, up)``, each (E,): start point, end y, edge
     vector, 1 / squared length (no zero-length edge allowed) and ``by > ay``.
@@ -208,7 +211,7 @@ def _edge_data(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, ...]:
     return ax, ay, by, ex, ey, 1.0 / (ex * ex + ey * ey), by > ay
 
 
-def _edge_field(
+def edge_field(
     q: np.ndarray, edges: tuple[np.ndarray, ...], mask: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Point-segment offsets and even-odd inside test of N points against E edges.
@@ -218,7 +221,9 @@ def _edge_field(
     q : numpy.ndarray, shape (N, 2)
         Points, metres.
     edges : tuple
-        :func:`_edge_data` of the edges of one or more closed rings.
+        :func:`_edge_data` of the edges of one or more closed rings, each (E,); or the same
+        arrays (N, E), one row of edges per point (every operation is elementwise, so a
+        point gets the same numbers as against its own ring alone).
     mask : (N, E) bool, optional
         Which edges each point sees (the others get d2 = inf and never cross): several
         polygons' edges stacked, each point measured against its own polygon only.
@@ -251,10 +256,10 @@ def _polygon_field(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Signed distance (N,) and gradient (N, 2) of points to polygon edges (see Polygon.sdf).
 
-    ``normals`` (E, 2) are the edges' outward unit normals; ``mask`` as in :func:`_edge_field`.
+    ``normals`` (E, 2) are the edges' outward unit normals; ``mask`` as in :func:`edge_field`.
     """
     N = len(q)
-    d2, dx, dy, t, inside = _edge_field(q, edges, mask)
+    d2, dx, dy, t, inside = edge_field(q, edges, mask)
     rows = np.arange(N)
     k = np.argmin(d2, axis=1)
     dist = np.sqrt(d2[rows, k])
@@ -308,7 +313,7 @@ def signed_distance_to_rings(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.
     """
     if len(q) == 0:
         return np.zeros(0)
-    d2, _, _, _, inside = _edge_field(q, _edge_data(a, b))
+    d2, _, _, _, inside = edge_field(q, _edge_data(a, b))
     dist = np.sqrt(d2.min(axis=1))
     return np.where(inside, -dist, dist)
 
