@@ -33,6 +33,14 @@ def _runs(path: Path) -> list[tuple]:
     return [tuple(sorted((k, v) for k, v in r.items() if k not in TIMING)) for r in runs]
 
 
+def _check_package(tree: Path, cwd: Path) -> None:
+    """Exit unless ``python -m cbf_lab`` run as below (PYTHONPATH=tree, in cwd) imports the package in ``tree``."""
+    found = subprocess.run([sys.executable, "-c", "import cbf_lab; print(cbf_lab.__file__)"], env=_env(tree),
+                           check=True, capture_output=True, text=True, cwd=cwd).stdout.strip()
+    if not Path(found).resolve().is_relative_to(tree.resolve()):
+        sys.exit(f"error: with PYTHONPATH={tree} the runs would import {found}, not the package in {tree}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", required=True, help="git commit to compare with")
@@ -42,8 +50,14 @@ def main() -> None:
     args = parser.parse_args()
     walls: dict[str, list[float]] = {"current": [], "baseline": []}
     with tempfile.TemporaryDirectory() as tmp:
-        # "current" is this checkout's package (PYTHONPATH=ROOT), not whatever the editable install points to
-        trees = {"current": ROOT, "baseline": _baseline_tree(args.baseline, Path(tmp))}
+        # "current" is this checkout's package (PYTHONPATH=ROOT), not whatever the editable install points to;
+        # the baseline goes to a subfolder: `python -m` puts the working directory (tmp) first on sys.path, so a
+        # cbf_lab/ right in tmp would be imported by both runs
+        base = Path(tmp) / "baseline"
+        base.mkdir()
+        trees = {"current": ROOT, "baseline": _baseline_tree(args.baseline, base)}
+        for name, tree in trees.items():
+            _check_package(tree, Path(tmp))
         outs = {}
         for r in range(args.rounds):
             for name, tree in trees.items():
