@@ -136,13 +136,14 @@ def test_cli_exit_status_of_a_deadlocked_run(tmp_path, capsys):
 
 def test_the_detector_cone_test_is_nnls_in_closed_form():
     """The detector's planar cone test (issue 12, item 6) gives in_kkt_cone's verdict on random
-    normals, and its residual to 1e-12: inside sectors, outside, on rays, near the tolerance."""
+    normals, and its residual to 1e-12: inside sectors, outside, on rays, near the tolerance; a few rows
+    (plain floats) and many (arrays)."""
     from cbf_lab.liveness.detector import _in_cone_2d
 
     rng = np.random.default_rng(3)
     verdicts = set()
     for trial in range(3000):
-        n = int(rng.integers(1, 6))
+        n = int(rng.integers(1, 6)) if trial % 2 else int(rng.integers(1, 14))
         normals = rng.normal(size=(n, 2)) * rng.uniform(0.1, 3.0, (n, 1))
         grad = rng.normal(size=2)
         if trial % 5 == 0:  # -grad at a residual of about the tolerance from one normal's ray

@@ -90,6 +90,8 @@ def in_kkt_cone(grad_V: np.ndarray, normals: np.ndarray, tol: float = 0.05) -> t
 
 #: :func:`_in_cone_2d` leaves a residual this close to the tolerance to :func:`in_kkt_cone` (NNLS).
 _CLOSE_CALL = 1e-9
+#: Up to this many rows :func:`_in_cone_2d` works on Python floats, above it on arrays (same formulas).
+_FEW_ROWS = 8
 
 
 def _in_cone_2d(grad_V: np.ndarray, normals: np.ndarray, tol: float) -> tuple[bool, float]:
@@ -122,19 +124,29 @@ def _in_cone_2d(grad_V: np.ndarray, normals: np.ndarray, tol: float) -> tuple[bo
     norm = math.hypot(gx, gy)
     if norm == 0.0:
         return True, 0.0
-    scale = np.hypot(normals[:, 0], normals[:, 1])
-    keep = scale > 0
-    if not keep.any():
-        return False, 1.0
-    a = normals[keep] / scale[keep, None]
     bx, by = -gx / norm, -gy / norm
-    cross = a[:, 0] * by - a[:, 1] * bx  # a_i x b
-    ray = np.where(a[:, 0] * bx + a[:, 1] * by > 0.0, np.abs(cross), math.hypot(bx, by))
-    residual = float(ray.min())
-    if len(a) > 1 and residual > 0.0:
-        pair = a[:, None, 0] * a[None, :, 1] - a[:, None, 1] * a[None, :, 0]  # a_i x a_j
-        if ((pair > 0.0) & (cross[:, None] >= 0.0) & (cross[None, :] <= 0.0)).any():
+    if len(normals) <= _FEW_ROWS:  # a handful of active rows: plain floats beat numpy's per-call cost
+        a = [(x / r, y / r) for x, y in normals.tolist() if (r := math.hypot(x, y)) > 0.0]
+        if not a:
+            return False, 1.0
+        cross = [ax * by - ay * bx for ax, ay in a]  # a_i x b
+        residual = min(abs(c) if ax * bx + ay * by > 0.0 else math.hypot(bx, by) for c, (ax, ay) in zip(cross, a))
+        if residual > 0.0 and any(ci >= 0.0 and cj <= 0.0 and ai[0] * aj[1] - ai[1] * aj[0] > 0.0
+                                  for ai, ci in zip(a, cross) for aj, cj in zip(a, cross)):
             residual = 0.0
+    else:
+        scale = np.hypot(normals[:, 0], normals[:, 1])
+        keep = scale > 0
+        if not keep.any():
+            return False, 1.0
+        an = normals[keep] / scale[keep, None]
+        cross_n = an[:, 0] * by - an[:, 1] * bx
+        ray = np.where(an[:, 0] * bx + an[:, 1] * by > 0.0, np.abs(cross_n), math.hypot(bx, by))
+        residual = float(ray.min())
+        if residual > 0.0:
+            pair = an[:, None, 0] * an[None, :, 1] - an[:, None, 1] * an[None, :, 0]  # a_i x a_j
+            if ((pair > 0.0) & (cross_n[:, None] >= 0.0) & (cross_n[None, :] <= 0.0)).any():
+                residual = 0.0
     if abs(residual - tol) <= _CLOSE_CALL:
         return in_kkt_cone(grad_V, normals, tol)
     return residual <= tol, residual
