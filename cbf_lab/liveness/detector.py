@@ -34,6 +34,7 @@ the last uninterrupted deadlocked stretch (:meth:`DeadlockDetector.deadlocked_si
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -84,6 +85,70 @@ def in_kkt_cone(grad_V: np.ndarray, normals: np.ndarray, tol: float = 0.05) -> t
 
     mu, rnorm = nnls((A[keep] / scale[keep, None]).T, -g / norm)
     residual = float(rnorm)
+    return residual <= tol, residual
+
+
+#: :func:`_in_cone_2d` leaves a residual this close to the tolerance to :func:`in_kkt_cone` (NNLS).
+_CLOSE_CALL = 1e-9
+#: Up to this many rows :func:`_in_cone_2d` works on Python floats, above it on arrays (same formulas).
+_FEW_ROWS = 8
+
+
+def _in_cone_2d(grad_V: np.ndarray, normals: np.ndarray, tol: float) -> tuple[bool, float]:
+    """:func:`in_kkt_cone` for two inputs in closed form (the detector's per-step test).
+
+    In the plane the distance from the unit vector b = -grad_V / |grad_V| to the cone of unit
+    normals a_i is 0 when b lies in the sector between two of them (``a_i x a_j > 0``,
+    ``a_i x b >= 0``, ``b x a_j >= 0``; a planar cone is the union of such sectors), else the
+    distance to the nearest ray, ``|a_i x b|`` when ``a_i . b > 0`` and 1 otherwise (the
+    projection onto a closed planar cone that misses b lies on an extreme ray, a generator).
+    That is the NNLS residual up to rounding (1e-15); a residual within :data:`_CLOSE_CALL`
+    of ``tol`` is decided by :func:`in_kkt_cone` itself, so the verdict is always NNLS's.
+
+    Parameters
+    ----------
+    grad_V : numpy.ndarray
+        (2,) L_g V of the distance CLF.
+    normals : numpy.ndarray
+        (N, 2) normals of the active CBF rows.
+    tol : float
+        Largest accepted relative residual.
+
+    Returns
+    -------
+    inside : bool
+    residual : float
+        As :func:`in_kkt_cone` (0.0 inside a sector; 1.0 with no rows or only zero rows).
+    """
+    gx, gy = float(grad_V[0]), float(grad_V[1])
+    norm = math.hypot(gx, gy)
+    if norm == 0.0:
+        return True, 0.0
+    bx, by = -gx / norm, -gy / norm
+    if len(normals) <= _FEW_ROWS:  # a handful of active rows: plain floats beat numpy's per-call cost
+        a = [(x / r, y / r) for x, y in normals.tolist() if (r := math.hypot(x, y)) > 0.0]
+        if not a:
+            return False, 1.0
+        cross = [ax * by - ay * bx for ax, ay in a]  # a_i x b
+        residual = min(abs(c) if ax * bx + ay * by > 0.0 else math.hypot(bx, by) for c, (ax, ay) in zip(cross, a))
+        if residual > 0.0 and any(ci >= 0.0 and cj <= 0.0 and ai[0] * aj[1] - ai[1] * aj[0] > 0.0
+                                  for ai, ci in zip(a, cross) for aj, cj in zip(a, cross)):
+            residual = 0.0
+    else:
+        scale = np.hypot(normals[:, 0], normals[:, 1])
+        keep = scale > 0
+        if not keep.any():
+            return False, 1.0
+        an = normals[keep] / scale[keep, None]
+        cross_n = an[:, 0] * by - an[:, 1] * bx
+        ray = np.where(an[:, 0] * bx + an[:, 1] * by > 0.0, np.abs(cross_n), math.hypot(bx, by))
+        residual = float(ray.min())
+        if residual > 0.0:
+            pair = an[:, None, 0] * an[None, :, 1] - an[:, None, 1] * an[None, :, 0]  # a_i x a_j
+            if ((pair > 0.0) & (cross_n[:, None] >= 0.0) & (cross_n[None, :] <= 0.0)).any():
+                residual = 0.0
+    if abs(residual - tol) <= _CLOSE_CALL:
+        return in_kkt_cone(grad_V, normals, tol)
     return residual <= tol, residual
 
 
@@ -151,8 +216,8 @@ class DeadlockDetector:
         if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
             raise ValueError(f"DeadlockDetector.window must be a positive integer, got {self.window!r}")
 
-    def classify(self, distance: float, u: np.ndarray, delta_d: float,
-                 grad_V: np.ndarray | Callable[[], np.ndarray], rows: CBFRows, alpha: float) -> tuple[str, float]:
+    def classify(self, distance: float, u: np.ndarray, delta_d: float, grad_V: np.ndarray | Callable[[], np.ndarray],
+                 rows: CBFRows, alpha: float) -> tuple[str, float]:
         """Classify one solved step (does not change the detector's history).
 
         Parameters
@@ -165,8 +230,7 @@ class DeadlockDetector:
             The distance CLF's slack of the solution.
         grad_V : numpy.ndarray or callable
             (m,) L_g V_d at this state (of the goal the CLF row saw), or a function of no
-            arguments that returns it: it is only needed when the slack is active and the robot
-            stalled, so the closed loop passes a function and most steps never compute it.
+            arguments that returns it (called only when the first two conditions hold).
         rows : CBFRows
             The CBF rows the QP saw.
         alpha : float
@@ -177,7 +241,9 @@ class DeadlockDetector:
         status : str
             ``"moving"`` or ``"deadlocked"``.
         residual : float
-            The KKT-cone residual (NaN when the first two conditions already fail).
+            The KKT-cone residual (NaN when the first two conditions already fail); for two
+            inputs in closed form (the NNLS residual of :func:`in_kkt_cone` to rounding, and
+            always its verdict).
         """
         if not delta_d > self.slack_tol:
             return MOVING, float("nan")
@@ -187,13 +253,14 @@ class DeadlockDetector:
         if not still:
             return MOVING, float("nan")
         mask = active_rows(rows, u, alpha, self.active_tol) & (rows.h <= self.active_h)
-        if callable(grad_V):
-            grad_V = grad_V()
-        inside, residual = in_kkt_cone(grad_V, -rows.Lgh[mask], self.cone_tol)
+        normals = -rows.Lgh[mask]
+        grad = np.asarray(grad_V() if callable(grad_V) else grad_V, dtype=float).reshape(-1)
+        cone = _in_cone_2d if grad.size == 2 and normals.ndim == 2 and normals.shape[1] == 2 else in_kkt_cone
+        inside, residual = cone(grad, normals, self.cone_tol)
         return (DEADLOCKED if inside else MOVING), residual
 
-    def update(self, distance: float, u: np.ndarray, delta_d: float,
-               grad_V: np.ndarray | Callable[[], np.ndarray], rows: CBFRows, alpha: float) -> str:
+    def update(self, distance: float, u: np.ndarray, delta_d: float, grad_V: np.ndarray | Callable[[], np.ndarray],
+               rows: CBFRows, alpha: float) -> str:
         """:meth:`classify` one step and append it to :attr:`status`; returns the status."""
         status, residual = self.classify(distance, u, delta_d, grad_V, rows, alpha)
         self._distances.append(float(distance))
