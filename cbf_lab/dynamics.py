@@ -32,10 +32,12 @@ from cbf_lab.geometry.frames import cos_sin
 INTEGRATORS = ("euler", "rk4")
 
 
-def _check_finite(name: str, value: np.ndarray) -> None:
-    """Raise StateError if any entry of a small 1-D array (a state or a control) is NaN or infinite."""
-    if not all(map(math.isfinite, np.asarray(value, dtype=float).reshape(-1).tolist())):
+def _finite_list(name: str, value: np.ndarray) -> list[float]:
+    """The entries of a small 1-D array (a state or a control) as floats; StateError if one is NaN or infinite."""
+    values = np.asarray(value, dtype=float).reshape(-1).tolist()
+    if not all(map(math.isfinite, values)):
         raise StateError(f"{name} is not finite: {np.array2string(np.asarray(value), precision=6)}")
+    return values
 
 
 @dataclass(frozen=True)
@@ -110,9 +112,9 @@ class RobotModel:
         """f(x) + g(x) u, shape (n,)."""
         return self.f(x) + self.g(x) @ u
 
-    def _euler(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray | None:
-        """x + dt xdot(x, u) on Python floats for a model that writes it out (the same roundings as
-        the array expression), or None: :meth:`step` then evaluates the array expression."""
+    def _euler(self, x: list[float], u: list[float], dt: float) -> tuple[float, ...] | None:
+        """x + dt xdot(x, u) on Python floats (x and u as lists) for a model that writes it out (the
+        same roundings as the array expression), or None: :meth:`step` then evaluates the arrays."""
         return None
 
     def step(self, x: np.ndarray, u: np.ndarray, dt: float, integrator: str = "euler") -> np.ndarray:
@@ -139,11 +141,10 @@ class RobotModel:
         StateError
             If x or u is not finite.
         """
-        _check_finite("state", x)
-        _check_finite("control", u)
+        xl, ul = _finite_list("state", x), _finite_list("control", u)
         if integrator == "euler":
-            fast = self._euler(x, u, dt)
-            return x + dt * self.xdot(x, u) if fast is None else fast
+            fast = self._euler(xl, ul, dt)
+            return x + dt * self.xdot(x, u) if fast is None else np.array(fast)
         if integrator == "rk4":
             k1 = self.xdot(x, u)
             k2 = self.xdot(x + 0.5 * dt * k1, u)
@@ -184,9 +185,9 @@ class SingleIntegrator(RobotModel):
     def xdot(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         return np.asarray(u, dtype=float)
 
-    def _euler(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray | None:
-        (x0, x1), (u0, u1) = np.asarray(x, dtype=float).tolist(), np.asarray(u, dtype=float).tolist()
-        return np.array((x0 + dt * u0, x1 + dt * u1))
+    def _euler(self, x: list[float], u: list[float], dt: float) -> tuple[float, ...] | None:
+        (x0, x1), (u0, u1) = x, u
+        return x0 + dt * u0, x1 + dt * u1
 
 
 @dataclass(frozen=True)
@@ -224,10 +225,10 @@ class Unicycle(RobotModel):
         v, omega = np.asarray(u, dtype=float).tolist()
         return np.array((v * c, v * s, omega))
 
-    def _euler(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray | None:
-        (x0, x1, theta), (v, omega) = np.asarray(x, dtype=float).tolist(), np.asarray(u, dtype=float).tolist()
+    def _euler(self, x: list[float], u: list[float], dt: float) -> tuple[float, ...] | None:
+        (x0, x1, theta), (v, omega) = x, u
         c, s = cos_sin(theta)
-        return np.array((x0 + dt * (v * c), x1 + dt * (v * s), theta + dt * omega))
+        return x0 + dt * (v * c), x1 + dt * (v * s), theta + dt * omega
 
 
 ROBOT_MODELS: dict[str, type[RobotModel]] = {"single_integrator": SingleIntegrator, "unicycle": Unicycle}
