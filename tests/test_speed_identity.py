@@ -311,3 +311,22 @@ def test_euler_on_floats_equals_the_array_expression_bit_for_bit():
             dt = float(rng.choice([0.1, 0.05, 0.013]))
             assert np.array_equal(model.step(x, u, dt), x + dt * model.xdot(x, u))
             assert np.array_equal(model.step(x, list(u), dt), x + dt * model.xdot(x, u))
+
+
+def test_rows_on_a_long_track_of_many_points_are_built_step_by_step(monkeypatch):
+    """Above TRACK_PRECOMPUTE_MAX the track closure builds the rows per step: the same rows."""
+    from cbf_lab.barriers import cbf as cbf_module
+
+    rng = np.random.default_rng(3)
+    model, kernel = next(iter(_kernels()))
+    T = 12
+    pos = rng.uniform(-1.0, 3.0, size=(T, 3, 2))
+    vel = rng.uniform(-1.0, 1.0, size=(T, 3, 2))
+    tables = kernel.on_track(pos, vel)
+    monkeypatch.setattr(cbf_module, "TRACK_PRECOMPUTE_MAX", 0)
+    steps = kernel.on_track(pos, vel)
+    for k in range(T):
+        x = np.array([0.4, 0.3, 0.1])[: model.n]
+        a, b = tables(k, x), steps(k, x)
+        for name in ("h", "Lfh", "Lgh", "dh_dt", "obstacle"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name

@@ -428,6 +428,11 @@ def track_rows(builder, positions: np.ndarray, velocities: np.ndarray) -> Callab
     return lambda k, x: builder.rows(x, positions[k], velocities[k])
 
 
+#: Largest table of precomputed world points (floats, all steps x parts x points x 2) that
+#: :meth:`BoxUnionRows.on_track` builds; above it the rows are built step by step.
+TRACK_PRECOMPUTE_MAX = 400_000
+
+
 class BoxUnionRows:
     """Fused rows of eqs. (15)-(20) for a robot that is a union of body-frame rectangles.
 
@@ -562,6 +567,10 @@ class BoxUnionRows:
         callable
             ``rows_at(k, x) -> CBFRows`` for 0 <= k < T.
         """
+        if positions.shape[0] * self._drep.size > TRACK_PRECOMPUTE_MAX:
+            # Many points: the per-step work is arithmetic, not call overhead, and the tables would
+            # cost more memory traffic than they save. The same rows, bit for bit.
+            return lambda k, x: self.rows(x, positions[k], velocities[k])
         world = self._local_rep[None] + np.take(positions, self.owner, axis=1)[:, None]  # (T, P, N, 2)
         flipped_v = np.take(velocities, self.owner, axis=1) * self._flip if self.include_dh_dt else None
         d, subtract, rows = self._drep, np.subtract, self._rows
