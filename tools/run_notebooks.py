@@ -47,7 +47,14 @@ def run(path: Path) -> float:
 
 
 def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__)
+        return 0
     paths = [Path(a) for a in argv] or sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+    missing = [str(p) for p in paths if not p.is_file()]
+    if missing:
+        print(f"run_notebooks: no such notebook: {', '.join(missing)}", file=sys.stderr)
+        return 2
     for path in paths:
         wall = run(path)
         print(f"{path.name}: {wall:.1f} s", flush=True)
