@@ -22,11 +22,11 @@ plus solve, and the largest constraint violation over S1 / S2):
 =========  ==============  ==============  =================
 backend    S1 median (ms)  S2 median (ms)  max violation
 =========  ==============  ==============  =================
-daqp       0.086           0.094           1.5e-10
-quadprog   0.101           0.110           8.3e-12
-piqp       0.148           0.162           1.7e-11
-clarabel   1.12            1.16            1.9e-12
-osqp       0.18            0.20            2.8e-14
+daqp       0.034           0.042           1.5e-10
+quadprog   0.083           0.087           8.3e-12
+piqp       0.131           0.155           1.7e-11
+clarabel   1.38            1.39            1.9e-12
+osqp       0.13            0.17            2.8e-14
 proxqp     refused (see UNSUPPORTED_BACKENDS)
 =========  ==============  ==============  =================
 
@@ -42,6 +42,9 @@ same solution bit for bit); any other backend goes through ``qpsolvers.solve_pro
 which is imported on first use together with scipy.sparse. OSQP is called natively on a
 rescaled copy of the same QP, with one warm-started workspace (:mod:`cbf_lab.osqp_native`;
 the table's osqp row before that, through qpsolvers: 0.83 ms, 10.3 ms, 2.6e-07).
+With daqp the whole step is one closure (:meth:`CLFCBFQP._daqp_solver`) over the buffers and
+settings, bound when the controller is built (its parameters are fixed from then on): at
+these sizes a numpy call costs about 0.3 us and an attribute lookup a tenth of that.
 ``benchmarks/speed.py`` measures the step against daqp alone on the same packed QPs.
 
 Failure is never hidden: if the backend finds no solution, :class:`InfeasibleQPError`
