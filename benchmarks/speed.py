@@ -309,8 +309,14 @@ def measure_startup(trees: dict[str, Path | None], runs: int, work: Path) -> dic
     """
     cmds = startup_commands(trees, work)
     labels = list(cmds)
-    for label in labels:  # warm-up: bytecode of the cached copies, file-system caches
-        _timed(*cmds[label])
+    for label in list(labels):  # warm-up: bytecode of the cached copies, file-system caches
+        try:
+            _timed(*cmds[label])
+        except subprocess.CalledProcessError as exc:
+            # e.g. a baseline from before --no-figures: that start is left out of the report
+            print(f"speed.py: left out {label!r}: exit {exc.returncode}: "
+                  f"{exc.stderr.decode(errors='replace').strip().splitlines()[-1:]}", file=sys.stderr)
+            labels.remove(label)
     samples: dict[str, dict[str, list[float]]] = {"wall": {k: [] for k in labels}, "cpu": {k: [] for k in labels}}
     for r in range(runs):
         order = labels[r % len(labels):] + labels[: r % len(labels)]
