@@ -315,3 +315,19 @@ def test_two_runs_at_once_never_mix(tmp_path):
             assert "another run (pid" in line and str(out) in line
     assert_complete_new(out)
     assert leftovers(out) == []
+
+
+def test_a_ctrl_c_during_the_interpreters_shutdown_prints_nothing(tmp_path):
+    """After the run (results complete), a SIGINT that lands while Python shuts down is ignored:
+    no traceback from threading's or atexit's hooks, the run's own exit status. The SIGINT is
+    sent from an atexit hook, the last moment of the interpreter's life."""
+    hook = ("import atexit, os, runpy, signal, sys; "
+            "atexit.register(lambda: os.kill(os.getpid(), signal.SIGINT)); "
+            f"sys.argv = ['cbf_lab', 'simulate', {str(SCENARIOS_DIR / 'single_integrator.toml')!r}, "
+            f"'--out', {str(tmp_path / 'out')!r}, '--no-figures']; "
+            "runpy.run_module('cbf_lab', run_name='__main__', alter_sys=True)")
+    done = subprocess.run([sys.executable, "-c", hook], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "MPLBACKEND": "Agg"})
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
+    assert (tmp_path / "out").is_dir()
