@@ -246,6 +246,8 @@ def _run_all(page: Page) -> list[str]:
         time.sleep(1.0)
         errors = page.evaluate(JS_ERRORS)
         state = page.evaluate(JS_PROGRESS)
+        if any(not e.strip() for e in errors):
+            continue  # an error output that is still being rendered (its text comes a moment later)
         finished = errors or (state["cells"] and state["done"] == state["cells"])
         if finished and not state["queued"] and page.evaluate(JS_KERNEL) == "idle":
             return errors
