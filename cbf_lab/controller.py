@@ -216,8 +216,7 @@ class CLFCBFQP:
         self.lb = np.concatenate((model.u_min_array, np.full(self.k, -big)))
         self.ub = np.concatenate((model.u_max_array, np.full(self.k, big)))
         self.q = np.zeros(nz)
-        self._u_max = model.u_max_array
-        self._u_max_list = [float(v) for v in self._u_max]
+        self._u_max_list = [float(v) for v in model.u_max_array]
         self._sparse = solver in SPARSE_BACKENDS
         self._P_solver = None  # built on the first qpsolvers call (scipy.sparse only if needed)
         self._daqp = None  # daqp.solve when daqp is the backend (imported here, not per step)
@@ -316,19 +315,14 @@ class CLFCBFQP:
         G[0, m] = G[1, m + 1] = -1.0
         return G, np.array((-LfVd - self.gamma_d * Vd, -LfVt - self.gamma_theta * Vt)), V
 
-    def _clf_into(self, x: np.ndarray, goal: np.ndarray, G: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
-        """Write the CLF rows (24b)-(24c) into the first rows of G and b; return their count and V.
-
-        The same numbers as :meth:`clf_rows` (bit for bit), without its temporaries (see
-        :meth:`_make_clf`). When this step has fewer CLF rows than the last (the authors' rule
-        dropped (24c)), the rows that held them become CBF rows: their slack columns are
-        cleared, or the first CBF row would keep the -1 of delta_theta and could be bought off
-        with slack.
-        """
-        return self._clf(x, goal, G, b)
-
     def _make_clf(self):
-        """:meth:`_clf_into` as a closure over the controller's constants and buffers.
+        """``clf(x, goal, G, b) -> (nc, V)``: the CLF rows (24b)-(24c) written into the first rows of G and b.
+
+        The same numbers as :meth:`clf_rows` (bit for bit), without its temporaries, as a closure
+        over the controller's constants and buffers. When a step has fewer CLF rows than the last
+        (the authors' rule dropped (24c)), the rows that held them become CBF rows: their slack
+        columns are cleared, or the first CBF row would keep the -1 of delta_theta and could be
+        bought off with slack.
 
         For the paper's two robots V and dV/dx are written out (eqs. 12-14); the unicycle's
         L_g V of both CLFs is one (2, 3) @ (3, 2) product with g(x), rounded as
@@ -404,25 +398,20 @@ class CLFCBFQP:
 
         return clf
 
-    def _pack(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-        """Write eq. (24)'s rows into the preallocated arrays: (number of CLF rows, V, G, h) as views."""
-        m = self.model.m
+    def _pack(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows) -> tuple[int, np.ndarray, tuple[np.ndarray, ...]]:
+        """Write eq. (24)'s rows into the preallocated arrays: (number of CLF rows, V, :meth:`_views_for`'s views)."""
         n_cbf = rows.h.shape[0]
         if n_cbf > self._cap:
             self._reserve(2 * n_cbf)
-        nz = self.P.shape[0]
-        b_all = self._bupper[nz:]
-        nc, V = self._clf_into(x, goal, self._G, b_all)
-        n = nc + n_cbf
-        G = self._G[:n]
-        h = b_all[:n]
+        nc, V = self._clf(x, goal, self._G, self._b_all)
+        views = self._views_for(nc, n_cbf)
+        G_cbf, h_cbf = views[2], views[3]
         # (24d): -L_g h u <= L_f h + dh/dt + alpha h
-        np.negative(rows.Lgh, out=G[nc:, :m])
-        hc = h[nc:]
-        np.multiply(rows.h, self.alpha, out=hc)
-        hc += rows.Lfh
-        hc += rows.dh_dt
-        return nc, V, G, h
+        np.negative(rows.Lgh, out=G_cbf)
+        np.multiply(rows.h, self.alpha, out=h_cbf)
+        h_cbf += rows.Lfh
+        h_cbf += rows.dh_dt
+        return nc, V, views
 
     def qp(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows) -> tuple[np.ndarray, ...]:
         """Eq. (24) at state x in qpsolvers' form, exactly as :meth:`solve` packs it (copies).
@@ -434,7 +423,7 @@ class CLFCBFQP:
             1/2 z^T P z + q^T z, G z <= h, lb <= z <= ub with z = (u, delta); the slacks'
             bounds are +-:data:`SLACK_BOUND`.
         """
-        _, _, G, h = self._pack(x, goal, rows)
+        _, _, (G, h, *_) = self._pack(x, goal, rows)
         return self.P.copy(), self.q.copy(), G.copy(), h.copy(), self.lb.copy(), self.ub.copy()
 
     def _daqp_solver(self):
@@ -522,16 +511,7 @@ class CLFCBFQP:
         if self._daqp_step is not None:
             return self._daqp_step(x, goal, rows, step)
         m = self.model.m
-        n_cbf = rows.h.shape[0]
-        if n_cbf > self._cap:
-            self._reserve(2 * n_cbf)
-        nc, V = self._clf_into(x, goal, self._G, self._bupper[self._n_z:])
-        G, h, G_cbf, h_cbf, _, _, _, residual = self._views_for(nc, n_cbf)
-        # (24d): -L_g h u <= L_f h + dh/dt + alpha h
-        np.negative(rows.Lgh, out=G_cbf)
-        np.multiply(rows.h, self.alpha, out=h_cbf)
-        h_cbf += rows.Lfh
-        h_cbf += rows.dh_dt
+        nc, V, (G, h, _, _, _, _, _, residual) = self._pack(x, goal, rows)
         if self._osqp is not None:
             z = self._solve_osqp(x, rows, G, h, nc, step)
             caught, solution = [], None
