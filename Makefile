@@ -9,7 +9,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: reproduce test browser lab bench student clean-venv book test-book
+.PHONY: reproduce test portability browser lab bench student clean-venv book test-book
 .PRECIOUS: $(VENV)/.installed-%
 
 # One stamp per set of extras: each target installs what it needs (the core for reproduce,
@@ -26,6 +26,11 @@ reproduce: $(VENV)/.installed-core
 test: $(VENV)/.installed-test browser
 	MPLBACKEND=Agg CBF_LAB_CHROMIUM=$(CHROMIUM) $(PY) -m pytest -W error --nbval --nbval-current-env \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg tests notebooks
+
+# By hand, not in CI (about half an hour): strict nbval and the tests that compare numbers under every
+# OpenBLAS kernel this CPU can run and with numpy's SIMD loops off (CONVENTIONS.md, "Numbers across machines").
+portability: $(VENV)/.installed-test
+	$(PY) tools/portability.py
 
 # Chromium for tests/test_browser_panels.py (the playwright package of the test extra drives it; no browser
 # download from anywhere). Installed with apt-get when $(CHROMIUM) is missing, as root or through

@@ -12,6 +12,8 @@ from cbf_lab.dynamics import SingleIntegrator, Unicycle
 from cbf_lab.geometry.frames import world_to_body
 from cbf_lab.geometry.shapes import Circle, Rectangle, paper_L
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 REF = 23.0 / 30.0  # mean of the L's six vertices, (0.7667, 0.7667)
 
 MODELS = {

@@ -11,6 +11,8 @@ from cbf_lab.geometry.clearance import MIN_DEPTH, clearance, clearance_many
 from cbf_lab.errors import ShapeError
 from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, Shape, Union, paper_L
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 
 def _rot(theta: float) -> np.ndarray:
     c, s = np.cos(theta), np.sin(theta)

@@ -11,6 +11,8 @@ from cbf_lab import errata
 from cbf_lab.barriers import clf
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 SI = SingleIntegrator((2.0, 2.0))
 UNI = Unicycle((2.0, 1.0))
 SEEDS = range(10)

@@ -10,6 +10,8 @@ import pytest
 from cbf_lab.cli import main
 from cbf_lab.params import SCENARIOS_DIR
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 FIGS = [f"fig{i}.png" for i in range(1, 6)]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SCENARIO_KEYS = {"arrived", "arrival_time_s", "steps", "min_h", "min_h_overall", "min_clearance", "u_min",

@@ -15,6 +15,8 @@ from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import collision_points, simulate
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 TOL = 1e-7
 MODELS = ("single_integrator", "unicycle")
 SECOND_BACKENDS = {"quadprog": 1e-5, "osqp": 1e-3}

@@ -26,6 +26,8 @@ from cbf_lab.geometry import frames
 from cbf_lab.errata import rectangle_sdf_as_printed
 from cbf_lab.geometry.shapes import Circle, Rectangle
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 REGISTRY = exercises.registry()
 IMPLEMENT = [ex for ex in REGISTRY.values() if ex.kind == "implement"]

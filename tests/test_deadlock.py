@@ -17,6 +17,8 @@ from cbf_lab.record import OUTCOMES, Record
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import simulate
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 
 def test_cone_membership_known_answers():
     # -grad = (-1, 0) is the normal itself: inside, residual 0

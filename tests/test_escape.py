@@ -23,6 +23,8 @@ from cbf_lab.study.generator import random_scenario
 from cbf_lab.study.runner import method_params
 from cbf_lab.barriers.cbf import smallest_per_obstacle
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 LIVE = [e for e in ESCAPES if e != "none"]
 
 

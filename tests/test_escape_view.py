@@ -11,6 +11,8 @@ from cbf_lab.params import load_params
 from cbf_lab.simulate import simulate
 from cbf_lab.study.runner import method_params
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 
 @pytest.fixture(scope="module")
 def pocket():

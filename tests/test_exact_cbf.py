@@ -18,6 +18,8 @@ from cbf_lab.scenario import scenario_from_mapping
 from cbf_lab.errors import ShapeError
 from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, Union, paper_L
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 MODELS = {
     "single_integrator": SingleIntegrator((2.0, 2.0)),
     "single_integrator_turned": SingleIntegrator((2.0, 2.0), heading=0.4),

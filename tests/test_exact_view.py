@@ -20,6 +20,8 @@ from cbf_lab.barriers.exact_cbf import discrete_guard_margin
 from cbf_lab.study.generator import random_scenario
 from cbf_lab.geometry.shapes import Circle, Rectangle, paper_L
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 SEEDS = [(26, "single_integrator"), (5, "unicycle")]
 
 

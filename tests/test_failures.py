@@ -38,6 +38,8 @@ from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import simulate
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 S1 = SCENARIOS_DIR / "single_integrator.toml"
 
 

@@ -24,6 +24,8 @@ from cbf_lab.geometry.frames import (
     world_to_body,
 )
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 RNG_SEEDS = range(8)
 
 # A smooth test field in the body frame: h(q_b) = 1/2 q_b^T A q_b + b^T q_b + c.

@@ -22,6 +22,8 @@ from cbf_lab.study.generator import (
 from cbf_lab.scenario import Scenario, load_scenario
 from cbf_lab.geometry.shapes import Circle, Polygon
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 PAPER_L = np.array([[0.0, 0.0], [1.5, 0.0], [1.5, 0.8], [0.8, 0.8], [0.8, 1.5], [0.0, 1.5]])
 PAIRS = load_seed_set()
 

@@ -19,6 +19,8 @@ from cbf_lab.controller import SLACK_BOUND, CLFCBFQP
 from cbf_lab.osqp_native import KKT_TOL, NativeOSQP, kkt_errors
 from cbf_lab.simulate import collision_points
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 MODELS = ("single_integrator", "unicycle")
 
 
@@ -231,7 +233,14 @@ def test_warm_start_takes_fewer_iterations_than_cold_starts(recorded):
         np.testing.assert_allclose(a.z[:2], b.z[:2], rtol=0, atol=1e-8)
         iterations["warm"].append(a.iterations)
         iterations["cold"].append(b.iterations)
-    assert np.median(iterations["warm"]) < 0.6 * np.median(iterations["cold"]), iterations
+    # OSQP's iteration counts follow the last bits of its input, which depend on the CPU's BLAS
+    # kernel. Measured under five OpenBLAS kernels and with numpy's SIMD off (tools/portability.py):
+    # median warm/cold 0.18 (S1) and 0.55-0.65 (S2), total 0.47-0.80, warm <= cold in 84-87 % of the
+    # steps. The bounds leave room for that spread and still fail if warm starting stops helping.
+    warm_it, cold_it = np.array(iterations["warm"]), np.array(iterations["cold"])
+    assert np.median(warm_it) < 0.75 * np.median(cold_it), iterations
+    assert warm_it.sum() < 0.9 * cold_it.sum(), iterations
+    assert np.mean(warm_it <= cold_it) >= 0.75, iterations
 
 
 def test_controller_uses_the_native_path():

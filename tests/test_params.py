@@ -14,6 +14,8 @@ from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import collision_points
 from helpers import assert_names, write
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 MODELS = ("single_integrator", "unicycle")
 U_BOUNDS = {"single_integrator": (2.0, 2.0), "unicycle": (2.0, 1.0)}  # Table I
 W = {"single_integrator": (1.0, 1.0), "unicycle": (1.0, 0.1)}         # authors' u^T W u

@@ -17,6 +17,8 @@ import pytest
 from cbf_lab import load_params, load_scenario, simulate
 from cbf_lab.cli import main
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 DATA = Path(__file__).parent / "data"
 REFERENCE = np.load(DATA / "pre_relayout_reference.npz")
 REPORT = json.loads((DATA / "pre_relayout_report.json").read_text())

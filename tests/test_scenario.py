@@ -14,6 +14,8 @@ from cbf_lab.scenario import Scenario, load_scenario, scenario_from_mapping
 from cbf_lab.geometry.shapes import paper_L
 from helpers import assert_names, write
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 L_VERTICES = np.array([[0.0, 0.0], [1.5, 0.0], [1.5, 0.8], [0.8, 0.8], [0.8, 1.5], [0.0, 1.5]])
 REF = L_VERTICES.mean(axis=0)  # (0.7667, 0.7667)
 

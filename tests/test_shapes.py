@@ -18,6 +18,8 @@ from cbf_lab.geometry.shapes import (
     paper_L,
 )
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 L_VERTICES = np.array([[0, 0], [1.5, 0], [1.5, 0.8], [0.8, 0.8], [0.8, 1.5], [0, 1.5]], dtype=float)
 L_REF = L_VERTICES.mean(axis=0)
 U_VERTICES = np.array([[0, 0], [3, 0], [3, 2], [2, 2], [2, 1], [1, 1], [1, 2], [0, 2]], dtype=float)

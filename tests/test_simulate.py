@@ -17,6 +17,8 @@ from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario, scenario_from_mapping
 from cbf_lab.simulate import simulate
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 MODELS = ("single_integrator", "unicycle")
 ARRAYS = (
     "t", "state", "pose", "control", "slack", "V_d", "V_theta", "min_h", "clearance",

@@ -1,8 +1,9 @@
-"""Issue 12: the faster controller, rows and clearance give the trajectories of before, to 1e-12.
+"""Issue 12: the faster controller, rows and clearance give the trajectories of before.
 
 The reference is ``tests/data/speed_reference.npz``, written by
 ``tests/data/make_speed_reference.py`` from main before the speed work (the commit is stored
-in the file). Each case is replayed here with the current code and compared array by array.
+in the file). Each case is replayed here with the current code and compared array by array, to
+``REFERENCE_ATOL`` (1 nm: the reference was written on another CPU; see ``tests/tolerances.py``).
 """
 
 from __future__ import annotations
@@ -14,9 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
 from make_speed_reference import ARRAYS, CASES, run  # noqa: E402
+from tolerances import CROSS_PATH_ATOL, CROSS_PATH_RTOL, REFERENCE_ATOL  # noqa: E402
 
 REFERENCE = np.load(DATA / "speed_reference.npz", allow_pickle=False)
 META = json.loads(str(REFERENCE["meta"]))
@@ -49,15 +53,11 @@ def test_trajectory_identical_to_before(case):
         assert got.shape == ref.shape, key
         if key == "clearance":
             overlap = ref < 0
-            np.testing.assert_allclose(got[~overlap], ref[~overlap], rtol=0, atol=1e-12, err_msg=key)
+            np.testing.assert_allclose(got[~overlap], ref[~overlap], rtol=0, atol=REFERENCE_ATOL, err_msg=key)
             assert np.all(got[overlap] < 0), "an overlap must stay an overlap"
             np.testing.assert_allclose(got[overlap], ref[overlap], rtol=0, atol=DEPTH_TOL, err_msg=key)
-        elif key == "max_violation":
-            # The residual of the same point, computed from the same rows; only the rounding of
-            # G z - h may differ once the rows are packed differently.
-            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12, err_msg=key)
         else:
-            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12, equal_nan=True, err_msg=key)
+            np.testing.assert_allclose(got, ref, rtol=0, atol=REFERENCE_ATOL, equal_nan=True, err_msg=key)
 
 
 def _random_states(model_name: str, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -140,9 +140,13 @@ def test_direct_daqp_call_equals_the_qpsolvers_call():
         G[len(h_clf):, :2] = -rows.Lgh
         h = np.concatenate((h_clf, rows.Lfh + rows.dh_dt + params.alpha * rows.h))
         packed = ctrl.qp(x, scenario.goal, rows)  # the public view of solve()'s packing
+        # Two code paths build the same matrices: equal to rounding (the CLF row's products may
+        # take another BLAS kernel on another CPU: -1.2e-16 against -2.2e-16 for a zero entry).
         for got, want in zip(packed, (ctrl.P, ctrl.q, G, h, ctrl.lb, ctrl.ub)):
-            assert np.array_equal(got, want)
-        ref = qpsolvers.solve_problem(qpsolvers.Problem(ctrl.P, ctrl.q, G, h, lb=ctrl.lb, ub=ctrl.ub), solver="daqp")
+            np.testing.assert_allclose(got, want, rtol=CROSS_PATH_RTOL, atol=CROSS_PATH_ATOL)
+        # The same arrays through qpsolvers' wrapper: the same solver on the same input, bit for bit.
+        P, q, G_p, h_p, lb, ub = packed
+        ref = qpsolvers.solve_problem(qpsolvers.Problem(P, q, G_p, h_p, lb=lb, ub=ub), solver="daqp")
         assert ref.found
         assert np.array_equal(np.concatenate((sol.u, sol.delta)), ref.x)
 

@@ -21,6 +21,8 @@ from cbf_lab.study.methods import DEFAULT_METHODS, NAMED_METHODS, Method
 from cbf_lab.study.results import PENETRATION_TOL, RunResult, StudyResult
 from cbf_lab.study.runner import run_one, sampling_study
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 PAIRS = [(0, "single_integrator"), (1, "unicycle"), (4, "single_integrator")]
 METHODS_SMALL = ["M8", "exact"]
 T_MAX = 2.5  # s: 25 steps, enough to differ between methods and cheap

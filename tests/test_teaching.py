@@ -19,6 +19,8 @@ from cbf_lab.dynamics import Unicycle
 from cbf_lab.errata import rectangle_sdf_as_printed
 from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 S = teaching.POINT_SCENE
 START, GOAL, CENTER, RADIUS = (np.asarray(S[k], dtype=float) for k in ("start", "goal", "center", "radius"))
 

@@ -20,6 +20,8 @@ from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import simulate
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 KEYS = ("single_integrator", "unicycle")
 S1_CLAIMS = ("C1", "C2", "C3", "C4", "C5")
 

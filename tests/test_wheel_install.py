@@ -31,7 +31,7 @@ import pytest
 from cbf_lab import Record, load_params, load_scenario, simulate
 from test_core_imports import CORE_PROBE, run_probe
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.numbers]
 
 ROOT = Path(__file__).resolve().parent.parent
 #: Top-level entries of the checkout that a wheel build does not need (or that a build makes).

@@ -39,6 +39,8 @@ from cbf_lab.course.widgets import (
     with_obstacle_speed,
 )
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 
 @pytest.fixture(scope="module")
 def s1():
