@@ -70,7 +70,8 @@ def test_list_prints_the_plan_and_refuses_an_unknown_run():
 FLOAT_COMPARISON = re.compile(r"assert_allclose|np\.allclose|np\.isclose|pytest\.approx|assert_array_almost_equal")
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "tests").glob("test_*.py")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted(p for p in (ROOT / "tests").glob("test_*.py") if p.name != Path(__file__).name),
+                         ids=lambda p: p.name)
 def test_every_module_that_compares_floats_is_marked_numbers(path):
     """A module with a float comparison that make portability would not run is a hole in its proof."""
     text = path.read_text()

@@ -17,6 +17,8 @@ from cbf_lab import load_params, load_scenario, simulate
 from cbf_lab.course import scrub
 from cbf_lab.errors import StateError
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 
 @pytest.fixture(scope="module")
 def s1():
