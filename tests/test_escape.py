@@ -102,7 +102,7 @@ def test_saved_bakeoff_has_no_exact_run_below_minus_1mm():
     assert min(r.min_clearance for r in exact) > -1e-3
     # a spot check that the saved rows are what the code computes now (wall-clock step times aside)
     for r in (exact[0], next(r for r in exact if r.set == "deadlock" and r.escape == "planner")):
-        assert run_pair(r.set, r.seed, r.dynamics, r.method, r.escape).identity() == r.identity()
+        assert run_pair(r.set, r.seed, r.dynamics, r.method, r.escape).agrees_with(r)  # stored on another machine
 
 
 @pytest.mark.parametrize("escape", LIVE)

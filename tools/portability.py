@@ -21,6 +21,7 @@ Off x86 (Apple silicon, ARM) there is no kernel to choose: it says so and runs o
 ``pytest --nbval`` over ``notebooks/`` plus ``pytest -m numbers`` over ``tests/``. It takes about
 half an hour. It is not part of ``make test`` (CI keeps the machine's own OpenBLAS settings,
 which some machines pin for correctness; a pinned ``OPENBLAS_CORETYPE`` is reported).
+Each pytest run's whole output goes to ``.portability/RUN-PART.log``.
 Exit status: 0 when every run passed, 1 when one failed, 2 for a bad argument.
 """
 
@@ -36,6 +37,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+#: Each pytest run's whole output, one file per (run, part); overwritten by the next call.
+LOGS = ROOT / ".portability"
 
 #: OpenBLAS core types to force, with the /proc/cpuinfo flags each kernel needs (Linux names:
 #: SSE3 is "pni"). Prescott is the oldest x86-64 kernel, SkylakeX the AVX-512 one.
@@ -226,10 +229,15 @@ def main(argv: list[str] | None = None) -> int:
                                   capture_output=True, text=True)
             summary = last_line(done.stdout)
             run.results.append(f"{label}: {summary}")
+            log = LOGS / f"{run.name}-{label.split()[0]}.log"
+            LOGS.mkdir(exist_ok=True)
+            log.write_text(f"$ {' '.join(f'{k}={v}' for k, v in run.env.items())} {' '.join(cmd)}\n\n"
+                           f"{done.stdout}\n{done.stderr}")
             if done.returncode != 0:
                 run.failed = True
                 failures = [ln for ln in done.stdout.splitlines() if ln.startswith(("FAILED", "ERROR"))]
                 print("\n".join(failures[:20]) or done.stdout[-3000:] + done.stderr[-2000:], flush=True)
+                print(f"portability: the whole output is in {log.relative_to(ROOT)}", flush=True)
         run.seconds = time.perf_counter() - t0
 
     print("\nportability: summary")

@@ -42,6 +42,7 @@ from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import simulate
 from cbf_lab.study.generator import load_seed_set, random_scenario
+from cbf_lab.study.results import REPLAY_ATOL, identities_agree
 from cbf_lab.study.runner import method_params
 
 __all__ = ["SETS", "DEFAULT_METHODS", "DEFAULT_ESCAPES", "PENETRATION_TOL", "BakeoffRun", "BakeoffResult",
@@ -104,6 +105,11 @@ class BakeoffRun:
         """Everything but the wall-clock step times (equal bit for bit between two runs)."""
         d = dataclasses.asdict(self)
         return tuple(v for k, v in d.items() if not k.endswith("_ms"))
+
+    def agrees_with(self, other: BakeoffRun, atol: float = REPLAY_ATOL) -> bool:
+        """The same run to within ``atol`` in every float (a replay on another CPU;
+        :func:`cbf_lab.study.results.identities_agree`)."""
+        return identities_agree(self.identity(), other.identity(), atol)
 
 
 def _scenario(set_name: str, seed: int, dynamics: str):

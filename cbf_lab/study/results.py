@@ -22,12 +22,50 @@ from cbf_lab.files import write_files
 from cbf_lab.params import MODELS
 from cbf_lab.study.methods import Method
 
-__all__ = ["PENETRATION_TOL", "RunResult", "StudyResult"]
+__all__ = ["PENETRATION_TOL", "REPLAY_ATOL", "RunResult", "StudyResult", "identities_agree"]
 
 #: A run counts as penetrating when its exact clearance goes below minus this, metres.
 PENETRATION_TOL = 1e-3
 
 _TIMING_FIELDS = ("median_step_ms",)
+
+#: A run replayed on another machine agrees with a stored one when every label, count and step
+#: is equal and every float (metres, m/s, a QP residual) is within this. A closed loop carries
+#: the last-bit differences of another CPU's BLAS kernel forward (CONVENTIONS.md, "Numbers across
+#: machines"); on one machine a replay is equal bit for bit (:meth:`RunResult.identity`).
+REPLAY_ATOL = 1e-9
+
+
+def identities_agree(a: Sequence[Any], b: Sequence[Any], atol: float = REPLAY_ATOL) -> bool:
+    """True when two run identities (tuples of labels, ints and floats) mean the same run.
+
+    Parameters
+    ----------
+    a, b : sequence
+        :meth:`RunResult.identity` or :meth:`cbf_lab.liveness.bakeoff.BakeoffRun.identity` of two runs.
+    atol : float
+        Largest difference of two finite floats, in their own units (default :data:`REPLAY_ATOL`).
+
+    Returns
+    -------
+    bool
+        Strings, ints, bools and None equal; floats both NaN, or equal infinities, or within ``atol``.
+    """
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b):
+        if isinstance(x, float) and isinstance(y, float) and not (isinstance(x, bool) or isinstance(y, bool)):
+            if math.isnan(x) or math.isnan(y):
+                if not (math.isnan(x) and math.isnan(y)):
+                    return False
+            elif math.isinf(x) or math.isinf(y):
+                if x != y:
+                    return False
+            elif abs(x - y) > atol:
+                return False
+        elif type(x) is not type(y) or x != y:
+            return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -91,6 +129,10 @@ class RunResult:
     def identity(self) -> tuple:
         """Every field but the wall-clock timing (equal for equal simulations, bit for bit)."""
         return tuple(getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in _TIMING_FIELDS)
+
+    def agrees_with(self, other: RunResult, atol: float = REPLAY_ATOL) -> bool:
+        """The same run to within ``atol`` in every float (a replay on another CPU; :func:`identities_agree`)."""
+        return identities_agree(self.identity(), other.identity(), atol)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-ready; non-finite floats become None)."""
