@@ -31,7 +31,7 @@ import numpy as np
 
 from cbf_lab.config import ESCAPES
 from cbf_lab.errors import CbfLabError, ScenarioError
-from cbf_lab.files import atomic_write, check_out_dir, results_folder, safe_name, write_files
+from cbf_lab.files import atomic_write, check_out_dir, check_targets, results_folder, safe_name, write_files
 from cbf_lab.params import Params, load_params
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario, load_scenario
@@ -203,22 +203,27 @@ def simulate_file(path: Path, out: Path, params_name: str = "paper", solver: str
                   cbf: str | None = None, escape: str | None = None, figures: bool = True) -> Record:
     """Simulate any scenario file and write ``<name>.npz``, ``<name>_snapshots.png``, ``<name>_cbf_controls.png``.
 
-    The scenario, the parameter set, the solver and ``out`` are checked first; the three files
-    are written under temporary names and renamed into place together at the end.
+    The scenario, the parameter set, the solver, ``out`` and the three target paths (each
+    must be a regular file if it exists: a folder or a symbolic link there is refused) are
+    checked first. The files are written as one unit (:func:`cbf_lab.files.write_files`):
+    afterwards all three are new, or, on any failure, all three are the old ones (a file that
+    did not exist before does not exist after); other files in ``out`` are never touched.
     ``figures=False`` (``--no-figures``) writes the record only and never imports matplotlib.
     """
     scenario, params = _load(str(path), params_name, solver)
     check_out_dir(out)
+    name = scenario.name
+    targets = [out / f"{name}.npz", *((out / f"{name}_snapshots.png", out / f"{name}_cbf_controls.png")
+                                      if figures else ())]
+    check_targets(targets)
     rec = simulate(scenario, params, solver=solver, cbf=cbf, escape=escape)
     out.mkdir(parents=True, exist_ok=True)
-    name = scenario.name
-    files = {out / f"{name}.npz": rec.write_npz}
+    writers = [rec.write_npz]
     if figures:
         from cbf_lab.output.plotting import fig_cbf_controls, fig_snapshots
 
-        files[out / f"{name}_snapshots.png"] = _png(fig_snapshots(rec))
-        files[out / f"{name}_cbf_controls.png"] = _png(fig_cbf_controls(rec))
-    write_files(files)
+        writers += [_png(fig_snapshots(rec)), _png(fig_cbf_controls(rec))]
+    write_files(dict(zip(targets, writers)))
     _progress(name, rec)
     return rec
 
