@@ -184,11 +184,15 @@ def _clean_stale(path: Path) -> None:
 
 
 def _write_temporary(path: Path, write: Callable[[BinaryIO], object]) -> Path:
-    tmp = _temporary(path)
-    try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # never through a link; the umask applies
-    except OSError as exc:
-        raise OSError(exc.errno, exc.strerror, str(path)) from None  # name the file asked for
+    while True:
+        tmp = _temporary(path)
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # never through a link; the umask applies
+        except FileExistsError:  # left by an earlier process with our PID: take the next name
+            continue
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(path)) from None  # name the file asked for
+        break
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)
@@ -225,12 +229,26 @@ def _set_aside(path: Path) -> Path | None:
     """Keep the old file at ``path`` under a backup name (a hard link; a rename where links fail)."""
     if not _is_file(path):
         return None
-    backup = _temporary(path, "bak")
-    try:
-        os.link(path, backup)
-    except OSError:  # no hard links on this file system (some network or FAT ones)
-        os.rename(path, backup)
-    return backup
+    while True:
+        backup = _temporary(path, "bak")
+        try:
+            os.link(path, backup)
+        except FileExistsError:  # left by an earlier process with our PID: take the next name
+            continue
+        except OSError:  # no hard links on this file system (some network or FAT ones)
+            if os.path.lexists(backup):
+                continue
+            os.rename(path, backup)
+        return backup
+
+
+def _put_back(backup: Path, path: Path) -> None:
+    """Put the old file kept as ``backup`` back at ``path``."""
+    with suppress(FileNotFoundError):
+        if os.path.samestat(os.lstat(path), os.lstat(backup)):  # still in place (a hard link of it)
+            os.unlink(backup)  # (a rename between two links of one file would do nothing)
+            return
+    os.replace(backup, path)
 
 
 def _commit(pairs: list[tuple[Path, Path]]) -> None:
@@ -244,7 +262,7 @@ def _commit(pairs: list[tuple[Path, Path]]) -> None:
                     os.replace(tmp, path)
                 except BaseException:
                     if backup is not None:
-                        os.replace(backup, path)
+                        _put_back(backup, path)
                     raise
                 done.append((path, backup))
         except BaseException as exc:
@@ -254,7 +272,7 @@ def _commit(pairs: list[tuple[Path, Path]]) -> None:
                     if backup is None:
                         os.unlink(path)  # it did not exist before
                     else:
-                        os.replace(backup, path)
+                        _put_back(backup, path)
                 except OSError as err:  # the promise "all old" is broken: say where the old file is
                     kept = f"; the old file is kept as {backup.name}: rename it back" if backup else ""
                     stuck = stuck or OutputError(str(path), f"could not be put back after a failure "
@@ -439,13 +457,16 @@ def _leftovers(parent: Path, name: str, allowed: set[str]) -> list[Path]:
         if not pattern.fullmatch(entry):
             continue
         path = parent / entry
-        st = os.lstat(path)
-        if not stat.S_ISDIR(st.st_mode):
-            raise _refuse(path, st.st_mode, "the folder a run leaves under this name")
-        if not _owned(st):
-            raise OutputError(str(path), "belongs to another user, so it is not a leftover of your runs; "
-                                         "it is left alone: move it away, or choose another --out")
-        _check_results(path, allowed, path, leftover=True)
+        try:
+            st = os.lstat(path)
+            if not stat.S_ISDIR(st.st_mode):
+                raise _refuse(path, st.st_mode, "the folder a run leaves under this name")
+            if not _owned(st):
+                raise OutputError(str(path), "belongs to another user, so it is not a leftover of your runs; "
+                                             "it is left alone: move it away, or choose another --out")
+            _check_results(path, allowed, path, leftover=True)
+        except FileNotFoundError:  # removed meanwhile by the run that holds the lock (a check before locking)
+            continue
         found.append(path)
     return found
 
@@ -545,8 +566,10 @@ def results_folder(out: str | Path, allowed: Iterable[str]) -> Iterator[Path]:
     if out.name in ("", ".", ".."):
         raise OutputError(str(given), "is not a folder that can be replaced; give a folder name")
     allowed = set(allowed)
-    _check_out(out, given, allowed)  # before anything, even the lock file, is created
     parent, name = out.parent, out.name
+    _check_out(out, given, allowed)  # before anything, even the lock file, is created
+    if parent.is_dir():
+        _leftovers(parent, name, allowed)
     parent.mkdir(parents=True, exist_ok=True)
     with _lock(parent / f"{name}.lock", given):
         # Check everything first, then repair and clean what a killed run left (we hold the
