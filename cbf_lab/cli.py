@@ -151,7 +151,8 @@ def reproduce(out: Path, params_name: str = "paper", solver: str | None = None) 
     Parameters
     ----------
     out : pathlib.Path
-        Output folder (created if needed; if it exists it may hold only :data:`REPRODUCE_FILES`).
+        Output folder (created if needed; if it exists it may hold only :data:`REPRODUCE_FILES`, as
+        regular files: a user's file, or a folder or link with a result's name, is refused, never deleted).
     params_name : str
         Parameter set name or path (default ``"paper"``).
     solver : str or None
@@ -165,7 +166,8 @@ def reproduce(out: Path, params_name: str = "paper", solver: str | None = None) 
     Raises
     ------
     CbfLabError
-        Bad input, or ``out`` cannot be replaced (nothing is written).
+        Bad input, or ``out`` cannot be replaced, e.g. its lock file ``OUT.lock`` or a staging
+        path beside it is a symbolic link or not a run's (nothing is written).
     OSError
         From the file system (``out`` is left as it was).
     """
