@@ -35,6 +35,8 @@ from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import simulate
 
+pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
+
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 REPRODUCE = [sys.executable, "-m", "cbf_lab", "reproduce", "--out"]
 
