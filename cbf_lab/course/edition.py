@@ -34,12 +34,11 @@ show a solution's numbers; the notebook's metadata records ``{"cbf_lab": {"editi
 from __future__ import annotations
 
 import copy
-import os
 import re
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from cbf_lab.files import atomic_write_text
 from cbf_lab.course.exercises import CourseError
 
 BEGIN_SOLUTION, END_SOLUTION = "### BEGIN SOLUTION", "### END SOLUTION"
@@ -192,17 +191,6 @@ def student_notebook(nb: Any, name: str = "<notebook>") -> Any:
     return out
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_student_edition(source: Path, out: Path) -> list[Path]:
     """Write the student edition of every ``NN_*.ipynb`` in ``source`` into ``out``.
 
@@ -243,6 +231,6 @@ def write_student_edition(source: Path, out: Path) -> list[Path]:
         if leaked:
             raise CourseError(f"{path.name}: solution text would remain in the student edition: {leaked[0]!r}")
         target = out / path.name
-        _atomic_write(target, text)
+        atomic_write_text(target, text)
         written.append(target)
     return written

@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -33,6 +31,7 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 from cbf_lab.errors import StateError
+from cbf_lab.files import atomic_write
 from cbf_lab.output.plotting import draw_scene, scene_extent
 from cbf_lab.record import Record
 
@@ -202,8 +201,9 @@ def encode(record: Record, fmt: str = "png", *, every: int = 2, fps: float = 10.
 def save(record: Record, path: str | Path, *, every: int = 2, fps: float = 10.0, **kwargs) -> Path:
     """Write the animation to ``path`` (``.gif`` or ``.png``), atomically.
 
-    The file is written to a temporary file in the same folder and renamed into place, so a
-    reader never sees half a file and an error leaves no file behind.
+    The file is written to a temporary file in the same folder and renamed into place
+    (:func:`cbf_lab.files.atomic_write`), so a reader never sees half a file, an error leaves
+    the old file (or none), and a folder or symbolic link at ``path`` is refused, not replaced.
 
     Parameters
     ----------
@@ -221,6 +221,8 @@ def save(record: Record, path: str | Path, *, every: int = 2, fps: float = 10.0,
     ------
     cbf_lab.errors.StateError
         For a suffix other than ``.gif`` / ``.png``, or bad ``every`` / ``fps``.
+    cbf_lab.errors.OutputError
+        ``path`` is a folder, a symbolic link or another non-regular file.
     """
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".")
@@ -228,15 +230,7 @@ def save(record: Record, path: str | Path, *, every: int = 2, fps: float = 10.0,
         raise StateError(f"animation: {path.name}: suffix must be .gif or .png, got {path.suffix!r}")
     data = encode(record, fmt, every=every, fps=fps, **kwargs)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda fh: fh.write(data))  # refuses a folder or link there (cbf_lab.files)
 
 
 def show(record: Record, *, every: int = 2, fps: float = 10.0, **kwargs):
