@@ -36,6 +36,7 @@ from cbf_lab.params import Params, load_params
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario, load_scenario
 from cbf_lab.simulate import simulate
+from cbf_lab.verdict import COLLISION_TOL
 
 #: Collision points per obstacle for the C12 check (S1 rerun at each).
 C12_M = (4, 8, 16, 24)
@@ -63,8 +64,8 @@ exit status:
   {EXIT_SOLVER_FAILURE}    simulate: the QP backend failed on a feasible QP (the record is written)
   {EXIT_TIMED_OUT}    simulate: timed out at t_max without reaching the goal (a failure of the task:
        the record is written)
-  {EXIT_UNSAFE}    simulate: the robot's body overlapped an obstacle (exact clearance < 0) or the run
-       holds a NaN or an infinity; takes precedence over 3-5
+  {EXIT_UNSAFE}    simulate: the run collided (the robot's exact whole-body clearance went below
+       -{COLLISION_TOL:g} m: outcome "collided") or holds a NaN or an infinity; takes precedence over 3-5
   130  interrupted by Ctrl-C (SIGINT), 143 by SIGTERM; no partial results are left behind
 """
 
@@ -92,8 +93,7 @@ def _progress(label: str, rec: Record) -> None:
     print(f"{label}: {status} ({s['steps']} steps), min h {fmt(s['min_h_overall'], 'm')}, "
           f"min clearance {fmt(min(s['min_clearance'], default=None), 'm')}, "
           f"median step {fmt(s['step_time_ms']['median'], 'ms')} [{rec.solver}]"
-          + (" -- COLLISION: the robot's body overlaps an obstacle (exact clearance < 0)"
-             if min(s["min_clearance"], default=0.0) < 0 else ""), flush=True)
+          + (f" -- COLLISION: {rec.message}" if rec.collided else ""), flush=True)
 
 
 def check_solver(solver: str, source: str) -> str:
@@ -193,7 +193,7 @@ def reproduce(out: Path, params_name: str = "paper", solver: str | None = None) 
         for M in C12_M:
             run = simulate(s1, dataclasses.replace(p1, M=M), solver=solver)
             c12.append({"M": M, "min_h": float(run.min_h.min()), "min_clearance": float(run.clearance.min()),
-                        "outcome": run.outcome, "invalid": run.first_non_finite()})
+                        "outcome": run.outcome, "loop_outcome": run.loop_outcome, "invalid": run.first_non_finite()})
         write_report(staging, records, {"c11_points": len(rect.sample_boundary(p1.M, mode=p1.sampling)), "c12": c12})
     print(f"wrote {', '.join(REPRODUCE_FILES)} to {out}")
     return records
@@ -229,7 +229,8 @@ def run_outcome(rec: Record) -> tuple[int, str]:
     Returns
     -------
     status : int
-        0 arrived and clear, 3 infeasible, 4 solver failure, 5 timed out, 6 unsafe (collision
+        0 arrived (and so clear: a collided run is never "arrived"), 3 infeasible, 4 solver
+        failure, 5 timed out, 6 unsafe (outcome "collided", :func:`cbf_lab.verdict.collision`,
         or a NaN / inf in the record, whatever the outcome).
     reason : str
         Empty for status 0.
@@ -237,10 +238,8 @@ def run_outcome(rec: Record) -> tuple[int, str]:
     invalid = rec.first_non_finite()
     if invalid:
         return EXIT_UNSAFE, f"invalid run: {invalid}"
-    if rec.clearance.size and float(rec.clearance.min()) < 0:
-        k, i = np.unravel_index(int(np.argmin(rec.clearance)), rec.clearance.shape)
-        return EXIT_UNSAFE, (f"collision: the robot's body overlaps {rec.obstacle_names[i]} (exact clearance "
-                             f"{rec.clearance[k, i]:.3f} m at t = {rec.t[k]:.1f} s, state {k}; outcome {rec.outcome})")
+    if rec.collided:
+        return EXIT_UNSAFE, rec.message
     if rec.outcome in ("infeasible", "solver_failure"):
         code = EXIT_INFEASIBLE if rec.outcome == "infeasible" else EXIT_SOLVER_FAILURE
         return code, f"{rec.outcome.replace('_', ' ')}: {rec.message}"

@@ -25,10 +25,37 @@ liveness              (K-1,)                       detector class per step: 0 mo
 
 plus the geometry (robot polygon, obstacle outlines and collision points, in their own
 frames), the goal, the parameters and the outcome.
+
+Outcomes
+--------
+``outcome`` is the run's verdict, one of :data:`OUTCOMES`:
+
+- ``"collided"``: the exact clearance went below ``-COLLISION_TOL`` (1e-6 m,
+  :data:`cbf_lab.verdict.COLLISION_TOL`) at some recorded state, whatever the control loop did.
+  It takes precedence over every other outcome: a collided run is never ``arrived``.
+  ``outcome_step`` is the first recorded state in collision, and ``message`` names it, the
+  obstacle, the deepest overlap and how the loop ended (e.g. "...; the loop then arrived at
+  step 80 (t = 8.0 s)"). The loop's own ending is kept in ``loop_outcome`` / ``loop_step``.
+- otherwise the loop's ending: ``"arrived"`` (the reference point reached the goal at
+  ``outcome_step``), ``"timed_out"`` (at t_max while moving), ``"deadlocked"`` (timed out in a
+  deadlock that began at ``outcome_step``, :class:`cbf_lab.liveness.detector.DeadlockDetector`),
+  ``"infeasible"`` or ``"solver_failure"`` (the QP of that step; ``message`` is the solver's).
+  Then ``loop_outcome == outcome`` and ``loop_step == outcome_step``.
+
+The verdict is decided in one place, :func:`cbf_lab.verdict.collision`, from the clearance
+array: a :class:`Record` is judged when it is built (``__post_init__``), so ``simulate()``,
+``Record.load`` and ``dataclasses.replace`` all give records whose outcome agrees with their
+clearance. A touch within the tolerance (clearance between -1e-6 m and 0) is not a collision.
+
+A saved record stores the tolerance it was judged with (meta ``collision_tolerance``);
+:meth:`Record.load` judges the arrays again and refuses a file holding that key whose stored
+outcome disagrees with the verdict (a file changed after it was written). A file without the key
+(written before the verdict existed) gets the recomputed verdict.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -40,10 +67,15 @@ from cbf_lab.errors import RecordError, ScenarioError
 from cbf_lab.files import atomic_write
 from cbf_lab.geometry.frames import body_to_world
 from cbf_lab.params import Params
+from cbf_lab.verdict import COLLISION_TOL, VERDICT_VERSION, Collision, collision
 
-#: "timed_out" is timed out while moving; "deadlocked" timed out in a deadlock that began at
-#: ``outcome_step`` (:class:`cbf_lab.liveness.detector.DeadlockDetector`).
-OUTCOMES = ("arrived", "timed_out", "deadlocked", "infeasible", "solver_failure")
+#: Every outcome (see "Outcomes" in the module docstring): "collided" (exact clearance below
+#: ``-COLLISION_TOL`` at some state; takes precedence), else how the loop ended: "arrived",
+#: "timed_out" (while moving), "deadlocked" (timed out in a deadlock that began at
+#: ``outcome_step``), "infeasible", "solver_failure".
+OUTCOMES = ("arrived", "collided", "timed_out", "deadlocked", "infeasible", "solver_failure")
+#: How a control loop can end (``loop_outcome``): every outcome but "collided".
+LOOP_OUTCOMES = tuple(o for o in OUTCOMES if o != "collided")
 
 _ARRAYS = (
     "t", "state", "pose", "control", "slack", "V_d", "V_theta", "min_h", "clearance",
@@ -57,6 +89,8 @@ _META = {
     "control_names": list, "control_units": list, "outcome": str, "outcome_step": int, "message": str,
     "snapshot_times": list, "n_obstacles": int,
 }
+#: Meta keys of the verdict (written since VERDICT_VERSION 1; a file without them is older).
+_META_VERDICT = {"loop_outcome": str, "loop_step": int, "collision_tolerance": float, "verdict_version": int}
 #: Arrays that must stay finite in a valid run, with the name a report uses for them
 #: (V_theta is NaN by design when there is no heading CLF; step times are wall clock).
 _FINITE = (("min_h", "h"), ("clearance", "exact clearance"), ("state", "state"), ("pose", "pose"),
@@ -81,9 +115,33 @@ def _params_from_dict(data: dict[str, Any], file: str) -> Params:
 
 @dataclass
 class Record:
-    """One closed-loop run (see the module docstring for the arrays).
+    """One closed-loop run (see the module docstring for the arrays and the outcomes).
 
     ``params`` is the :class:`~cbf_lab.params.Params` the run used (a plain dict only on disk).
+
+    The outcome is judged when the record is built (:func:`cbf_lab.verdict.collision` on
+    ``clearance``): given a loop outcome ("arrived", ..., "solver_failure") and a clearance that
+    goes below ``-COLLISION_TOL``, the record becomes ``outcome = "collided"`` with
+    ``outcome_step`` the first recorded state in collision and the collision (and the given
+    message, if any) in ``message``; the given ending is kept in ``loop_outcome`` /
+    ``loop_step``. Built with ``outcome = "collided"``, it must name ``loop_outcome`` and agree
+    with the clearance (else :class:`~cbf_lab.errors.RecordError`).
+
+    Attributes
+    ----------
+    outcome : str
+        The verdict, one of :data:`OUTCOMES`.
+    outcome_step : int
+        Its recorded state: the first in collision, the arrival, the start of the deadlock, the
+        failing step, or the last step (timed out).
+    message : str
+        The collision in words (for "collided"), the solver's error message (infeasible, solver
+        failure), or "".
+    loop_outcome : str
+        How the control loop ended, one of :data:`LOOP_OUTCOMES` (equal to ``outcome`` unless
+        the run collided; "" when building a record: filled from ``outcome``).
+    loop_step : int
+        The step of ``loop_outcome`` (-1 when building a record: filled from ``outcome_step``).
     """
 
     scenario: str
@@ -119,12 +177,61 @@ class Record:
     message: str = ""
     snapshot_times: list[float] = field(default_factory=list)
     liveness: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
+    loop_outcome: str = ""
+    loop_step: int = -1
+
+    def __post_init__(self) -> None:
+        self._judge("<Record>")
+
+    def _judge(self, source: str) -> None:
+        """Set the verdict from the clearance (:func:`cbf_lab.verdict.collision`); see the class docstring.
+
+        Raises
+        ------
+        RecordError
+            An unknown outcome, "collided" without a loop outcome, at another step than the
+            first in collision, or with a clearance that never goes below ``-COLLISION_TOL``.
+        """
+        if self.outcome != "collided":
+            if self.outcome not in LOOP_OUTCOMES:
+                raise RecordError(source, f"outcome {self.outcome!r} is not one of {', '.join(OUTCOMES)}")
+            self.loop_outcome, self.loop_step = self.outcome, self.outcome_step
+        elif self.loop_outcome not in LOOP_OUTCOMES:
+            raise RecordError(source, f"outcome 'collided' with loop_outcome {self.loop_outcome!r}; "
+                                      f"expected how the loop ended, one of {', '.join(LOOP_OUTCOMES)}")
+        c = self.clearance
+        if not (isinstance(c, np.ndarray) and c.ndim == 2 and np.issubdtype(c.dtype, np.number)):
+            return  # a malformed array: validate() names it
+        hit = collision(self)
+        if hit is None:
+            if self.outcome == "collided":
+                raise RecordError(source, f"outcome 'collided', but the exact clearance never goes below "
+                                          f"-{COLLISION_TOL:g} m (smallest {float(np.min(c)) if c.size else math.inf:.3g} m)")
+        elif self.outcome != "collided":
+            t = self.t[self.loop_step] if isinstance(self.t, np.ndarray) and 0 <= self.loop_step < self.t.size else None
+            when = f" (t = {float(t):.1f} s)" if t is not None else ""
+            loop = f"loop outcome: {self.loop_outcome} at step {self.loop_step}{when}"
+            self.message = f"{hit.message}; {loop}" + (f" ({self.message})" if self.message else "")
+            self.outcome, self.outcome_step = "collided", hit.step
+        elif self.outcome_step != hit.step:
+            raise RecordError(source, f"outcome 'collided' at step {self.outcome_step}, but the first step in "
+                                      f"collision is {hit.step} ({hit.message})")
 
     # ------------------------------------------------------------------ queries
     @property
     def arrived(self) -> bool:
-        """True when the robot reached the goal within the arrival tolerance."""
+        """True when the robot reached the goal within the arrival tolerance and never collided."""
         return self.outcome == "arrived"
+
+    @property
+    def collided(self) -> bool:
+        """True when the exact clearance went below ``-COLLISION_TOL`` (``outcome == "collided"``)."""
+        return self.outcome == "collided"
+
+    @property
+    def collision(self) -> Collision | None:
+        """Where the run first collided and how deep (:func:`cbf_lab.verdict.collision`), or None."""
+        return collision(self)
 
     @property
     def deadlocked(self) -> bool:
@@ -181,10 +288,18 @@ class Record:
         """The numbers of report.json for this run (plain Python types; NaN stays NaN here)."""
         ms = self.step_time * 1e3
         bounds_ok = bool(np.all(np.abs(self.control) <= self.u_max + 1e-9)) if self.control.size else True
+        hit = self.collision
         return {
             "arrived": self.arrived,
             "outcome": self.outcome,
             "outcome_step": self.outcome_step,
+            "collided": self.collided,
+            "collision": None if hit is None else {
+                "step": hit.step, "t_s": hit.time, "obstacle": hit.obstacle_name, "depth_m": hit.depth,
+                "deepest_step": hit.deepest_step, "deepest_obstacle": hit.deepest_name},
+            "collision_tolerance_m": COLLISION_TOL,
+            "loop_outcome": self.loop_outcome,
+            "loop_step": self.loop_step,
             "arrival_time_s": self.arrival_time,
             "steps": self.steps,
             "min_h": [float(v) for v in np.min(self.min_h, axis=0)] if self.steps else [],
@@ -254,10 +369,12 @@ class Record:
             raise RecordError(source, f"array 'collision_owner' names obstacles outside 0..{n_obs - 1}")
         if self.liveness.shape not in ((K - 1,), (0,)):
             raise RecordError(source, f"array 'liveness' has shape {self.liveness.shape}; expected ({K - 1},) or (0,)")
-        if self.outcome not in OUTCOMES:
-            raise RecordError(source, f"outcome {self.outcome!r} is not one of {', '.join(OUTCOMES)}")
-        if not 0 <= self.outcome_step <= K - 1:
-            raise RecordError(source, f"outcome_step {self.outcome_step} is outside the run's steps 0..{K - 1}")
+        if self.outcome not in OUTCOMES or self.loop_outcome not in LOOP_OUTCOMES:
+            raise RecordError(source, f"outcome {self.outcome!r} (loop outcome {self.loop_outcome!r}) is not one "
+                                      f"of {', '.join(OUTCOMES)}")
+        if not 0 <= self.outcome_step <= K - 1 or not 0 <= self.loop_step <= K - 1:
+            raise RecordError(source, f"outcome_step {self.outcome_step} (loop step {self.loop_step}) is outside "
+                                      f"the run's steps 0..{K - 1}")
         if not isinstance(self.params, Params):
             raise RecordError(source, f"params is a {type(self.params).__name__}, not a cbf_lab.params.Params")
 
@@ -271,7 +388,8 @@ class Record:
             "params": self.params.to_dict(), "solver": self.solver, "obstacle_names": self.obstacle_names,
             "control_names": self.control_names, "control_units": self.control_units, "outcome": self.outcome,
             "outcome_step": self.outcome_step, "message": self.message, "snapshot_times": list(self.snapshot_times),
-            "n_obstacles": len(self.obstacle_outlines),
+            "n_obstacles": len(self.obstacle_outlines), "loop_outcome": self.loop_outcome,
+            "loop_step": self.loop_step, "collision_tolerance": COLLISION_TOL, "verdict_version": VERDICT_VERSION,
         }
         arrays = {key: getattr(self, key) for key in _ARRAYS}
         arrays.update({f"obstacle_outline_{i}": o for i, o in enumerate(self.obstacle_outlines)})
@@ -315,7 +433,7 @@ class Record:
                 raise RecordError(file, f"meta has no {key!r}")
             if not isinstance(meta[key], kind) or (kind is int and isinstance(meta[key], bool)):
                 raise RecordError(file, f"meta {key!r} = {meta[key]!r} is not a {kind.__name__}")
-        unknown = sorted(set(meta) - set(_META))
+        unknown = sorted(set(meta) - set(_META) - set(_META_VERDICT))
         if unknown:
             raise RecordError(file, f"meta has unknown key {unknown[0]!r}")
         n_obs = meta.pop("n_obstacles")
@@ -362,6 +480,33 @@ class Record:
                         raise
                     raise RecordError(file, f"truncated or corrupt .npz ({exc})") from None
         meta["params"] = _params_from_dict(meta["params"], file)
-        rec = cls(**meta, **arrays, obstacle_outlines=outlines)
+        return cls._judged(meta, arrays, outlines, file)
+
+    @classmethod
+    def _judged(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], outlines: list[np.ndarray],
+                file: str) -> "Record":
+        """The record of a file's meta and arrays, judged again; refused if a verdict it stores disagrees.
+
+        A file holding ``collision_tolerance`` (written since :data:`cbf_lab.verdict.VERDICT_VERSION`
+        1) must store the outcome and step that :func:`cbf_lab.verdict.collision` gives its
+        clearance; an older file gets the recomputed verdict.
+        """
+        for key, kind in _META_VERDICT.items():
+            value = meta.get(key)
+            kinds = (int, float) if kind is float else (kind,)  # JSON writes 1e-06 as a float, 0.0 may come back as 0
+            if key in meta and (isinstance(value, bool) or not isinstance(value, kinds)):
+                raise RecordError(file, f"meta {key!r} = {value!r} is not a {kind.__name__}")
+        tolerance = meta.pop("collision_tolerance", None)
+        meta.pop("verdict_version", None)
+        stored = (meta["outcome"], meta["outcome_step"])
+        try:
+            rec = cls(**meta, **arrays, obstacle_outlines=outlines)
+        except RecordError as exc:
+            raise RecordError(file, exc.problem) from None
         rec.validate(file)
+        if tolerance is not None and (rec.outcome, rec.outcome_step) != stored:
+            written = "" if tolerance == COLLISION_TOL else f" (the file was judged with a tolerance of {tolerance:g} m)"
+            raise RecordError(file, f"stored outcome {stored[0]!r} at step {stored[1]} disagrees with the verdict of "
+                                    f"its arrays, {rec.outcome!r} at step {rec.outcome_step}: {rec.message or 'no collision'}"
+                                    f"{written}; the file was changed after it was written")
         return rec

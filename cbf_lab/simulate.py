@@ -152,7 +152,9 @@ class Trajectory:
     liveness : list of int
         Per step: the deadlock detector's class (0 moving, 1 deadlocked; :mod:`cbf_lab.liveness`).
     outcome : str
-        "arrived", "timed_out" (while moving), "deadlocked", "infeasible" or "solver_failure".
+        How the loop ended: "arrived", "timed_out" (while moving), "deadlocked", "infeasible" or
+        "solver_failure" (the :class:`Record` built from it turns it into "collided" when the
+        exact clearance says so, :mod:`cbf_lab.verdict`).
     outcome_step : int
         Step of the outcome (for "deadlocked": the first step of the deadlock it ended in).
     message : str
@@ -303,9 +305,13 @@ def simulate(
     Returns
     -------
     Record
-        With outcome "arrived", "timed_out" (while moving), "deadlocked" (from ``outcome_step``
-        on, :class:`~cbf_lab.liveness.detector.DeadlockDetector`), "infeasible" or
-        "solver_failure" and the step; ``liveness`` holds the detector's class of every step.
+        With outcome "collided" when the exact clearance went below
+        ``-cbf_lab.verdict.COLLISION_TOL`` (1e-6 m) at some recorded state (judged by
+        :func:`cbf_lab.verdict.collision` when the record is built; it takes precedence, and how
+        the loop ended is kept in ``loop_outcome`` / ``loop_step``), else how the loop ended:
+        "arrived", "timed_out" (while moving), "deadlocked" (from ``outcome_step`` on,
+        :class:`~cbf_lab.liveness.detector.DeadlockDetector`), "infeasible" or "solver_failure",
+        and the step; ``liveness`` holds the detector's class of every step.
 
     Raises
     ------
@@ -345,7 +351,11 @@ def simulate(
 def _record(scenario: Scenario, params: Params, solver: str, model: RobotModel, controller: CLFCBFQP,
             rows: SampledCBF | ExactCBF, run: Trajectory, state: np.ndarray, pose: np.ndarray,
             clearance: np.ndarray, obs_pos: np.ndarray, obs_vel: np.ndarray) -> Record:
-    """The :class:`Record` of one run: its arrays shaped, the scenario's description attached."""
+    """The :class:`Record` of one run: its arrays shaped, the scenario's description attached.
+
+    The loop's outcome goes in; the record judges it against the exact clearance
+    (:func:`cbf_lab.verdict.collision`, in ``Record.__post_init__``) and says "collided" when it must.
+    """
     n_obs = len(scenario.obstacles)
     V = np.array(run.V).reshape(-1, controller.k)
     return Record(

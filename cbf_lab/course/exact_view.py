@@ -655,7 +655,7 @@ def comparison_markdown(records: Mapping[str, Record]) -> str:
     for r in comparison_rows(records):
         arrival = "-" if r["arrival_s"] is None else f"{r['arrival_s']:.1f}"
         min_h = "-" if r["min_h"] is None else f"{r['min_h']:.3f}"
-        gap = f"**{r['min_clearance']:.3f}**" if r["min_clearance"] < 0 else f"{r['min_clearance']:.3f}"
+        gap = f"**{r['min_clearance']:.3f}**" if r["outcome"] == "collided" else f"{r['min_clearance']:.3f}"
         lines.append(f"| {r['run']} | {r['outcome']} | {arrival} | {r['steps']} | {min_h} | {gap} | {r['at_s']:.1f} "
                      f"| {r['obstacle']} |")
     return "\n".join(lines)

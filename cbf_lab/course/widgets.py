@@ -119,7 +119,7 @@ def rerun(
     Returns
     -------
     Record
-        The run, whatever its outcome ("arrived", "timed_out", "infeasible", "solver_failure").
+        The run, whatever its outcome ("arrived", "collided", "timed_out", "deadlocked", "infeasible", ...).
         Unless ``name`` is overridden, its parameter-set name says what changed, e.g.
         ``"paper + dh_dt=False, obstacle speed x1.5"`` (figure titles show it).
 
@@ -188,8 +188,25 @@ def min_clearance(record: Record) -> float:
     return float(np.min(record.clearance)) if record.clearance.size else float("inf")
 
 
+def _loop_text(record: Record, outcome: str, step: int) -> str:
+    """How the control loop ended, in words (``outcome`` one of the loop outcomes, at ``step``)."""
+    t_end = step * record.params.dt
+    if outcome == "arrived":
+        return f"arrived at t = {t_end:.1f} s"
+    if outcome == "timed_out":
+        return f"timed out at t = {t_end:.1f} s, goal not reached"
+    if outcome == "deadlocked":
+        return f"deadlocked from t = {t_end:.1f} s (step {step}), goal not reached"
+    if outcome == "infeasible":
+        return f"QP infeasible at t = {t_end:.1f} s (step {step})"
+    return f"QP solver failed at t = {t_end:.1f} s (step {step})"
+
+
 def outcome_text(record: Record) -> str:
     """One sentence on how a run ended, with its smallest exact clearance.
+
+    The verdict is the record's ``outcome`` (:func:`cbf_lab.verdict.collision`): a collided run
+    says so first, then how its control loop ended.
 
     Parameters
     ----------
@@ -198,24 +215,19 @@ def outcome_text(record: Record) -> str:
     Returns
     -------
     str
-        E.g. ``"arrived at t = 13.5 s; min clearance 0.470 m"`` or
-        ``"QP infeasible at t = 5.8 s (step 58); min clearance -0.133 m: COLLISION"``.
+        E.g. ``"arrived at t = 13.5 s; min clearance 0.470 m"`` or ``"COLLIDED with rectangle
+        at t = 5.1 s (step 51), loop outcome: QP infeasible at t = 5.8 s (step 58); min clearance -0.133 m"``.
+        One ``"; "`` only, before the clearance.
     """
-    t_end = record.outcome_step * record.params.dt
-    if record.outcome == "arrived":
-        head = f"arrived at t = {record.arrival_time:.1f} s"
-    elif record.outcome == "timed_out":
-        head = f"timed out at t = {t_end:.1f} s, goal not reached"
-    elif record.outcome == "deadlocked":
-        head = f"deadlocked from t = {t_end:.1f} s (step {record.outcome_step}), goal not reached"
-    elif record.outcome == "infeasible":
-        head = f"QP infeasible at t = {t_end:.1f} s (step {record.outcome_step})"
+    if record.collided:
+        hit = record.collision
+        head = (f"COLLIDED with {hit.obstacle_name} at t = {hit.time:.1f} s (step {hit.step}), loop outcome: "
+                f"{_loop_text(record, record.loop_outcome, record.loop_step)}")
     else:
-        head = f"QP solver failed at t = {t_end:.1f} s (step {record.outcome_step})"
+        head = _loop_text(record, record.outcome, record.outcome_step)
     gap = min_clearance(record)
     # round first, then add 0.0, so that a touch at -1e-12 m prints as 0.000, not -0.000
-    tail = f"; min clearance {round(gap, 3) + 0.0:.3f} m" + (": COLLISION" if gap < 0 else "")
-    return head + tail
+    return f"{head}; min clearance {round(gap, 3) + 0.0:.3f} m"
 
 
 def draw(record: Record, k: int | None = None, *, title: str | None = None) -> Figure:

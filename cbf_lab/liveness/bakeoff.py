@@ -12,8 +12,11 @@ A pair is a CBF method of the sampling study (``"M24"``, ``"exact_guard"``, ...;
 labelled ``"<method>+<escape>"``. Each run is scored with the exact clearance of the robot's
 polygon to every obstacle over every recorded state (as the sampling study scores it).
 
-Per pair and set the table counts arrived / deadlocked / timed out while moving / infeasible
-(solver failures with them) and the runs below -1 mm exact clearance, and gives the median
+Per pair and set the table counts arrived / collided / deadlocked / timed out while moving /
+infeasible (solver failures with them), each run once by its record's verdict: "collided" (exact
+clearance below ``-COLLISION_TOL`` = 1e-6 m at some state, :func:`cbf_lab.verdict.collision`) is
+unsafe and takes precedence over how the loop ended (kept in ``loop_outcome``). The runs below
+-1 mm exact clearance are a depth count beside it, not a verdict. The table gives the median
 time to goal and path length over the arrived runs, and the step time: the median of the
 runs' median step times, the median of their 95th percentiles and the largest step of all.
 Step times are wall-clock on a shared machine; everything else is deterministic.
@@ -43,6 +46,7 @@ from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import simulate
 from cbf_lab.study.generator import load_seed_set, random_scenario
 from cbf_lab.study.runner import method_params
+from cbf_lab.verdict import COLLISION_TOL, row_outcome
 
 __all__ = ["SETS", "DEFAULT_METHODS", "DEFAULT_ESCAPES", "PENETRATION_TOL", "BakeoffRun", "BakeoffResult",
            "bakeoff", "run_pair", "pair_label"]
@@ -50,7 +54,8 @@ __all__ = ["SETS", "DEFAULT_METHODS", "DEFAULT_ESCAPES", "PENETRATION_TOL", "Bak
 SETS = ("study", "paper", "deadlock")
 DEFAULT_METHODS = ("M24", "exact_guard")
 DEFAULT_ESCAPES = tuple(ESCAPES)
-#: A run "penetrates" when its exact clearance goes below minus this, m.
+#: Depth statistic, m: the tables count the runs below minus this ("below -1 mm"). Not the verdict
+#: (a run collided below ``-COLLISION_TOL``, :mod:`cbf_lab.verdict`).
 PENETRATION_TOL = 1e-3
 _PAPER = (("single_integrator", "single_integrator"), ("unicycle", "unicycle"))
 
@@ -70,8 +75,11 @@ class BakeoffRun:
         ``"study"``, ``"paper"`` or ``"deadlock"``.
     seed : int
         Scenario seed (for ``"paper"``: 1 for S1, 2 for S2).
-    dynamics, method, escape, outcome : str
+    dynamics, method, escape : str
+    outcome : str
+        The record's verdict ("collided" takes precedence over how the loop ended).
     outcome_step : int
+        Its step (for "collided": the first recorded state in collision).
     min_clearance : float
         Smallest exact clearance over the run, m.
     arrival_time : float or None
@@ -80,6 +88,10 @@ class BakeoffRun:
         Length of the reference point's path, m.
     median_step_ms, p95_step_ms, max_step_ms : float
         Controller time per step (rows, escape, QP, detector), ms.
+    loop_outcome : str
+        How the control loop ended (``Record.loop_outcome``): ``outcome`` unless the run collided.
+        A run read from a file written before the verdict is judged again from ``min_clearance``
+        (:meth:`BakeoffResult.from_json`); its ``outcome_step`` is then the loop's.
     """
 
     set: str
@@ -95,6 +107,7 @@ class BakeoffRun:
     median_step_ms: float
     p95_step_ms: float
     max_step_ms: float
+    loop_outcome: str = ""
 
     @property
     def pair(self) -> str:
@@ -140,7 +153,7 @@ def run_pair(set_name: str, seed: int, dynamics: str, method: str, escape: str, 
         arrival_time=rec.arrival_time, path_length=path,
         median_step_ms=float(np.median(ms)) if ms.size else math.nan,
         p95_step_ms=float(np.percentile(ms, 95)) if ms.size else math.nan,
-        max_step_ms=float(ms.max()) if ms.size else math.nan,
+        max_step_ms=float(ms.max()) if ms.size else math.nan, loop_outcome=rec.loop_outcome,
     )
 
 
@@ -162,6 +175,7 @@ def _aggregate(runs: Sequence[BakeoffRun]) -> dict[str, Any]:
     return {
         "runs": len(runs),
         "arrived": len(arrived),
+        "collided": sum(r.outcome == "collided" for r in runs),
         "deadlocked": sum(r.outcome == "deadlocked" for r in runs),
         "timed_out_moving": sum(r.outcome == "timed_out" for r in runs),
         "infeasible": sum(r.outcome in ("infeasible", "solver_failure") for r in runs),
@@ -199,12 +213,13 @@ class BakeoffResult:
         return [{"pair": p, **_aggregate(self.of(p, set_name))} for p in self.pairs if self.of(p, set_name)]
 
     def table_markdown(self, set_name: str) -> str:
-        head = ("| pair | runs | arrived | deadlocked | timed out moving | infeasible | below -1 mm | worst clearance (m) "
-                "| time to goal (s) | path (m) | median step (ms) | p95 step (ms) | max step (ms) |")
-        lines = [head, "|" + "---|" * 13]
+        head = ("| pair | runs | arrived | collided | deadlocked | timed out moving | infeasible | below -1 mm "
+                "| worst clearance (m) | time to goal (s) | path (m) | median step (ms) | p95 step (ms) | max step (ms) |")
+        lines = [head, "|" + "---|" * 14]
         for row in self.table(set_name):
             lines.append(
-                f"| {row['pair']} | {row['runs']} | {row['arrived']} | {row['deadlocked']} | {row['timed_out_moving']} "
+                f"| {row['pair']} | {row['runs']} | {row['arrived']} | {row['collided']} | {row['deadlocked']} "
+                f"| {row['timed_out_moving']} "
                 f"| {row['infeasible']} | {row['below_1mm']} | {_cell(row['worst_clearance'], '.4f')} "
                 f"| {_cell(row['time_to_goal_s'], '.1f')} | {_cell(row['path_length_m'], '.1f')} "
                 f"| {_cell(row['median_step_ms'], '.3f')} | {_cell(row['p95_step_ms'], '.3f')} "
@@ -230,7 +245,8 @@ class BakeoffResult:
             "# Liveness bake-off: CBF methods x deadlock escapes",
             "",
             f"Parameter set `{m['params']}`, horizon {m['t_max']} s, dt {m['dt']} s; {m['backend']} with "
-            f"{m['workers']} worker(s), {m['wall_time_s']:.0f} s wall. Outcomes: arrived; deadlocked (timed out in a "
+            f"{m['workers']} worker(s), {m['wall_time_s']:.0f} s wall. Outcomes: arrived; collided (exact clearance "
+            f"below -{COLLISION_TOL:g} m at some state: unsafe, whatever the loop did); deadlocked (timed out in a "
             "deadlock the detector confirmed: CLF slack active, stalled, -grad V in the cone of the active CBF rows); "
             "timed out while moving; infeasible (QP without solution). Time to goal and path length: median over the "
             "arrived runs. Step time: median of the runs' medians, median of their p95, largest step of all "
@@ -250,7 +266,16 @@ class BakeoffResult:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> BakeoffResult:
-        return cls([BakeoffRun(**r) for r in data["runs"]], list(data["pairs"]), dict(data["meta"]))
+        """Inverse of :meth:`to_json`; a run written before the verdict (no ``loop_outcome``) is judged
+        again from its ``min_clearance`` (:func:`cbf_lab.verdict.row_outcome`)."""
+        def run(r: dict[str, Any]) -> BakeoffRun:
+            if "loop_outcome" in r:
+                return BakeoffRun(**r)
+            outcome = row_outcome(r["outcome"], r["min_clearance"])
+            arrival = r["arrival_time"] if outcome == "arrived" else None  # "s, for an arrived run"
+            return BakeoffRun(**{**r, "outcome": outcome, "arrival_time": arrival, "loop_outcome": r["outcome"]})
+
+        return cls([run(r) for r in data["runs"]], list(data["pairs"]), dict(data["meta"]))
 
     @classmethod
     def load(cls, path: str | Path) -> BakeoffResult:
@@ -267,7 +292,8 @@ class BakeoffResult:
         sets = [s for s in SETS if s != "paper" and any(r.set == s for r in self.runs)]
         fig = Figure(figsize=(11.0, 4.2 * max(1, len(sets))))
         axes = [fig.add_subplot(len(sets), 1, i + 1) for i in range(len(sets))] or [fig.add_subplot(1, 1, 1)]
-        keys = (("arrived", "C2"), ("deadlocked", "C3"), ("timed_out_moving", "C1"), ("infeasible", "C7"))
+        keys = (("arrived", "C2"), ("collided", "C6"), ("deadlocked", "C3"), ("timed_out_moving", "C1"),
+                ("infeasible", "C7"))
         for ax, s in zip(axes, sets):
             rows = self.table(s)
             x = np.arange(len(rows))
@@ -386,6 +412,6 @@ def bakeoff(methods: Sequence[str] = DEFAULT_METHODS, escapes: Sequence[str] = D
     meta = {"study": "bakeoff", "params": params, "t_max": float(t_max) if t_max is not None else p0.t_max,
             "dt": p0.dt, "sets": list(sets), "backend": "serial" if workers == 1 else "process pool",
             "workers": workers, "wall_time_s": round(time.perf_counter() - t0, 3),
-            "penetration_tol_m": PENETRATION_TOL}
+            "penetration_tol_m": PENETRATION_TOL, "collision_tolerance_m": COLLISION_TOL}
     pairs = [pair_label(m, e) for m in methods for e in escapes]
     return BakeoffResult(runs, pairs, meta)

@@ -129,6 +129,17 @@ def scene_extent(records: Record | Sequence[Record], pad: float = 1.5) -> tuple[
     return allp.min(axis=0) - pad, allp.max(axis=0) + pad
 
 
+def verdict_note(record: Record) -> str:
+    """The end of a figure title: ``"\\nCOLLIDED with circle at t = 1.4 s (step 14)"`` for a collided run, else "".
+
+    Reads the record's verdict (``outcome``, set by :func:`cbf_lab.verdict.collision`).
+    """
+    hit = record.collision if record.collided else None
+    if hit is None:
+        return ""
+    return f"\nCOLLIDED with {hit.obstacle_name} at t = {hit.time:.1f} s (step {hit.step})"
+
+
 def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_number: int | None = None) -> Figure:
     """Fig. 2 / Fig. 4: four snapshots of the run at the paper's times.
 
@@ -168,7 +179,7 @@ def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_numb
             ax.legend(loc="lower right", fontsize=7)
     for ax in axes[n:]:
         ax.set_visible(False)
-    fig.suptitle(f"Fig. {fig_number}: {record.title} [{record.params.name} parameters]")
+    fig.suptitle(f"Fig. {fig_number}: {record.title} [{record.params.name} parameters]{verdict_note(record)}")
     return fig
 
 
@@ -220,7 +231,7 @@ def fig_cbf_controls(record: Record, fig_number: int | None = None) -> Figure:
     ax_h.set_title("(a) Changes in CBFs")
     plot_controls(ax_u, record)
     ax_u.set_title("(b) Changes in control variables")
-    fig.suptitle(f"Fig. {fig_number}: {record.title} [{record.params.name} parameters]")
+    fig.suptitle(f"Fig. {fig_number}: {record.title} [{record.params.name} parameters]{verdict_note(record)}")
     return fig
 
 
@@ -238,7 +249,7 @@ def fig_clearance(record: Record, title: str | None = None) -> Figure:
     ax.axhline(0.0, color="black", ls="--", lw=1)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("distance (m)")
-    ax.set_title(title or f"Exact clearance vs sampled h: {record.title}")
+    ax.set_title(title or f"Exact clearance vs sampled h: {record.title}{verdict_note(record)}")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return fig

@@ -6,7 +6,9 @@ their sources); the measured values come only from the records of this run.
 A verdict cannot claim more than the run shows: a record that holds a NaN or an infinity
 makes every claim drawn from it "invalid run: NaN in h at step k", and the claims that the
 robot reaches the goal while avoiding the obstacles (C1, C6) are "reproduced" only when the
-exact clearance (not the sampled h) stayed >= 0 all the way.
+run arrived without colliding: its outcome is the verdict of :func:`cbf_lab.verdict.collision`
+(the exact clearance, not the sampled h, never below ``-COLLISION_TOL`` = 1e-6 m), which
+takes precedence over the arrival.
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ def _unless(invalid: str | None, verdict: str) -> str:
 def _arrival_text(rec: Record, s: dict[str, Any]) -> str:
     """What the run did: arrival (or outcome) and the smallest exact clearance."""
     head = f"arrived at t = {s['arrival_time_s']:.1f} s" if s["arrived"] else f"{s['outcome']} (step {s['outcome_step']})"
+    if s["collided"]:
+        head += f", loop outcome {s['loop_outcome']} (step {s['loop_step']})"
     with np.errstate(invalid="ignore"):
         lowest = float(np.min(rec.clearance)) if rec.clearance.size else None
     return head + (f"; min exact clearance {lowest:.3f} m" if lowest is not None else "; no obstacles")
@@ -68,17 +72,15 @@ def _reach_verdict(rec: Record, s: dict[str, Any], invalid: str | None) -> str:
     Returns
     -------
     str
-        "reproduced", "NOT reproduced: ..." (not arrived, or the body overlapped an obstacle), or
-        "invalid run: ...".
+        "reproduced", "NOT reproduced: collided with ..." (the record's collision message),
+        "NOT reproduced: <outcome> at step k" (not arrived), or "invalid run: ...".
     """
     if invalid:
         return f"invalid run: {invalid}"
+    if s["collided"]:
+        return f"NOT reproduced: {rec.message}"
     if not s["arrived"]:
         return f"NOT reproduced: {s['outcome'].replace('_', ' ')} at step {s['outcome_step']}"
-    if rec.clearance.size and float(np.min(rec.clearance)) < 0:
-        k, i = np.unravel_index(int(np.argmin(rec.clearance)), rec.clearance.shape)
-        return (f"NOT reproduced: arrived, but the robot's body overlapped {rec.obstacle_names[i]} "
-                f"(exact clearance {rec.clearance[k, i]:.3f} m at t = {rec.t[k]:.1f} s)")
     return "reproduced"
 
 
@@ -102,7 +104,7 @@ def claims(records: dict[str, Record], extra: dict[str, Any] | None = None) -> l
         ``{"single_integrator": Record, "unicycle": Record}``.
     extra : dict or None
         Further measurements: ``"c11_points"`` (int), ``"c12"`` (dict with ``M``,
-        ``min_clearance``, ``min_h``).
+        ``min_clearance``, ``min_h``, ``outcome``; "collided" is the verdict that the body overlapped).
 
     Returns
     -------
@@ -149,7 +151,7 @@ def claims(records: dict[str, Record], extra: dict[str, Any] | None = None) -> l
         runs = extra["c12"]
         broken = [f"{c.get('invalid') or 'NaN or inf in its minima'} at M = {c['M']}" for c in runs
                   if c.get("invalid") or not (math.isfinite(c["min_h"]) and math.isfinite(c["min_clearance"]))]
-        between = [c for c in runs if c["min_h"] >= 0 and c["min_clearance"] < -1e-3]
+        between = [c for c in runs if c["min_h"] >= 0 and c["outcome"] == "collided"]
         measured = "; ".join(f"M = {c['M']}: min h {c['min_h']:.3f} m, clearance {c['min_clearance']:.3f} m ({c['outcome']})"
                              for c in runs)
         rows.append({"id": "C12", "paper": "sparse sampling can let the robot pass through a large obstacle",

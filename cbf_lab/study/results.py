@@ -4,7 +4,10 @@
 and gives the aggregate table (:meth:`~StudyResult.table`, Markdown), the figure (worst
 exact clearance against M), and the files ``study.md``, ``study.json`` and ``study.png``
 (:meth:`~StudyResult.save`, written atomically; :meth:`~StudyResult.load` reads them back).
-A run counts as penetrating when its exact clearance goes below ``-PENETRATION_TOL``.
+The verdict of a run is its record's outcome (:func:`cbf_lab.verdict.collision`): "collided"
+when its exact clearance went below ``-COLLISION_TOL`` (1e-6 m) at some state, counted as unsafe
+whatever the loop did (the loop's ending is kept in ``loop_outcome``). ``penetrating`` (exact
+clearance below ``-PENETRATION_TOL`` = 1 mm) is a *depth* statistic beside it, not a verdict.
 """
 
 from __future__ import annotations
@@ -21,10 +24,12 @@ from typing import Any
 from cbf_lab.files import write_files
 from cbf_lab.params import MODELS
 from cbf_lab.study.methods import Method
+from cbf_lab.verdict import COLLISION_TOL, row_outcome
 
 __all__ = ["PENETRATION_TOL", "RunResult", "StudyResult"]
 
-#: A run counts as penetrating when its exact clearance goes below minus this, metres.
+#: Depth statistic, metres: the tables count the runs whose exact clearance goes below minus this
+#: ("penetrating", deeper than 1 mm). Not the verdict: a run collided below ``-COLLISION_TOL``.
 PENETRATION_TOL = 1e-3
 
 _TIMING_FIELDS = ("median_step_ms",)
@@ -43,9 +48,11 @@ class RunResult:
     method : str
         Method label (:attr:`cbf_lab.study.methods.Method.label`).
     outcome : str
-        "arrived", "timed_out" (stalled while moving), "deadlocked", "infeasible" or "solver_failure".
+        The record's verdict: "collided" (exact clearance below ``-COLLISION_TOL``; takes
+        precedence), "arrived", "timed_out" (stalled while moving), "deadlocked", "infeasible" or
+        "solver_failure".
     outcome_step : int
-        Step of the outcome.
+        Step of the outcome (for "collided": the first recorded state in collision).
     steps : int
         Control steps taken.
     min_clearance : float
@@ -66,6 +73,8 @@ class RunResult:
     median_step_ms : float
         Median controller time per step (rows + QP), milliseconds (wall clock: not part
         of the identity of a run).
+    loop_outcome : str
+        How the control loop ended (``Record.loop_outcome``): ``outcome`` unless the run collided.
     """
 
     seed: int
@@ -82,10 +91,16 @@ class RunResult:
     max_qp_violation: float
     discrete_guard: float
     median_step_ms: float
+    loop_outcome: str = ""
+
+    @property
+    def collided(self) -> bool:
+        """The verdict: the run's exact clearance went below ``-COLLISION_TOL`` (outcome "collided")."""
+        return self.outcome == "collided"
 
     @property
     def penetrates(self) -> bool:
-        """True when the exact clearance went below ``-PENETRATION_TOL``."""
+        """Depth statistic: the exact clearance went below ``-PENETRATION_TOL`` (1 mm; implies ``collided``)."""
         return self.min_clearance < -PENETRATION_TOL
 
     def identity(self) -> tuple:
@@ -99,11 +114,20 @@ class RunResult:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunResult:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`.
+
+        A row written before the verdict (no ``loop_outcome``) is judged again from its smallest
+        clearance (:func:`cbf_lab.verdict.row_outcome`): its outcome becomes "collided" when the
+        clearance says so, the stored one goes to ``loop_outcome`` (``outcome_step`` stays the
+        loop's: such a row does not hold the first step in collision).
+        """
         values = dict(data)
         for key in ("min_h", "min_clearance", "median_step_ms"):
             if values.get(key) is None:
                 values[key] = math.inf if key == "min_h" else math.nan
+        if "loop_outcome" not in values:
+            values["loop_outcome"] = values["outcome"]
+            values["outcome"] = row_outcome(values["outcome"], values["min_clearance"])
         return cls(**values)
 
 
@@ -124,6 +148,7 @@ def _aggregate(runs: Sequence[RunResult]) -> dict[str, Any]:
     return {
         "runs": len(runs),
         "arrived": sum(r.outcome == "arrived" for r in runs),
+        "collided": sum(r.collided for r in runs),
         "stalled": sum(r.outcome == "timed_out" for r in runs),
         "infeasible": sum(r.outcome == "infeasible" for r in runs),
         "solver_failure": sum(r.outcome == "solver_failure" for r in runs),
@@ -169,8 +194,10 @@ class StudyResult:
         """The aggregate table: one row per method (and per robot model if ``by_dynamics``).
 
         Columns: ``method``, ``dynamics`` ("all" unless ``by_dynamics``), ``runs``,
-        ``arrived``, ``stalled`` (timed out while moving), ``infeasible``, ``solver_failure``, ``deadlocked``,
-        ``penetrating`` (exact clearance < -1e-3 m), ``worst_clearance`` (m),
+        ``arrived``, ``collided`` (the verdict: exact clearance < -1e-6 m at some state; these runs
+        are in no other outcome column), ``stalled`` (timed out while moving), ``infeasible``,
+        ``solver_failure``, ``deadlocked``, ``penetrating`` (a depth: exact clearance < -1e-3 m),
+        ``worst_clearance`` (m),
         ``worst_seed``, ``worst_dynamics``, ``points_per_obstacle`` (mean) and
         ``median_step_ms`` (median over the runs of each run's median controller time).
 
@@ -190,18 +217,19 @@ class StudyResult:
     # ------------------------------------------------------------------ output
     def table_markdown(self, by_dynamics: bool = False) -> str:
         """The aggregate table (see :meth:`table`) as a Markdown table."""
-        head = ("| method | runs | arrived | stalled (timed out) | infeasible | solver failure | deadlocked "
-                "| clearance < -1e-3 m | worst clearance (m) | worst run | points / obstacle | median step (ms) |")
-        lines = [head, "|" + "---|" * 12]
+        head = ("| method | runs | arrived | collided | stalled (timed out) | infeasible | solver failure | deadlocked "
+                "| of them, deeper than 1 mm | worst clearance (m) | worst run | points / obstacle | median step (ms) |")
+        lines = [head, "|" + "---|" * 13]
         lines += [f"| {t['method']}{'' if t['dynamics'] == 'all' else ' / ' + t['dynamics']} | {t['runs']} "
-                  f"| {t['arrived']} | {t['stalled']} | {t['infeasible']} | {t['solver_failure']} | {t['deadlocked']} "
+                  f"| {t['arrived']} | {t['collided']} | {t['stalled']} | {t['infeasible']} | {t['solver_failure']} "
+                  f"| {t['deadlocked']} "
                   f"| {t['penetrating']} | {_fmt_m(t['worst_clearance'])} | seed {t['worst_seed']} "
                   f"({t['worst_dynamics']}) | {t['points_per_obstacle']:.1f} | {t['median_step_ms']:.3f} |"
                   for t in self.table(by_dynamics)]
         return "\n".join(lines)
 
     def markdown(self) -> str:
-        """The report: the table over all runs, then per robot model, then the penetrating runs."""
+        """The report: the table over all runs, then per robot model, then the collided runs."""
         n_scen = len({(r.seed, r.dynamics) for r in self.runs})
         meta = self.meta
         lines = [
@@ -210,7 +238,9 @@ class StudyResult:
             f"{n_scen} random scenarios (`cbf_lab.study.generator`, seeds from `{meta.get('seeds', '?')}`), "
             f"parameter set `{meta.get('params', 'paper')}`, horizon {meta.get('t_max', '?')} s, "
             f"dt {meta.get('dt', '?')} s. Clearance is the exact distance between the robot's polygon "
-            "and each obstacle (negative: overlap depth), over every recorded state of a run.",
+            "and each obstacle (negative: overlap depth), over every recorded state of a run. A run *collided* "
+            f"when it went below -{COLLISION_TOL:g} m at some state (the verdict; it takes precedence over how the "
+            "loop ended, which the list of collided runs shows); deeper than 1 mm is a depth count among them.",
             "",
             self.table_markdown(),
             "",
@@ -219,12 +249,13 @@ class StudyResult:
             self.table_markdown(by_dynamics=True),
             "",
         ]
-        bad = sorted((r for r in self.runs if r.penetrates), key=lambda r: (self.methods.index(r.method), r.min_clearance))
-        lines += ["## Runs with clearance < -1e-3 m", ""]
+        bad = sorted((r for r in self.runs if r.collided), key=lambda r: (self.methods.index(r.method), r.min_clearance))
+        lines += ["## Collided runs", ""]
         if bad:
-            lines += ["| method | seed | dynamics | outcome | min clearance (m) | at step | obstacle |", "|" + "---|" * 7]
-            lines += [f"| {r.method} | {r.seed} | {r.dynamics} | {r.outcome} | {_fmt_m(r.min_clearance)} "
-                      f"| {r.min_clearance_step} | {r.min_clearance_obstacle} |" for r in bad]
+            lines += ["| method | seed | dynamics | first step in collision | loop outcome | min clearance (m) "
+                      "| at step | obstacle |", "|" + "---|" * 8]
+            lines += [f"| {r.method} | {r.seed} | {r.dynamics} | {r.outcome_step} | {r.loop_outcome} "
+                      f"| {_fmt_m(r.min_clearance)} | {r.min_clearance_step} | {r.min_clearance_obstacle} |" for r in bad]
         else:
             lines.append("None.")
         guards = {}

@@ -40,6 +40,7 @@ from cbf_lab.simulate import simulate
 from cbf_lab.study.generator import SEED_SET, check_seed, load_seed_set, random_scenario
 from cbf_lab.study.methods import DEFAULT_METHODS, Method, method_params
 from cbf_lab.study.results import PENETRATION_TOL, RunResult, StudyResult
+from cbf_lab.verdict import COLLISION_TOL
 
 __all__ = ["DEFAULT_METHODS", "run_one", "sampling_study"]
 
@@ -103,6 +104,7 @@ def run_one(seed: int, dynamics: str, method: Method | str, params: str | Params
         points_per_obstacle=len(rec.collision_points) / n_obs,
         max_qp_violation=float(np.max(rec.max_violation, initial=0.0)), discrete_guard=float(p.discrete_guard),
         median_step_ms=float(np.median(rec.step_time)) * 1e3 if rec.step_time.size else math.nan,
+        loop_outcome=rec.loop_outcome,
     )
 
 
@@ -256,7 +258,7 @@ def sampling_study(
         "backend": backend,
         "workers": workers,
         "wall_time_s": round(time.perf_counter() - t0, 3),
-        "penetration_tol_m": PENETRATION_TOL,
+        "penetration_tol_m": PENETRATION_TOL, "collision_tolerance_m": COLLISION_TOL,
     }
     return StudyResult([r for rows in results if rows is not None for r in rows], methods, meta)
 
