@@ -64,8 +64,8 @@ exit status:
   {EXIT_SOLVER_FAILURE}    simulate: the QP backend failed on a feasible QP (the record is written)
   {EXIT_TIMED_OUT}    simulate: timed out at t_max without reaching the goal (a failure of the task:
        the record is written)
-  {EXIT_UNSAFE}    simulate: the run collided (the robot's exact whole-body clearance went below
-       -{COLLISION_TOL:g} m: outcome "collided") or holds a NaN or an infinity; takes precedence over 3-5
+  {EXIT_UNSAFE}    simulate: the run collided (the robot's body overlapped an obstacle: exact clearance
+       below -{COLLISION_TOL:g} m, outcome "collided") or holds a NaN or an infinity; takes precedence over 3-5
   130  interrupted by Ctrl-C (SIGINT), 143 by SIGTERM; no partial results are left behind
 """
 

@@ -372,9 +372,9 @@ class Record:
         if self.outcome not in OUTCOMES or self.loop_outcome not in LOOP_OUTCOMES:
             raise RecordError(source, f"outcome {self.outcome!r} (loop outcome {self.loop_outcome!r}) is not one "
                                       f"of {', '.join(OUTCOMES)}")
-        if not 0 <= self.outcome_step <= K - 1 or not 0 <= self.loop_step <= K - 1:
-            raise RecordError(source, f"outcome_step {self.outcome_step} (loop step {self.loop_step}) is outside "
-                                      f"the run's steps 0..{K - 1}")
+        for key in ("outcome_step", "loop_step"):
+            if not 0 <= getattr(self, key) <= K - 1:
+                raise RecordError(source, f"{key} {getattr(self, key)} is outside the run's steps 0..{K - 1}")
         if not isinstance(self.params, Params):
             raise RecordError(source, f"params is a {type(self.params).__name__}, not a cbf_lab.params.Params")
 

@@ -159,7 +159,8 @@ def test_progress_line_flags_a_collision(tmp_path, capsys):
     assert main(["simulate", str(SCENARIOS_DIR / "large_obstacle.toml"), "--out", str(tmp_path)]) == 6
     captured = capsys.readouterr()
     assert "COLLISION" in captured.out
-    assert "collision: the robot's body overlaps" in captured.err and "exact clearance -" in captured.err
+    assert "collided with diamond at step" in captured.err and "exact clearance < -1e-06 m; deepest -" in captured.err
+    assert "large_obstacle: collided at step" in captured.out
     assert main(["simulate", str(SCENARIOS_DIR / "single_integrator.toml"), "--out", str(tmp_path)]) == 0
     captured = capsys.readouterr()
     assert "COLLISION" not in captured.out and captured.err == ""

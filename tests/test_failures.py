@@ -377,4 +377,5 @@ def test_non_finite_run_is_unsafe_whatever_its_outcome():
     clearance = rec.clearance.copy()
     clearance[3, 0] = -0.2
     status, reason = run_outcome(dataclasses.replace(rec, clearance=clearance, outcome="timed_out"))
-    assert status == 6 and reason.startswith("collision: the robot's body overlaps circle (exact clearance -0.200 m")
+    assert status == 6 and reason.startswith("collided with circle at step 3 (t = 0.3 s): exact clearance < -1e-06 m; "
+                                             "deepest -0.200 m")

@@ -20,6 +20,7 @@ from cbf_lab.geometry.shapes import Circle, Rectangle, paper_L
 from cbf_lab.study.methods import DEFAULT_METHODS, NAMED_METHODS, Method
 from cbf_lab.study.results import PENETRATION_TOL, RunResult, StudyResult
 from cbf_lab.study.runner import run_one, sampling_study
+from cbf_lab.verdict import COLLISION_TOL
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 
@@ -40,7 +41,9 @@ def test_serial_rows_in_task_order(serial):
         (s, d, m) for s, d in PAIRS for m in METHODS_SMALL]
     assert serial.meta["backend"] == "serial" and serial.meta["t_max"] == T_MAX
     for r in serial.runs:
-        assert r.outcome in ("arrived", "timed_out", "infeasible", "solver_failure")
+        assert r.outcome in ("arrived", "collided", "timed_out", "infeasible", "solver_failure")
+        assert r.collided == (r.min_clearance < -COLLISION_TOL)  # the verdict, and nothing else, says collided
+        assert r.loop_outcome in ("arrived", "timed_out", "infeasible", "solver_failure")
         assert 0 < r.steps <= 25 and r.median_step_ms > 0 and math.isfinite(r.min_clearance)
 
 
@@ -81,7 +84,9 @@ def test_table_counts(serial):
     assert [t["method"] for t in table] == METHODS_SMALL
     for t in table:
         runs = serial.of(t["method"])
-        assert t["runs"] == len(PAIRS) == t["arrived"] + t["stalled"] + t["infeasible"] + t["solver_failure"] + t["deadlocked"]
+        assert t["runs"] == len(PAIRS) == (t["arrived"] + t["collided"] + t["stalled"] + t["infeasible"]
+                                           + t["solver_failure"] + t["deadlocked"])
+        assert t["collided"] == sum(r.min_clearance < -COLLISION_TOL for r in runs)
         assert t["penetrating"] == sum(r.min_clearance < -PENETRATION_TOL for r in runs)
         assert t["worst_clearance"] == min(r.min_clearance for r in runs)
         assert t["median_step_ms"] > 0
@@ -90,7 +95,7 @@ def test_table_counts(serial):
         (m, d) for m in METHODS_SMALL for d in ("single_integrator", "unicycle")}
     assert sum(t["runs"] for t in by_dyn) == len(serial.runs)
     md = serial.markdown()
-    assert "| M8 | 3 |" in md and "## Runs with clearance < -1e-3 m" in md
+    assert "| M8 | 3 |" in md and "## Collided runs" in md
 
 
 def test_save_and_load(serial, tmp_path):
@@ -114,7 +119,7 @@ def test_cli_writes_the_study(tmp_path, serial, capsys):
     for name in ("study.md", "study.json", "study.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0
     printed = capsys.readouterr().out
-    assert "| method | runs | arrived | stalled (timed out) |" in printed and "wrote study.md" in printed
+    assert "| method | runs | arrived | collided | stalled (timed out) |" in printed and "wrote study.md" in printed
     # seed file order is by seed: 0 (si), 1 (uni), 4 (si) -- the same tasks as the fixture
     assert StudyResult.load(out / "study.json").identity() == serial.identity()
 
@@ -241,6 +246,9 @@ def test_saved_study_results():
     assert [(r.seed, r.dynamics) for r in result.runs[:: len(result.methods)]] == pairs
     table = {t["method"]: t for t in result.table()}
     assert table["exact_guard"]["penetrating"] == 0  # the target: no run below -1e-3 m
+    assert table["exact_guard"]["collided"] == 0  # nor below -COLLISION_TOL: the verdict
+    assert table["M24"]["collided"] >= table["M24"]["penetrating"] > 0  # every deep run is a collided run
+    assert result.meta["collision_tolerance_m"] == COLLISION_TOL  # the saved rows carry the verdict
     assert table["exact_guard"]["worst_clearance"] >= 0.0
     guards = {r.discrete_guard for r in result.of("exact_guard", "unicycle")}
     assert min(guards) == pytest.approx(0.0542, abs=1e-4) and max(guards) <= 0.11
@@ -252,7 +260,8 @@ def test_saved_study_results():
     # a spot check that the saved rows are what the code computes now
     r0 = result.runs[result.methods.index("exact")]
     again = run_one(r0.seed, r0.dynamics, "exact")
-    assert (again.outcome, again.outcome_step, again.steps) == (r0.outcome, r0.outcome_step, r0.steps)
+    assert (again.outcome, again.outcome_step, again.steps, again.loop_outcome) == (
+        r0.outcome, r0.outcome_step, r0.steps, r0.loop_outcome)
     assert again.min_clearance == pytest.approx(r0.min_clearance, abs=1e-9)
     assert np.isfinite([r.min_clearance for r in result.runs]).all()
 

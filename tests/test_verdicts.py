@@ -1,7 +1,8 @@
 """Issue 8, class 7: verdicts cannot lie.
 
 C1 and C6 ("reaches the goal while avoiding the obstacles") are "reproduced" only when the run
-arrived, its exact clearance stayed >= 0 and every value stayed finite. A NaN or an infinity
+arrived without colliding (its outcome is not "collided": the exact clearance never went below
+-COLLISION_TOL, :mod:`cbf_lab.verdict`) and every value stayed finite. A NaN or an infinity
 anywhere in a record makes every claim drawn from it "invalid run: ... at step k", and
 report.json stays strict JSON. The report is fed a real collision (S1 with M = 4 collision
 points: it arrives with the body through the rectangle) and records with NaN and inf.
@@ -36,7 +37,8 @@ def collided():
     """S1 with 4 points per obstacle: the sampled h says safe enough to arrive, the body overlaps."""
     params = dataclasses.replace(load_params("paper", "single_integrator"), M=4)
     rec = simulate(load_scenario("single_integrator"), params)
-    assert rec.arrived and rec.clearance.min() < -0.5  # the premise of the test, measured
+    assert rec.loop_outcome == "arrived" and rec.clearance.min() < -0.5  # the premise of the test, measured
+    assert rec.outcome == "collided" and not rec.arrived
     return rec
 
 
@@ -59,8 +61,10 @@ def test_clean_runs_are_reproduced(runs):
 def test_arriving_through_an_obstacle_is_not_reproduced(runs, collided):
     v = verdicts({**runs, "single_integrator": collided})
     k, i = np.unravel_index(np.argmin(collided.clearance), collided.clearance.shape)
-    assert v["C1"] == (f"NOT reproduced: arrived, but the robot's body overlapped {collided.obstacle_names[i]} "
-                       f"(exact clearance {collided.clearance[k, i]:.3f} m at t = {collided.t[k]:.1f} s)")
+    assert v["C1"] == f"NOT reproduced: {collided.message}"
+    assert v["C1"].startswith("NOT reproduced: collided with circle at step 14 (t = 1.4 s): exact clearance < -1e-06 m; "
+                              f"deepest {collided.clearance[k, i]:.3f} m, with {collided.obstacle_names[i]} at step {k} "
+                              f"(t = {collided.t[k]:.1f} s); loop outcome: arrived at step 163")
     assert v["C6"] == "reproduced"  # the other scenario is judged on its own record
     row = next(r for r in claims({**runs, "single_integrator": collided}) if r["id"] == "C1")
     assert f"min exact clearance {collided.clearance.min():.3f} m" in row["measured"]
@@ -68,10 +72,12 @@ def test_arriving_through_an_obstacle_is_not_reproduced(runs, collided):
 
 def test_a_collision_of_an_arrived_unicycle_is_not_reproduced(runs):
     bad = with_value(runs["unicycle"], "clearance", (50, 1), -0.01)
-    assert bad.arrived
+    assert runs["unicycle"].arrived and bad.outcome == "collided" and not bad.arrived  # judged when built
+    assert bad.loop_outcome == "arrived" and bad.outcome_step == 50
     v = verdicts({**runs, "unicycle": bad})
-    assert v["C6"].startswith("NOT reproduced: arrived, but the robot's body overlapped rectangle B "
-                              "(exact clearance -0.010 m at t = 5.0 s)")
+    assert v["C6"].startswith("NOT reproduced: collided with rectangle B at step 50 (t = 5.0 s): exact clearance "
+                              "< -1e-06 m; deepest -0.010 m, with rectangle B at step 50 (t = 5.0 s); loop outcome: "
+                              "arrived at step 197")
 
 
 def test_not_arriving_is_not_reproduced(runs):
@@ -104,13 +110,15 @@ def test_the_earliest_non_finite_value_is_named(runs):
 
 
 def test_c12_with_a_nan_is_invalid(runs):
-    c12 = [{"M": 4, "min_h": -0.3, "min_clearance": -1.1, "outcome": "arrived", "invalid": None},
-           {"M": 8, "min_h": float("nan"), "min_clearance": -0.2, "outcome": "timed_out", "invalid": None}]
+    c12 = [{"M": 4, "min_h": -0.3, "min_clearance": -1.1, "outcome": "collided", "invalid": None},
+           {"M": 8, "min_h": float("nan"), "min_clearance": -0.2, "outcome": "collided", "invalid": None}]
     assert verdicts(runs, {"c12": c12})["C12"] == "invalid run: NaN or inf in its minima at M = 8"
     c12[1] = {**c12[1], "min_h": 0.0, "invalid": "NaN in h at step 3 (obstacle circle)"}
     assert verdicts(runs, {"c12": c12})["C12"] == "invalid run: NaN in h at step 3 (obstacle circle) at M = 8"
     c12[1]["invalid"] = None
     assert verdicts(runs, {"c12": c12})["C12"].startswith("shown: at M = 8 ")
+    c12[1]["outcome"] = "timed_out"  # the verdict, not the clearance, says whether the body overlapped
+    assert verdicts(runs, {"c12": c12})["C12"] == "not shown at these M"
 
 
 def test_the_written_report_says_so_and_stays_strict_json(tmp_path, runs, collided):
@@ -126,9 +134,11 @@ def test_the_written_report_says_so_and_stays_strict_json(tmp_path, runs, collid
     assert data["scenarios"]["unicycle"]["min_h"][0] is None and data["scenarios"]["unicycle"]["min_h_overall"] is None
     assert data["scenarios"]["single_integrator"]["non_finite"] is None
     by_id = {row["id"]: row["verdict"] for row in data["claims"]}
-    assert by_id["C1"].startswith("NOT reproduced: arrived, but the robot's body overlapped")
+    assert by_id["C1"].startswith("NOT reproduced: collided with circle at step 14")
+    assert data["scenarios"]["single_integrator"]["outcome"] == "collided"
+    assert data["scenarios"]["single_integrator"]["arrived"] is False
     assert by_id["C6"] == "invalid run: NaN in h at step 20 (obstacle rectangle A)"
     text = (tmp_path / "report.md").read_text()
     assert "| C6 |" in text and "invalid run: NaN in h at step 20 (obstacle rectangle A) |" in text
     c1 = next(line for line in text.splitlines() if line.startswith("| C1 |"))
-    assert c1.endswith(" |") and "| NOT reproduced: arrived, but" in c1 and not c1.endswith("| reproduced |")
+    assert c1.endswith(" |") and "| NOT reproduced: collided with" in c1 and not c1.endswith("| reproduced |")

@@ -234,7 +234,8 @@ def test_rerun_without_dh_dt_collides_on_s1(s1) -> None:
     """The notebook-03 claim: S1 without dh/dt overlaps the moving rectangle, then the QP is infeasible."""
     scenario, params = s1
     rec = rerun(scenario, params, dh_dt=False)
-    assert rec.outcome == "infeasible"
+    assert rec.outcome == "collided" and rec.loop_outcome == "infeasible"  # the collision takes precedence
+    assert rec.outcome_step == 57 and rec.loop_step == 58
     assert rec.clearance[:, 1].min() < -0.1
     assert rerun(scenario, params).clearance.min() > 0.4
 
@@ -256,7 +257,8 @@ def test_outcome_text_for_each_outcome(s1) -> None:
     timed = outcome_text(rerun(scenario, params, t_max=1.0))
     assert timed.startswith("timed out at t = 1.0 s")
     bad = outcome_text(rerun(scenario, params, dh_dt=False))
-    assert bad.startswith("QP infeasible at t = 5.8 s (step 58)") and bad.endswith("COLLISION")
+    assert bad == ("COLLISION with rectangle at t = 5.7 s (step 57), loop outcome: QP infeasible at t = 5.8 s (step 58); "
+                   "min clearance -0.133 m")
 
 
 @pytest.mark.parametrize("change", [{}, {"t_max": 1.0}, {"dh_dt": False}])
@@ -281,7 +283,9 @@ def test_draw_a_run_that_failed_at_the_first_step(s1) -> None:
         V_d=rec.V_d[:0], V_theta=rec.V_theta[:0], min_h=rec.min_h[:0], clearance=rec.clearance[:1],
         obstacle_position=rec.obstacle_position[:1], obstacle_velocity=rec.obstacle_velocity[:1],
         step_time=rec.step_time[:0], n_rows=rec.n_rows[:0], max_violation=rec.max_violation[:0], outcome_step=0,
+        outcome="infeasible",  # the first state is clear: no collision, so the loop's outcome is the verdict
     )
+    assert empty.outcome == "infeasible" and not empty.collided
     fig = draw(empty)
     assert "QP infeasible at t = 0.0 s (step 0)" in fig.get_suptitle()
     fig.canvas.draw()

@@ -215,13 +215,13 @@ def outcome_text(record: Record) -> str:
     Returns
     -------
     str
-        E.g. ``"arrived at t = 13.5 s; min clearance 0.470 m"`` or ``"COLLIDED with rectangle
+        E.g. ``"arrived at t = 13.5 s; min clearance 0.470 m"`` or ``"COLLISION with rectangle
         at t = 5.1 s (step 51), loop outcome: QP infeasible at t = 5.8 s (step 58); min clearance -0.133 m"``.
         One ``"; "`` only, before the clearance.
     """
     if record.collided:
         hit = record.collision
-        head = (f"COLLIDED with {hit.obstacle_name} at t = {hit.time:.1f} s (step {hit.step}), loop outcome: "
+        head = (f"COLLISION with {hit.obstacle_name} at t = {hit.time:.1f} s (step {hit.step}), loop outcome: "
                 f"{_loop_text(record, record.loop_outcome, record.loop_step)}")
     else:
         head = _loop_text(record, record.outcome, record.outcome_step)

@@ -130,14 +130,14 @@ def scene_extent(records: Record | Sequence[Record], pad: float = 1.5) -> tuple[
 
 
 def verdict_note(record: Record) -> str:
-    """The end of a figure title: ``"\\nCOLLIDED with circle at t = 1.4 s (step 14)"`` for a collided run, else "".
+    """The end of a figure title: ``"\\nCOLLISION with circle at t = 1.4 s (step 14)"`` for a collided run, else "".
 
     Reads the record's verdict (``outcome``, set by :func:`cbf_lab.verdict.collision`).
     """
     hit = record.collision if record.collided else None
     if hit is None:
         return ""
-    return f"\nCOLLIDED with {hit.obstacle_name} at t = {hit.time:.1f} s (step {hit.step})"
+    return f"\nCOLLISION with {hit.obstacle_name} at t = {hit.time:.1f} s (step {hit.step})"
 
 
 def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_number: int | None = None) -> Figure:
