@@ -16,6 +16,7 @@ import pytest
 
 from cbf_lab import load_params, load_scenario, simulate
 from cbf_lab.cli import main
+from cbf_lab.verdict import COLLISION_TOL
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 
@@ -34,7 +35,7 @@ def same_outcome(new: str, old: str) -> bool:
 @pytest.mark.parametrize("scenario,pset", CASES)
 def test_trajectories_as_before_the_relayout(scenario, pset):
     rec = simulate(load_scenario(scenario), load_params(pset, scenario))
-    assert same_outcome(rec.outcome, str(REFERENCE[f"{scenario}.{pset}.outcome"]))
+    assert same_outcome(rec.loop_outcome, str(REFERENCE[f"{scenario}.{pset}.outcome"]))
     for name in ARRAYS:
         old = REFERENCE[f"{scenario}.{pset}.{name}"]
         new = getattr(rec, name)
@@ -66,6 +67,7 @@ def test_report_numbers_as_before_the_relayout(report, scenario):
 def test_c12_rerun_as_before_the_relayout(report):
     assert [r["M"] for r in report["c12"]] == [r["M"] for r in REPORT["c12"]]
     for old, new in zip(REPORT["c12"], report["c12"]):
-        assert same_outcome(new["outcome"], old["outcome"]), old["M"]
+        assert same_outcome(new["loop_outcome"], old["outcome"]), old["M"]  # the loop's: the old file has no verdict
+        assert (new["outcome"] == "collided") == (new["min_clearance"] < -COLLISION_TOL), old["M"]
         for key in ("min_h", "min_clearance"):
             assert new[key] == pytest.approx(old[key], abs=1e-9), (old["M"], key)

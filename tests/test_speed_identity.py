@@ -40,13 +40,14 @@ def test_trajectory_identical_to_before(case):
     name, scenario, params_name, cbf = case
     rec = run(scenario, params_name, cbf)
     want = META["cases"][name]
-    if want["outcome"] == "timed_out" and rec.outcome == "deadlocked":
+    # Recorded before the collision verdict (issue 18): the reference holds how the loop ended.
+    if want["outcome"] == "timed_out" and rec.loop_outcome == "deadlocked":
         # Recorded before the deadlock detector (issue 11), which names such a stall by the step it
         # began; the run itself still goes on to the horizon, as then.
-        assert rec.steps == want["outcome_step"] and 0 < rec.outcome_step <= rec.steps
+        assert rec.steps == want["outcome_step"] and 0 < rec.loop_step <= rec.steps
     else:
-        assert rec.outcome == want["outcome"]
-        assert rec.outcome_step == want["outcome_step"]
+        assert rec.loop_outcome == want["outcome"]
+        assert rec.loop_step == want["outcome_step"]
     for key in ARRAYS:
         ref = REFERENCE[f"{name}/{key}"]
         got = getattr(rec, key)
