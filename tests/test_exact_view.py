@@ -186,7 +186,7 @@ def test_comparison_rows_and_markdown() -> None:
     lines = text.splitlines()
     assert len(lines) == 4 and lines[0].startswith("| run |")
     assert "| M24 | arrived | 13.5 |" in text and f"**{rows[1]['min_clearance']:.3f}**" in text
-    assert "| M8, 3 s | timed_out | - |" in text
+    assert "| M8, 3 s | collided | - |" in text and runs["M8, 3 s"].loop_outcome == "timed_out"
 
 
 def test_fig_clearance_runs() -> None:
