@@ -66,7 +66,7 @@ import numpy as np
 
 from cbf_lab.barriers.cbf import CBFRows
 from cbf_lab.barriers.clf import V_d, V_theta
-from cbf_lab.dynamics import RobotModel, SingleIntegrator, Unicycle
+from cbf_lab.dynamics import RobotModel, SingleIntegrator, Unicycle, uses_heading_clf
 from cbf_lab.errors import InfeasibleQPError, SolverError
 from cbf_lab.geometry.frames import cos_sin
 
@@ -160,7 +160,8 @@ class CLFCBFQP:
     solver : str
         qpsolvers backend name (default ``"daqp"``; see the module docstring).
     heading_clf : bool or None
-        Whether to include (24c). None: only for models whose state has a heading (n = 3).
+        Whether to include (24c). None: the model's ``heading_clf`` (for the paper's robots:
+        only the unicycle; :func:`cbf_lab.dynamics.uses_heading_clf`).
     drop_degenerate_heading_row : bool
         The authors' setting: skip (24c) in a step where L_g V_theta is exactly 0.
     feasibility_tol : float
@@ -204,7 +205,7 @@ class CLFCBFQP:
         self.alpha = float(alpha)
         self.gamma_d = float(gamma_d)
         self.gamma_theta = float(gamma_theta)
-        self.heading_clf = (model.n == 3) if heading_clf is None else bool(heading_clf)
+        self.heading_clf = uses_heading_clf(model) if heading_clf is None else bool(heading_clf)
         self.drop_degenerate_heading_row = drop_degenerate_heading_row
         self.feasibility_tol = float(feasibility_tol)
         self.options = {**BACKEND_OPTIONS.get(solver, {}), **(solver_options or {})}
@@ -230,9 +231,9 @@ class CLFCBFQP:
             from cbf_lab.osqp_native import NativeOSQP
 
             self._osqp = NativeOSQP(R, slack_weight, self.k, model.u_min_array, model.u_max_array, settings=solver_options)
-        if isinstance(model, Unicycle):
+        if type(model) is Unicycle:  # written-out CLF rows for the paper's robots only (a subclass may differ)
             self._clf_kind = "unicycle"
-        elif isinstance(model, SingleIntegrator) and not self.heading_clf:
+        elif type(model) is SingleIntegrator and not self.heading_clf:
             self._clf_kind = "single_integrator"
         else:
             self._clf_kind = "general"

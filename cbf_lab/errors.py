@@ -48,6 +48,18 @@ class ScenarioWarning(UserWarning):
     obstacle covers at the start)."""
 
 
+class ModelError(CbfLabError, ValueError):
+    """A robot model (:class:`cbf_lab.dynamics.RobotModel`) that the controller cannot use: a
+    missing member of the dynamics protocol, f, g or the pose Jacobian of the wrong shape or
+    not finite, input bounds of the wrong length, or names and units that do not match m."""
+
+
+class RelativeDegreeError(ModelError):
+    """A model whose inputs do not move the pose directly (L_g h = 0 for every CBF row, e.g. a
+    double integrator): the position CBF of eq. (17) has relative degree 2, and its row (24d)
+    has no input in it. It needs a higher-order (HOCBF) or exponential CBF."""
+
+
 class StateError(CbfLabError, ValueError):
     """A state, control or time that is not finite (NaN or inf) or has the wrong shape."""
 

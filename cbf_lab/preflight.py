@@ -120,8 +120,11 @@ def obstacle_track(obs: MovingObstacle, n_steps: int, dt: float) -> np.ndarray:
 
     p_k = p_0 + v k dt + a (k dt)^2 / 2 until the stop rule is first met, then constant: the same
     motion :meth:`~cbf_lab.dynamics.MovingObstacle.trajectory` steps through (eq. 3), computed
-    at once so that a long horizon is checked in milliseconds.
+    at once so that a long horizon is checked in milliseconds. An obstacle with a ``motion``
+    function: its own track (one vectorised call, with its velocity checked).
     """
+    if obs.motion is not None:
+        return obs.trajectory(n_steps, dt)[0]
     t = np.arange(n_steps + 1)[:, None] * dt
     with np.errstate(over="ignore", invalid="ignore"):
         p = obs.position + obs.velocity * t + 0.5 * obs.acceleration * t * t
@@ -203,7 +206,8 @@ def check_run(scenario: Scenario, params: Params, *, feasibility_tol: float = 1e
             raise ScenarioError(file, f"obstacles[{i}]", obs.name,
                                 f"moves beyond +-{MAX_COORDINATE:g} m (MAX_COORDINATE in cbf_lab/config.py) at "
                                 f"t = {k * params.dt:.6g} s (velocity {obs.velocity.tolist()}, acceleration "
-                                f"{obs.acceleration.tolist()}); its clearance would not be finite: slow it down")
+                                f"{obs.acceleration.tolist()}{', a motion function' if obs.motion is not None else ''}); its "
+                                f"clearance would not be finite: slow it down")
         if _covers(obs, track[-1], goal):
             raise ScenarioError(file, "goal.position", goal.tolist(),
                                 f"is inside obstacle obstacles[{i}] ({obs.name!r}) at the end of the horizon "

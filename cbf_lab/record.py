@@ -91,6 +91,11 @@ _META = {
 }
 #: Meta keys of the verdict (written since VERDICT_VERSION 1; a file without them is older).
 _META_VERDICT = {"loop_outcome": str, "loop_step": int, "collision_tolerance": float, "verdict_version": int}
+#: Meta key of a run of a user's model (``simulate(..., dynamics=model)``): its description,
+#: :func:`cbf_lab.dynamics.model_info`. Written only for such a run; the paper's robots' files lack it.
+_META_MODEL = {"model": dict}
+#: State sizes of the paper's robots, by their ``dynamics`` name.
+PAPER_STATE_SIZES = {"single_integrator": 2, "unicycle": 3}
 #: Arrays that must stay finite in a valid run, with the name a report uses for them
 #: (V_theta is NaN by design when there is no heading CLF; step times are wall clock).
 _FINITE = (("min_h", "h"), ("clearance", "exact clearance"), ("state", "state"), ("pose", "pose"),
@@ -142,6 +147,10 @@ class Record:
         the run collided; "" when building a record: filled from ``outcome``).
     loop_step : int
         The step of ``loop_outcome`` (-1 when building a record: filled from ``outcome_step``).
+    model : dict
+        A run of a user's model (``simulate(..., dynamics=model)``): its name (= ``dynamics``),
+        ``n``, ``m``, ``control_names``, ``control_units``, ``R`` and ``class``
+        (:func:`cbf_lab.dynamics.model_info`); empty for the paper's two robots.
     """
 
     scenario: str
@@ -179,6 +188,7 @@ class Record:
     liveness: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
     loop_outcome: str = ""
     loop_step: int = -1
+    model: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._judge("<Record>")
@@ -340,9 +350,7 @@ class Record:
         K = int(np.shape(self.t)[0]) if np.ndim(self.t) == 1 else -1
         if K < 1:
             raise RecordError(source, f"array 't' has shape {np.shape(self.t)}; expected (K,) with K >= 1")
-        n = {"single_integrator": 2, "unicycle": 3}.get(self.dynamics)
-        if n is None:
-            raise RecordError(source, f"dynamics {self.dynamics!r} is not single_integrator or unicycle")
+        n = self._state_size(source)
         n_obs, m = len(self.obstacle_names), len(self.control_names)
         k_clf = np.shape(self.slack)[1] if np.ndim(self.slack) == 2 else -1
         N = np.shape(self.collision_points)[0] if np.ndim(self.collision_points) == 2 else -1
@@ -378,6 +386,42 @@ class Record:
         if not isinstance(self.params, Params):
             raise RecordError(source, f"params is a {type(self.params).__name__}, not a cbf_lab.params.Params")
 
+    def _state_size(self, source: str) -> int:
+        """n of the record's dynamics: the paper's robots by name, a user's model from ``model``.
+
+        Raises
+        ------
+        RecordError
+            An unknown dynamics without a model description, or a description whose keys, types,
+            name, m, control names or units do not agree with the record.
+        """
+        info = self.model
+        if not isinstance(info, dict):
+            raise RecordError(source, f"model is a {type(info).__name__}, not a dict")
+        if not info:
+            n = PAPER_STATE_SIZES.get(self.dynamics)
+            if n is None:
+                raise RecordError(source, f"dynamics {self.dynamics!r} is not single_integrator or unicycle, and the "
+                                          f"record has no model description (meta 'model')")
+            return n
+        kinds = {"name": str, "n": int, "m": int, "control_names": list, "control_units": list, "R": (list, type(None)),
+                 "class": str}
+        if set(info) != set(kinds):
+            raise RecordError(source, f"model has keys {sorted(info)}; expected {sorted(kinds)}")
+        for key, kind in kinds.items():
+            if not isinstance(info[key], kind) or isinstance(info[key], bool):
+                raise RecordError(source, f"model {key!r} = {info[key]!r} has the wrong type")
+        if info["name"] != self.dynamics or info["n"] < 1 or info["m"] != len(self.control_names):
+            raise RecordError(source, f"model {info['name']!r} (n = {info['n']}, m = {info['m']}) does not match the "
+                                      f"record's dynamics {self.dynamics!r} with {len(self.control_names)} controls")
+        if info["control_names"] != list(self.control_names) or info["control_units"] != list(self.control_units):
+            raise RecordError(source, "model control_names / control_units differ from the record's")
+        if info["R"] is not None and (len(info["R"]) != info["m"] or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+                for v in info["R"])):
+            raise RecordError(source, f"model R = {info['R']!r} is not {info['m']} positive numbers")
+        return info["n"]
+
     # ------------------------------------------------------------------ files
     def write_npz(self, fh: BinaryIO) -> None:
         """Write the record as ``.npz`` content to an open binary file (what :meth:`save` writes)."""
@@ -391,6 +435,8 @@ class Record:
             "n_obstacles": len(self.obstacle_outlines), "loop_outcome": self.loop_outcome,
             "loop_step": self.loop_step, "collision_tolerance": COLLISION_TOL, "verdict_version": VERDICT_VERSION,
         }
+        if self.model:  # a user's model only: the paper's robots' files stay as they were
+            meta["model"] = self.model
         arrays = {key: getattr(self, key) for key in _ARRAYS}
         arrays.update({f"obstacle_outline_{i}": o for i, o in enumerate(self.obstacle_outlines)})
         np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
@@ -433,7 +479,7 @@ class Record:
                 raise RecordError(file, f"meta has no {key!r}")
             if not isinstance(meta[key], kind) or (kind is int and isinstance(meta[key], bool)):
                 raise RecordError(file, f"meta {key!r} = {meta[key]!r} is not a {kind.__name__}")
-        unknown = sorted(set(meta) - set(_META) - set(_META_VERDICT))
+        unknown = sorted(set(meta) - set(_META) - set(_META_VERDICT) - set(_META_MODEL))
         if unknown:
             raise RecordError(file, f"meta has unknown key {unknown[0]!r}")
         n_obs = meta.pop("n_obstacles")

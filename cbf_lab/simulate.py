@@ -32,8 +32,8 @@ import numpy as np
 from cbf_lab.barriers.cbf import CBFRows, SampledCBF, min_per_obstacle_steps, smallest_per_obstacle, track_rows
 from cbf_lab.barriers.clf import V_d
 from cbf_lab.controller import CLFCBFQP
-from cbf_lab.dynamics import RobotModel
-from cbf_lab.errors import InfeasibleQPError, SolverError, StateError
+from cbf_lab.dynamics import RobotModel, model_info, start_state, uses_heading_clf
+from cbf_lab.errors import InfeasibleQPError, ModelError, SolverError, StateError
 from cbf_lab.geometry.clearance import clearance_track
 from cbf_lab.geometry.shapes import Polygon, Shape
 from cbf_lab.liveness import Escape, EscapeContext, make_escape
@@ -85,7 +85,7 @@ def collision_points(scenario: Scenario, params: Params) -> SampledCBF:
 
 
 def make_controller(model: RobotModel, params: Params, solver: str | None = None,
-                    feasibility_tol: float = 1e-6) -> CLFCBFQP:
+                    feasibility_tol: float = 1e-6, R: tuple[float, ...] | None = None) -> CLFCBFQP:
     """The CLF-CBF-QP of eq. (24) for one robot model under one parameter set.
 
     Parameters
@@ -97,15 +97,18 @@ def make_controller(model: RobotModel, params: Params, solver: str | None = None
         qpsolvers backend; None uses ``params.solver``.
     feasibility_tol : float
         Largest accepted constraint violation of a QP solution.
+    R : tuple of float or None
+        (m,) diagonal of the control weight; None uses ``params.R``.
 
     Returns
     -------
     CLFCBFQP
-        With the heading CLF (24c) only for a model with a heading state (n = 3).
+        With the heading CLF (24c) when ``params.heading_clf`` and the model asks for it
+        (:func:`cbf_lab.dynamics.uses_heading_clf`: of the paper's robots, the unicycle).
     """
     return CLFCBFQP(
-        model, params.R, params.slack_weight, params.gamma_d, params.gamma_theta, params.alpha,
-        solver=solver or params.solver, heading_clf=params.heading_clf and model.n == 3,
+        model, params.R if R is None else R, params.slack_weight, params.gamma_d, params.gamma_theta, params.alpha,
+        solver=solver or params.solver, heading_clf=params.heading_clf and uses_heading_clf(model),
         drop_degenerate_heading_row=params.drop_degenerate_heading_row, feasibility_tol=feasibility_tol,
     )
 
@@ -225,9 +228,11 @@ def run_loop(
     detector = DeadlockDetector()
     n_steps, n_obs = params.n_steps, obstacle_position.shape[1]
     tol2 = params.arrival_tolerance**2
-    if float(np.sum((x[:2] - goal[:2]) ** 2)) <= tol2:
-        run.outcome, run.outcome_step, n_steps = "arrived", 0, 0
+    where = None if model.state_is_pose else model.pose  # the reference point: x[:2], or the model's pose
+    px, py = (x[:2] if where is None else where(x)[0]).tolist()
     gx, gy = goal[:2].tolist()
+    if (px - gx) * (px - gx) + (py - gy) * (py - gy) <= tol2:
+        run.outcome, run.outcome_step, n_steps = "arrived", 0, 0
     rows_at = track_rows(cbf, obstacle_position, obstacle_velocity)
     xl = x.tolist()
     min_h_rows: list[tuple[np.ndarray, np.ndarray]] = []  # (h, owner) per step, reduced after the loop
@@ -244,7 +249,7 @@ def run_loop(
             run.outcome = "infeasible" if isinstance(exc, InfeasibleQPError) else "solver_failure"
             run.outcome_step, run.message = k, str(exc)
             break
-        status = detector.update(float(np.hypot(xl[0] - gx, xl[1] - gy)), sol.u, float(sol.delta[0]),
+        status = detector.update(float(np.hypot(px - gx, py - gy)), sol.u, float(sol.delta[0]),
                                  lambda: V_d(model, x, clf_goal)[2], qp_rows, params.alpha)
         run.step_time.append(time.perf_counter() - t0)
         run.liveness.append(STATUSES.index(status))
@@ -259,8 +264,9 @@ def run_loop(
         xl = x.tolist()
         if not all(map(math.isfinite, xl)):
             raise StateError(f"state became non-finite at step {k + 1}: {x}")
-        ex, ey = xl[0] - gx, xl[1] - gy
-        if ex * ex + ey * ey <= tol2:  # np.sum((x[:2] - goal[:2]) ** 2) without the temporaries
+        px, py = (xl[0], xl[1]) if where is None else where(x)[0].tolist()
+        ex, ey = px - gx, py - gy
+        if ex * ex + ey * ey <= tol2:  # np.sum((p - goal[:2]) ** 2) without the temporaries
             run.outcome, run.outcome_step = "arrived", k + 1
             break
     run.min_h = min_per_obstacle_steps(min_h_rows, n_obs)
@@ -278,6 +284,7 @@ def simulate(
     feasibility_tol: float = 1e-6,
     cbf: str | None = None,
     escape: str | None = None,
+    dynamics: RobotModel | None = None,
 ) -> Record:
     """Run the closed loop of a scenario under one parameter set.
 
@@ -301,6 +308,16 @@ def simulate(
     escape : {"none", "tangent", "perturb", "planner"} or None
         Deadlock escape for this call (:mod:`cbf_lab.liveness`); None uses ``params.escape``.
         An escape only changes the goal the CLF rows see; the CBF rows are never changed.
+    dynamics : RobotModel or None
+        Your own robot model (the dynamics protocol, :mod:`cbf_lab.dynamics`;
+        ``docs/own_model.md``), used instead of the scenario's ``dynamics``. The scenario gives
+        the robot's shape, its start pose (the model's ``state_from_pose``), the goal and the
+        obstacles; the model gives the input box (its ``u_max``: ``params.u_max`` is not
+        used) and, when it has one, the control weight ``R`` (else ``params.R``, which has 2
+        entries). The record's ``dynamics`` is the model's name and its ``model`` describes
+        it; its ``params`` are the ones used (``dynamics = None``, and for m = 2 the model's
+        ``u_max`` and ``R``). A model that is not a state-is-pose model takes no escape.
+        None: the scenario's single integrator or unicycle with the bounds of ``params``.
 
     Returns
     -------
@@ -321,37 +338,68 @@ def simulate(
         obstacle running off to infinity, a goal covered at the end, a NaN feasibility_tol).
     StateError
         If the state becomes NaN or infinite.
+    ModelError
+        If ``dynamics`` does not meet the protocol (:func:`cbf_lab.dynamics.check_model`), or
+        has m != 2 inputs and no ``R`` of its own.
+    RelativeDegreeError
+        If no input of ``dynamics`` moves the pose (L_g h = 0: a double integrator).
     """
     method = cbf or scenario.cbf
     if method is not None and method != params.cbf:
         params = dataclasses.replace(params, cbf=method)  # validates the name
     if escape is not None and escape != params.escape:
         params = dataclasses.replace(params, escape=escape)  # validates the name
+    R = None
+    if dynamics is not None:
+        x0 = start_state(dynamics, scenario.start, scenario.start_heading)  # checks the protocol
+        params, R = _params_for(dynamics, params)
     check_run(scenario, params, feasibility_tol=feasibility_tol, solver=solver)  # refuse before allocating
-    model = scenario.dynamics_model(params)
+    if dynamics is None:
+        model, x0 = scenario.dynamics_model(params), scenario.initial_state()
+    else:
+        model = dynamics
     solver = solver or params.solver
-    controller = make_controller(model, params, solver, feasibility_tol)
+    controller = make_controller(model, params, solver, feasibility_tol, R)
     rows = make_cbf(scenario, params, model, scenario.robot_shape(params.body_model))
     obs_pos, obs_vel = obstacle_tracks(scenario, params.n_steps, params.dt)
     outline = Polygon(scenario.robot_vertices)  # the exact robot, validated once (escape and clearance)
     escaper = make_escape(params.escape, EscapeContext(model, outline,
                                                        [o.shape for o in scenario.obstacles], obs_pos, scenario.goal,
                                                        scenario.start_heading, params.dt))
-    run = run_loop(model, controller, rows, scenario.initial_state(), scenario.goal, obs_pos, obs_vel, params,
-                   raise_on_failure, escaper)
+    run = run_loop(model, controller, rows, x0, scenario.goal, obs_pos, obs_vel, params, raise_on_failure, escaper)
     K = len(run.states)
     state = np.array(run.states)
-    pose = np.column_stack((state[:, :2], state[:, 2] if model.n == 3 else np.full(K, scenario.start_heading)))
+    pose = model.poses(state)  # (K, 3); the paper's robots: state[:, :2] and theta (or the fixed heading)
     clearance = exact_clearance(outline, [o.shape for o in scenario.obstacles], pose,
                                 obs_pos[:K])
     return _record(scenario, params, solver, model, controller, rows, run, state, pose, clearance,
-                   obs_pos[:K], obs_vel[:K])
+                   obs_pos[:K], obs_vel[:K], own_model=dynamics is not None)
+
+
+def _params_for(model: RobotModel, params: Params) -> tuple[Params, tuple[float, ...]]:
+    """The parameters a run of a user's model uses, and its control weight R (see :func:`simulate`)."""
+    own = getattr(model, "R", None)
+    R = tuple(float(v) for v in (params.R if own is None else own))
+    if len(R) != model.m:
+        raise ModelError(f"{type(model).__name__} has m = {model.m} inputs and no R of its own; params.R "
+                         f"({list(params.R)}) has {len(params.R)} entries: give the model an attribute R with "
+                         f"{model.m} positive numbers (the diagonal of the control weight 1/2 u^T R u)")
+    if params.escape != "none" and not model.state_is_pose:
+        raise ModelError(f"escape {params.escape!r} reads the pose from x[:2] and x[2]; {type(model).__name__} has "
+                         f"state_is_pose = False: run it with escape = 'none'")
+    if model.m == 2:
+        return dataclasses.replace(params, dynamics=None, u_max=model.u_max, R=R), R
+    return dataclasses.replace(params, dynamics=None), R
 
 
 def _record(scenario: Scenario, params: Params, solver: str, model: RobotModel, controller: CLFCBFQP,
             rows: SampledCBF | ExactCBF, run: Trajectory, state: np.ndarray, pose: np.ndarray,
-            clearance: np.ndarray, obs_pos: np.ndarray, obs_vel: np.ndarray) -> Record:
+            clearance: np.ndarray, obs_pos: np.ndarray, obs_vel: np.ndarray, own_model: bool = False) -> Record:
     """The :class:`Record` of one run: its arrays shaped, the scenario's description attached.
+
+    ``own_model``: the run used a model given to :func:`simulate` (``dynamics=``); the record's
+    ``dynamics`` is then the model's name and ``model`` its description
+    (:func:`cbf_lab.dynamics.model_info`, with the R the controller used).
 
     The loop's outcome goes in; the record judges it against the exact clearance
     (:func:`cbf_lab.verdict.collision`, in ``Record.__post_init__``) and says "collided" when it must.
@@ -359,7 +407,8 @@ def _record(scenario: Scenario, params: Params, solver: str, model: RobotModel, 
     n_obs = len(scenario.obstacles)
     V = np.array(run.V).reshape(-1, controller.k)
     return Record(
-        scenario=scenario.name, title=scenario.title, dynamics=scenario.dynamics, params=params,
+        scenario=scenario.name, title=scenario.title, dynamics=model.name if own_model else scenario.dynamics,
+        params=params,
         solver=solver, t=np.round(np.arange(len(state)) * params.dt, 12), state=state, pose=pose,
         control=np.array(run.controls).reshape(-1, model.m), slack=np.array(run.slacks).reshape(-1, controller.k),
         V_d=V[:, 0], V_theta=V[:, 1] if controller.k > 1 else np.full(V.shape[0], np.nan),
@@ -374,6 +423,7 @@ def _record(scenario: Scenario, params: Params, solver: str, model: RobotModel, 
         control_names=list(model.control_names), control_units=list(model.control_units),
         outcome=run.outcome, outcome_step=run.outcome_step, message=run.message,
         snapshot_times=list(scenario.snapshot_times), liveness=np.array(run.liveness, dtype=np.int8),
+        model=model_info(model, controller.P.diagonal()[:model.m]) if own_model else {},
     )
 
 

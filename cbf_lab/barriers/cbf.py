@@ -185,13 +185,14 @@ def rows_from_partials(
     Returns
     -------
     CBFRows
-        With L_g h = dh/dx g(x) and L_f h = dh/dx f(x) (zero for a drift-free robot).
+        With L_g h = dh/dx g(x) (``model.lie_g_h``) and L_f h = dh/dx f(x) (``model.lie_f_h``;
+        zero for a drift-free robot), dh/dx = [dh/dp, dh/dtheta] through the model's pose.
     """
     Lgh = model.lie_g_h(x, dh_dp, dh_dtheta)
     if model.drift_free:
         Lfh = np.zeros_like(h)
     else:
-        Lfh = np.column_stack((dh_dp, dh_dtheta))[:, : model.n] @ model.f(x)
+        Lfh = model.lie_f_h(x, dh_dp, dh_dtheta)
     return CBFRows(h - offset, Lfh, Lgh, dh_dt, obstacle)
 
 
