@@ -455,17 +455,22 @@ def check_model(model: object, x0: np.ndarray | None = None) -> None:
         raise ModelError(f"{cls}.state_is_pose is True but pose_jacobian(x) is not [I 0]; set state_is_pose = False "
                          f"and define pose, pose_jacobian and state_from_pose")
     _pose(model, x, cls)  # its shape and finiteness
-    fd = np.empty((3, n))
-    for i in range(n):  # central differences of the pose, one column per state entry
-        step = 1e-6 * max(1.0, abs(float(x[i])))
-        e = np.zeros(n)
-        e[i] = step
-        fd[:, i] = (_pose(model, x + e, cls) - _pose(model, x - e, cls)) / (2 * step)
-    bad = np.abs(fd - J) > JACOBIAN_RTOL * (1.0 + np.abs(J))
-    if bad.any():
-        i, j = np.argwhere(bad)[0]
-        raise ModelError(f"{cls}.pose_jacobian(x)[{i}, {j}] = {J[i, j]:.6g}, but the pose's finite difference is "
-                         f"{fd[i, j]:.6g} at the start state: the Jacobian does not belong to pose(x)")
+    # The Jacobian against central differences of the pose, at x and at a nearby state (a
+    # special x, e.g. theta = 0, can hide a wrong entry).
+    nearby = x + 0.1 * np.random.default_rng(1).standard_normal(n)
+    for where, xs in (("the start state", x), ("a state near it", nearby)):
+        Js = J if xs is x else _array("pose_jacobian(x)", _call(model, "pose_jacobian", xs), (3, n), cls)
+        fd = np.empty((3, n))
+        for i in range(n):  # one column per state entry
+            step = 1e-6 * max(1.0, abs(float(xs[i])))
+            e = np.zeros(n)
+            e[i] = step
+            fd[:, i] = (_pose(model, xs + e, cls) - _pose(model, xs - e, cls)) / (2 * step)
+        bad = np.abs(fd - Js) > JACOBIAN_RTOL * (1.0 + np.abs(Js))
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise ModelError(f"{cls}.pose_jacobian(x)[{i}, {j}] = {Js[i, j]:.6g}, but the pose's finite difference "
+                             f"is {fd[i, j]:.6g} at {where}: the Jacobian does not belong to pose(x)")
     Jg = J @ g
     if not np.any(np.abs(Jg) > 1e-12 * max(1.0, float(np.max(np.abs(J))) * float(np.max(np.abs(g), initial=1.0)))):
         raise RelativeDegreeError(

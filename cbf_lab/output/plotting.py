@@ -198,7 +198,8 @@ def plot_cbf(ax: Axes, record: Record) -> None:
 def plot_controls(ax: Axes, record: Record) -> None:
     """Controls over time with their bounds as dashed lines (Fig. 3b / 5b) on ``ax``."""
     t = record.t[: record.control.shape[0]]
-    colors = ("tab:blue", "tab:orange")
+    palette = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+    colors = [palette[j % len(palette)] for j in range(len(record.control_names))]  # any number of inputs
     for j, (name, unit) in enumerate(zip(record.control_names, record.control_units)):
         ax.step(t, record.control[:, j], where="post", color=colors[j], label=f"{name} ({unit})")
     bounds = sorted(set(float(b) for b in record.u_max))
@@ -207,7 +208,8 @@ def plot_controls(ax: Axes, record: Record) -> None:
         ax.axhline(b, **style, label="bounds" if j == 0 else None)
         ax.axhline(-b, **style)
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("control (m/s, rad/s)" if len(bounds) > 1 else f"control ({record.control_units[0]})")
+    units = list(dict.fromkeys(record.control_units))  # in order, once each
+    ax.set_ylabel(f"control ({', '.join(units)})")
     ax.legend(fontsize=8, loc="lower right")
     ax.grid(alpha=0.3)
 
