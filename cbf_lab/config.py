@@ -16,12 +16,30 @@ number, ``24.9`` (or ``24.0``) is not an integer, ``"no"`` or ``0`` is not a boo
 The lists of allowed choices (:data:`DYNAMICS`, :data:`SAMPLING`, :data:`CBF_METHODS`,
 :data:`BODY_MODELS`, :data:`INTEGRATORS`, :data:`OBSTACLE_SHAPES`) and the size limits
 (:data:`MAX_STEPS`, :data:`MAX_ROWS_PER_STEP`, :data:`MAX_POLYGON_VERTICES`,
-:data:`MAX_MEMORY_BYTES`, :data:`MAX_COORDINATE`) are written here once.
+:data:`MAX_MEMORY_BYTES`, :data:`MAX_COORDINATE`, :data:`MAX_SNAPSHOT_TIMES`) are written here once.
+
+Files
+    :func:`read_toml_file` reads every TOML file of the package's input, with these limits,
+    each refused with one line naming the file and saying how to fix it:
+
+    - only a regular file is read (a FIFO, a device or a folder is refused before it is
+      opened, so reading never blocks);
+    - at most :data:`MAX_TOML_BYTES` bytes (16 MiB);
+    - UTF-8 text without a byte-order mark (TOML is UTF-8; a UTF-8 BOM is refused too, as
+      :mod:`tomllib` does, rather than skipped, and a UTF-16 or UTF-32 file is named as
+      such); a NUL byte or an invalid UTF-8 sequence is refused with its offset;
+    - arrays and tables nested at most :data:`MAX_TOML_DEPTH` (64) deep;
+    - every string and key at most :data:`MAX_STRING_CHARS` (1000) characters.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
+import stat
+import tomllib
+from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -62,6 +80,21 @@ MAX_MEMORY_BYTES = 4 * 2**30
 #: Every scenario coordinate, and every obstacle position over the horizon, stays within
 #: +- this many metres (squared distances must stay far from overflow).
 MAX_COORDINATE = 1e6
+#: At most this many snapshot times in a scenario: the panels (a) to (h) of the snapshot
+#: figure (Fig. 2 / Fig. 4, :func:`cbf_lab.output.plotting.fig_snapshots`).
+MAX_SNAPSHOT_TIMES = 8
+
+# ---------------------------------------------------------------- file limits
+#: At most this many bytes in a TOML file (parameter set, scenario, seed set); checked on the
+#: file's size before it is read, and again on what is read.
+MAX_TOML_BYTES = 16 * 2**20
+#: At most this many arrays and tables nested in one another in a TOML file (``a = [[1]]`` is
+#: 2 deep; the shipped files are at most 3 deep). Deeper files are refused, not parsed until
+#: the interpreter's recursion limit.
+MAX_TOML_DEPTH = 64
+#: At most this many characters in any string or key of a TOML file (a title, a name, a
+#: description): a figure draws titles and names, and a message quotes them.
+MAX_STRING_CHARS = 1000
 
 #: Marks a key without a default (reading it when absent is an error).
 MISSING: Any = type("Missing", (), {"__repr__": lambda self: "MISSING"})()
@@ -366,3 +399,175 @@ class Table:
                 raise ScenarioError(file, where, arr.tolist(), str(exc)) from None
             return arr
         return self.read(key, check, default, "a list of [x, y] vertices")
+
+
+# ---------------------------------------------------------------- reading a file
+#: Byte-order marks, longest first (UTF-32 LE starts with the UTF-16 LE mark).
+_BOMS = ((b"\xff\xfe\x00\x00", "UTF-32"), (b"\x00\x00\xfe\xff", "UTF-32"), (b"\xef\xbb\xbf", "UTF-8"),
+         (b"\xff\xfe", "UTF-16"), (b"\xfe\xff", "UTF-16"))
+_FILE_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"),
+               (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
+
+
+def _not_regular(mode: int) -> str | None:
+    """What a file that is not a regular file is ("a FIFO (named pipe)", ...), or None for a regular file."""
+    if stat.S_ISREG(mode):
+        return None
+    return next((kind for test, kind in _FILE_KINDS if test(mode)), "not a regular file")
+
+
+def _too_big(file: str, key: str, size: int) -> ScenarioError:
+    return ScenarioError(file, key, f"<{size} bytes>", f"the file is larger than the limit of {MAX_TOML_BYTES} bytes "
+                         f"({MAX_TOML_BYTES // 2**20} MiB, MAX_TOML_BYTES in cbf_lab/config.py); is it the right file?")
+
+
+def read_text_file(path: str | Path, key: str) -> str:
+    """The text of a regular UTF-8 file of at most :data:`MAX_TOML_BYTES` bytes (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+    key : str
+        The key named in a refusal ("scenario", "parameter_set", "seeds").
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ScenarioError
+        Not a regular file, too large, not UTF-8, with a byte-order mark or a NUL byte.
+    OSError
+        The file cannot be opened or read (missing, no permission).
+    """
+    file = str(path)
+    kind = _not_regular(os.stat(path).st_mode)  # before opening: opening a FIFO would block
+    if kind is not None:
+        raise ScenarioError(file, key, file, f"is {kind}, not a regular file; give a .toml file")
+    # O_NONBLOCK: should the path have become a FIFO since the stat, open() does not wait for a writer.
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fh.fileno())
+        kind = _not_regular(st.st_mode)
+        if kind is not None:
+            raise ScenarioError(file, key, file, f"is {kind}, not a regular file; give a .toml file")
+        if st.st_size > MAX_TOML_BYTES:
+            raise _too_big(file, key, st.st_size)
+        raw = fh.read(MAX_TOML_BYTES + 1)  # a file that grew since the fstat
+    if len(raw) > MAX_TOML_BYTES:
+        raise _too_big(file, key, len(raw))
+    for bom, encoding in _BOMS:
+        if raw.startswith(bom):
+            how = "without BOM" if encoding == "UTF-8" else "(TOML files are UTF-8)"
+            raise ScenarioError(file, "<file>", None, f"starts with a {encoding} byte-order mark; save it as UTF-8 {how}")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(file, "<file>", None, f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
+                                                  "save it as UTF-8") from None
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        raise ScenarioError(file, "<file>", None, f"not a text file (a NUL byte at offset {nul}; UTF-16 without a "
+                                                  "byte-order mark?); save it as UTF-8")
+    return text
+
+
+def _too_deep(file: str, where: str) -> ScenarioError:
+    """The refusal of a file nested too deeply; ``where`` is the dotted key of the too deep value (named by
+    its top-level key: the full path would be 64 steps long)."""
+    top = where.split(".")[0].split("[")[0] or where
+    return ScenarioError(file, top, None, f"arrays and tables nested more than {MAX_TOML_DEPTH} deep (MAX_TOML_DEPTH "
+                                          "in cbf_lab/config.py); no file of the package nests more than 3")
+
+
+def _dotted(link: tuple | None) -> str:
+    """The dotted key of a chain ``(parent_chain, key)`` of :func:`check_tree` ("robot.vertices[2]")."""
+    parts: list[str | int] = []
+    while link is not None:
+        link, key = link
+        parts.append(key)
+    out = ""
+    for key in reversed(parts):
+        out += f"[{key}]" if isinstance(key, int) else (f".{key}" if out else str(key))
+    return out or "<file>"
+
+
+def check_tree(data: dict[str, Any], file: str) -> None:
+    """Refuse a parsed TOML document (dicts and lists, as :mod:`tomllib` gives) nested deeper than :data:`MAX_TOML_DEPTH` or with a string or
+    key longer than :data:`MAX_STRING_CHARS`.
+
+    Walked without recursion; an array of numbers is passed over by the set of its element types
+    (at C speed), and the dotted key of a value is spelled out only for a refusal.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the dotted key of the too deep value or of the long string.
+    """
+    def long_string(link: tuple | None, text: str, what: str) -> ScenarioError:
+        return ScenarioError(file, _dotted(link), f"<{what} of {len(text)} characters>",
+                             f"longer than the limit of {MAX_STRING_CHARS} characters (MAX_STRING_CHARS in "
+                             "cbf_lab/config.py); shorten it")
+
+    checked = {str, dict, list}  # what may hold a long string or a deeper value
+    stack: list[tuple[Any, tuple | None, int]] = [(data, None, 0)]
+    while stack:
+        node, link, depth = stack.pop()
+        if type(node) is dict:
+            for key in node:
+                if len(key) > MAX_STRING_CHARS:
+                    raise long_string(link, key, "key")
+            items: Iterable[tuple[Any, Any]] = node.items()
+        else:
+            types = set(map(type, node))
+            if types.isdisjoint(checked):
+                continue  # numbers, booleans, dates: nothing to check
+            if types == {list} and depth + 2 <= MAX_TOML_DEPTH \
+                    and set(map(type, itertools.chain.from_iterable(node))).isdisjoint(checked):
+                continue  # rows of numbers ([[x, y], ...]): nothing to check either
+            items = enumerate(node)
+        for key, value in items:
+            kind = type(value)
+            if kind is str:
+                if len(value) > MAX_STRING_CHARS:
+                    raise long_string((link, key), value, "string")
+            elif kind is dict or kind is list:
+                if depth + 1 > MAX_TOML_DEPTH:
+                    raise _too_deep(file, _dotted((link, key)))
+                stack.append((value, (link, key), depth + 1))
+
+
+def read_toml_file(path: str | Path, key: str) -> dict[str, Any]:
+    """Parse a TOML file within the limits of the module docstring.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+    key : str
+        The key named when the file itself is refused ("scenario", "parameter_set", "seeds").
+
+    Returns
+    -------
+    dict
+        The parsed document.
+
+    Raises
+    ------
+    ScenarioError
+        Not a regular file, too large, not UTF-8, not valid TOML, nested too deeply, or a string too long.
+    OSError
+        The file cannot be opened or read.
+    """
+    file = str(path)
+    text = read_text_file(path, key)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(file, "<file>", None, f"not valid TOML: {exc}") from None
+    except RecursionError:  # nested far beyond the limit: the parser ran out of stack first
+        raise _too_deep(file, "<file>") from None
+    check_tree(data, file)
+    return data

@@ -19,9 +19,24 @@ class ShapeError(CbfLabError, ValueError):
     a non-positive radius, too few boundary samples, ..."""
 
 
+#: A value longer than this many characters (as ``repr`` shows it) is cut in a message, so that
+#: an error stays one readable line whatever the file holds (the full value stays in ``.value``).
+MAX_SHOWN_CHARS = 300
+
+
+def shown(value: object) -> str:
+    """``repr(value)``, cut to about :data:`MAX_SHOWN_CHARS` characters with its length said."""
+    text = repr(value)
+    if len(text) <= MAX_SHOWN_CHARS:
+        return text
+    return f"{text[:MAX_SHOWN_CHARS - 60]}... ({len(text)} characters)"
+
+
 class ScenarioError(CbfLabError, ValueError):
     """A scenario or parameter file that is wrong: missing or unknown key, wrong type,
     impossible value, or an obstacle that starts overlapping the robot.
+
+    The message is ``FILE: key 'KEY' = VALUE: PROBLEM``, with a long VALUE cut (:func:`shown`).
 
     Parameters
     ----------
@@ -40,7 +55,7 @@ class ScenarioError(CbfLabError, ValueError):
         self.key = key
         self.value = value
         self.problem = problem
-        super().__init__(f"{self.file}: key '{key}' = {value!r}: {problem}")
+        super().__init__(f"{self.file}: key '{key}' = {shown(value)}: {problem}")
 
 
 class ScenarioWarning(UserWarning):

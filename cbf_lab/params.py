@@ -15,7 +15,6 @@ To change one value in code: ``dataclasses.replace(params, alpha=2.0)`` (checked
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, fields
 from functools import partial
 from pathlib import Path
@@ -23,7 +22,7 @@ from typing import Any, Callable, Mapping
 
 from cbf_lab.config import (
     BODY_MODELS, CBF_METHODS, DYNAMICS, ESCAPES, INTEGRATORS, MAX_ROWS_PER_STEP, MAX_STEPS, SAMPLING, Table, check_boolean,
-    check_choice, check_finite_float, check_integer, check_string, check_vector,
+    check_choice, check_finite_float, check_integer, check_string, check_vector, read_toml_file,
 )
 from cbf_lab.errors import ScenarioError
 
@@ -293,7 +292,9 @@ def read_toml(name_or_path: str | Path, folder: Path, what: str) -> tuple[Path, 
     Raises
     ------
     ScenarioError
-        Unknown name (the message lists the known ones), missing file, or invalid TOML.
+        Unknown name (the message lists the known ones), missing file, or a file refused by
+        :func:`cbf_lab.config.read_toml_file` (not a regular file, over its size, depth or
+        string limits, not UTF-8, or invalid TOML).
     """
     key = what.replace(" ", "_")
     path = Path(name_or_path)
@@ -308,12 +309,7 @@ def read_toml(name_or_path: str | Path, folder: Path, what: str) -> tuple[Path, 
                                 f"no such {what}; known: {', '.join(known)}, or give a .toml path")
     if not path.exists():
         raise ScenarioError(str(path), key, str(path), "file not found")
-    with path.open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(str(path), "<file>", None, f"not valid TOML: {exc}") from None
-    return path, data
+    return path, read_toml_file(path, key)
 
 
 def load_params(name_or_path: str | Path, model: str) -> Params:

@@ -46,13 +46,13 @@ load_seed_set
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import shapely
 
+from cbf_lab.config import read_toml_file
 from cbf_lab.errors import ScenarioError
 from cbf_lab.params import DATA_DIR, MODELS
 from cbf_lab.scenario import Scenario, scenario_from_mapping
@@ -365,16 +365,14 @@ def load_seed_set(path: str | Path | None = None) -> list[tuple[int, str]]:
     Raises
     ------
     ScenarioError
-        If the file is missing, not TOML, has an unknown key or a seed that is not a
-        non-negative integer, or lists a (seed, dynamics) pair twice.
+        If the file is missing, refused by :func:`cbf_lab.config.read_toml_file` (not a
+        regular file, too large, not UTF-8, not TOML, ...), has an unknown key or a seed that
+        is not a non-negative integer, or lists a (seed, dynamics) pair twice.
     """
     path = Path(SEED_SET if path is None else path)
-    if not path.is_file():
+    if not path.exists():
         raise ScenarioError(str(path), "seeds", str(path), "seed-set file not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(path), "<file>", None, f"not valid TOML: {exc}") from None
+    data = read_toml_file(path, "seeds")  # a regular UTF-8 file within the limits of cbf_lab.config
     pairs: list[tuple[int, str]] = []
     for key, value in data.items():
         if key in ("name", "description"):
@@ -388,9 +386,11 @@ def load_seed_set(path: str | Path | None = None) -> list[tuple[int, str]]:
                 pairs.append((check_seed(seed), key))
             except (TypeError, ValueError) as exc:
                 raise ScenarioError(str(path), key, seed, str(exc)) from None
-    if len(set(pairs)) != len(pairs):
-        dup = next(p for p in pairs if pairs.count(p) > 1)
-        raise ScenarioError(str(path), dup[1], dup[0], "seed listed twice")
+    seen: set[tuple[int, str]] = set()
+    for pair in pairs:
+        if pair in seen:
+            raise ScenarioError(str(path), pair[1], pair[0], "seed listed twice")
+        seen.add(pair)
     if not pairs:
         raise ScenarioError(str(path), "seeds", None, f"no seeds: give lists {' and/or '.join(MODELS)}")
     return sorted(pairs)
