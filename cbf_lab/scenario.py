@@ -5,7 +5,7 @@ A scenario file has the keys below (see ``data/scenarios/single_integrator.toml`
     name = "..."                      # identifier, used for output file names
     title = "..."                     # optional, for plots
     dynamics = "single_integrator"    # or "unicycle"
-    snapshot_times = [0.0, 2.3, ...]  # optional, s, each >= 0 and within the horizon (Fig. 2 / Fig. 4)
+    snapshot_times = [0.0, 2.3, ...]  # optional, s, each >= 0, at most 8 of them (Fig. 2 / Fig. 4)
     cbf = "exact"                     # optional: this scenario's CBF method, overriding the
                                       # parameter set's ("sampled" or "exact")
 
@@ -42,7 +42,8 @@ The goal has no heading
 Checks
     Every error names the file, the key and the value: a missing or unknown key (with a
     did-you-mean), a wrong type, NaN or an infinite number, a coordinate beyond
-    :data:`~cbf_lab.config.MAX_COORDINATE`, a bad shape, ``parts`` whose union is not the
+    :data:`~cbf_lab.config.MAX_COORDINATE`, more than :data:`~cbf_lab.config.MAX_SNAPSHOT_TIMES`
+    snapshot times (the panels of the snapshot figure), a bad shape, ``parts`` whose union is not the
     polygon of ``vertices`` (to :data:`PARTS_TOLERANCE`), a goal inside a static obstacle, or
     an obstacle that starts overlapping the robot. What needs the parameters too (the horizon,
     the sizes, the dynamics of the parameter set, a goal an obstacle covers at the end) is
@@ -58,7 +59,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from cbf_lab.config import (
-    BODY_MODELS, CBF_METHODS, DYNAMICS, MAX_COORDINATE, OBSTACLE_SHAPES, STOP_AXES, STOP_OPS, Table, check_choice,
+    BODY_MODELS, CBF_METHODS, DYNAMICS, MAX_COORDINATE, MAX_SNAPSHOT_TIMES, OBSTACLE_SHAPES, STOP_AXES, STOP_OPS, Table, check_choice,
 )
 from cbf_lab.dynamics import ROBOT_MODELS, MovingObstacle, RobotModel, StopRule
 from cbf_lab.errors import ScenarioError, ShapeError
@@ -196,6 +197,10 @@ def scenario_from_mapping(data: Mapping[str, Any], file: str = "<dict>") -> Scen
     title = top.string("title", name)
     dynamics = top.choice("dynamics", DYNAMICS)
     snapshots = top.numbers("snapshot_times", (), min=0.0, unit="s")
+    if len(snapshots) > MAX_SNAPSHOT_TIMES:
+        raise ScenarioError(file, "snapshot_times", list(snapshots),
+                            f"{len(snapshots)} times, but the snapshot figure has at most {MAX_SNAPSHOT_TIMES} panels "
+                            f"((a) to (h); MAX_SNAPSHOT_TIMES in cbf_lab/config.py); keep at most {MAX_SNAPSHOT_TIMES}")
     cbf = top.choice("cbf", CBF_METHODS, None)
 
     robot = top.table("robot")

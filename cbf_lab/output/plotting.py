@@ -10,6 +10,7 @@ obstacles in black with their trajectories as black lines, the goal as a silver 
 
 from __future__ import annotations
 
+import string
 from typing import Sequence
 
 import numpy as np
@@ -18,11 +19,14 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle as CirclePatch
 from matplotlib.patches import Polygon as PolygonPatch
 
+from cbf_lab.config import MAX_SNAPSHOT_TIMES
 from cbf_lab.record import Record
 
 ROBOT_COLOR = "tab:blue"
 OBSTACLE_COLOR = "black"
 GOAL_COLOR = "silver"
+#: The letters of the snapshot panels, (a) to (h): one per snapshot time (MAX_SNAPSHOT_TIMES).
+PANEL_LETTERS = string.ascii_lowercase[:MAX_SNAPSHOT_TIMES]
 OBSTACLE_COLORS = ("tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink")
 
 
@@ -137,7 +141,8 @@ def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_numb
     record : Record
     times : sequence of float or None
         Snapshot times in s; None uses the scenario's ``snapshot_times`` (Fig. 2: 0.0, 2.3,
-        4.5, 12.2 s; Fig. 4: 0.0, 5.4, 14.2, 19.8 s). A time after the run ends shows the
+        4.5, 12.2 s; Fig. 4: 0.0, 5.4, 14.2, 19.8 s), at most
+        :data:`~cbf_lab.config.MAX_SNAPSHOT_TIMES`. A time after the run ends shows the
         last state, and its panel title says so.
     fig_number : int or None
         Paper figure number for the title (2 or 4; None: guessed from the dynamics).
@@ -145,8 +150,16 @@ def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_numb
     Returns
     -------
     matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        For more than :data:`~cbf_lab.config.MAX_SNAPSHOT_TIMES` times.
     """
     times = list(times if times is not None else (record.snapshot_times or np.linspace(0, record.t[-1], 4)))
+    if len(times) > MAX_SNAPSHOT_TIMES:
+        raise ValueError(f"fig_snapshots: {len(times)} snapshot times, at most {MAX_SNAPSHOT_TIMES} panels "
+                         f"((a) to ({PANEL_LETTERS[-1]}); MAX_SNAPSHOT_TIMES in cbf_lab/config.py)")
     fig_number = fig_number or (2 if record.dynamics == "single_integrator" else 4)
     n = len(times)
     ncols = 2 if n > 1 else 1
@@ -163,7 +176,7 @@ def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_numb
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         note = "" if abs(record.t[k] - tq) < 1e-9 else f" (run ended: t = {record.t[k]:.1f} s)"
-        ax.set_title(f"({'abcdefgh'[j]}) t = {tq:.1f} s{note}")
+        ax.set_title(f"({PANEL_LETTERS[j]}) t = {tq:.1f} s{note}")
         if j == 0:
             ax.legend(loc="lower right", fontsize=7)
     for ax in axes[n:]:
