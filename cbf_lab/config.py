@@ -409,8 +409,9 @@ _FILE_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"
                (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
 
 
-def _not_regular(mode: int) -> str | None:
-    """What a file that is not a regular file is ("a FIFO (named pipe)", ...), or None for a regular file."""
+def irregular_kind(mode: int) -> str | None:
+    """What a file that is not a regular file is ("a folder", "a FIFO (named pipe)", ...), from its
+    ``st_mode``; None for a regular file."""
     if stat.S_ISREG(mode):
         return None
     return next((kind for test, kind in _FILE_KINDS if test(mode)), "not a regular file")
@@ -443,14 +444,14 @@ def read_text_file(path: str | Path, key: str) -> str:
         The file cannot be opened or read (missing, no permission).
     """
     file = str(path)
-    kind = _not_regular(os.stat(path).st_mode)  # before opening: opening a FIFO would block
+    kind = irregular_kind(os.stat(path).st_mode)  # before opening: opening a FIFO would block
     if kind is not None:
         raise ScenarioError(file, key, file, f"is {kind}, not a regular file; give a .toml file")
     # O_NONBLOCK: should the path have become a FIFO since the stat, open() does not wait for a writer.
     fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
     with os.fdopen(fd, "rb") as fh:
         st = os.fstat(fh.fileno())
-        kind = _not_regular(st.st_mode)
+        kind = irregular_kind(st.st_mode)
         if kind is not None:
             raise ScenarioError(file, key, file, f"is {kind}, not a regular file; give a .toml file")
         if st.st_size > MAX_TOML_BYTES:

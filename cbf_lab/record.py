@@ -25,10 +25,24 @@ liveness              (K-1,)                       detector class per step: 0 mo
 
 plus the geometry (robot polygon, obstacle outlines and collision points, in their own
 frames), the goal, the parameters and the outcome.
+
+Reading a saved record
+    :meth:`Record.load` checks the file before it allocates any array: the archive may hold
+    each member once (a duplicated name is refused, not resolved in favour of one copy), only
+    stored or deflated members (what :func:`numpy.savez` and :func:`numpy.savez_compressed`
+    write), at most :data:`MAX_COMPRESSION_RATIO` uncompressed bytes per compressed byte, and
+    at most :data:`MAX_RECORD_BYTES` uncompressed bytes in all. Each member's ``.npy`` header
+    is read from the archive (a few hundred bytes) and the shape and dtype it declares must
+    take exactly the member's uncompressed size; the declared shapes must then agree with one
+    another and with the metadata (:meth:`Record.validate` on zero-memory stand-ins), and the
+    run may not have more steps than its horizon. Only then are the arrays read. So a header
+    declaring 1e9 rows, a zip bomb or a record whose arrays disagree is refused with a
+    :class:`~cbf_lab.errors.RecordError` naming the file and the member, in milliseconds.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -36,10 +50,24 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from cbf_lab.errors import RecordError, ScenarioError
+from cbf_lab.config import MAX_MEMORY_BYTES, MAX_SNAPSHOT_TIMES, MAX_STRING_CHARS, irregular_kind
+from cbf_lab.errors import RecordError, ScenarioError, shown
 from cbf_lab.files import atomic_write
 from cbf_lab.geometry.frames import body_to_world
 from cbf_lab.params import Params
+
+#: At most this many bytes, uncompressed, in all the arrays of a record file together. A run
+#: that passes :func:`cbf_lab.preflight.check_run` records less than a third of
+#: :data:`~cbf_lab.config.MAX_MEMORY_BYTES` (its obstacle tracks take twice the record's
+#: obstacle arrays), so this is about 1.3 GiB.
+MAX_RECORD_BYTES = MAX_MEMORY_BYTES // 3
+#: At most this many bytes of a member's content per byte stored in the archive. Deflate
+#: itself reaches about 1032:1 at best, so a larger ratio is a forged size; what stops a
+#: deflate bomb is that every member's declared size must agree with its array's declared
+#: shape, the shapes with each other, and the total with :data:`MAX_RECORD_BYTES`.
+MAX_COMPRESSION_RATIO = 1100
+#: At most this many bytes in the record's ``meta`` member (JSON of a few kilobytes when saved).
+MAX_META_BYTES = 16 * 2**20
 
 #: "timed_out" is timed out while moving; "deadlocked" timed out in a deadlock that began at
 #: ``outcome_step`` (:class:`cbf_lab.liveness.detector.DeadlockDetector`).
@@ -244,22 +272,46 @@ class Record:
                 got = arr.shape if isinstance(arr, np.ndarray) else type(arr).__name__
                 raise RecordError(source, f"array {key!r} has shape {got}; expected {shape} "
                                           f"for {K} recorded states, {n_obs} obstacles and {m} controls")
-        if (self.robot_vertices.ndim != 2 or self.robot_vertices.shape[0] < 3 or self.robot_vertices.shape[1] != 2):
-            raise RecordError(source, f"array 'robot_vertices' has shape {self.robot_vertices.shape}; expected (V >= 3, 2)")
-        if len(self.obstacle_outlines) != n_obs or any(o.ndim != 2 or o.shape[1] != 2 for o in self.obstacle_outlines):
-            raise RecordError(source, f"{len(self.obstacle_outlines)} obstacle outlines for {n_obs} obstacle names")
+        if (self.robot_vertices.ndim != 2 or self.robot_vertices.shape[0] < 3 or self.robot_vertices.shape[1] != 2
+                or not np.issubdtype(self.robot_vertices.dtype, np.number)):
+            raise RecordError(source, f"array 'robot_vertices' has shape {self.robot_vertices.shape} "
+                                      f"({self.robot_vertices.dtype}); expected (V >= 3, 2) numbers")
+        if len(self.obstacle_outlines) != n_obs or any(o.ndim != 2 or o.shape[1] != 2 or
+                                                       not np.issubdtype(o.dtype, np.number)
+                                                       for o in self.obstacle_outlines):
+            raise RecordError(source, f"{len(self.obstacle_outlines)} obstacle outlines for {n_obs} obstacle names "
+                                      "(each (V, 2) numbers)")
         if len(self.control_units) != m:
             raise RecordError(source, f"{len(self.control_units)} control units for {m} control names")
         if N and (np.any(self.collision_owner < 0) or np.any(self.collision_owner >= max(n_obs, 1))):
             raise RecordError(source, f"array 'collision_owner' names obstacles outside 0..{n_obs - 1}")
-        if self.liveness.shape not in ((K - 1,), (0,)):
-            raise RecordError(source, f"array 'liveness' has shape {self.liveness.shape}; expected ({K - 1},) or (0,)")
+        if self.liveness.shape not in ((K - 1,), (0,)) or not np.issubdtype(self.liveness.dtype, np.number):
+            raise RecordError(source, f"array 'liveness' has shape {self.liveness.shape} ({self.liveness.dtype}); "
+                                      f"expected ({K - 1},) or (0,) numbers")
         if self.outcome not in OUTCOMES:
             raise RecordError(source, f"outcome {self.outcome!r} is not one of {', '.join(OUTCOMES)}")
         if not 0 <= self.outcome_step <= K - 1:
             raise RecordError(source, f"outcome_step {self.outcome_step} is outside the run's steps 0..{K - 1}")
         if not isinstance(self.params, Params):
             raise RecordError(source, f"params is a {type(self.params).__name__}, not a cbf_lab.params.Params")
+        if K - 1 > self.params.n_steps:
+            raise RecordError(source, f"{K - 1} steps, more than the horizon of its parameters allows "
+                                      f"(t_max / dt = {self.params.n_steps} steps)")
+        texts = {"scenario": [self.scenario], "title": [self.title], "solver": [self.solver],
+                 "obstacle_names": self.obstacle_names, "control_names": self.control_names,
+                 "control_units": self.control_units}
+        for key, values in texts.items():
+            for value in values:
+                if not isinstance(value, str) or len(value) > MAX_STRING_CHARS:
+                    got = f"a string of {len(value)} characters" if isinstance(value, str) else type(value).__name__
+                    raise RecordError(source, f"{key} holds {got}; expected strings of at most {MAX_STRING_CHARS} "
+                                              "characters (MAX_STRING_CHARS in cbf_lab/config.py)")
+        times = self.snapshot_times
+        if (len(times) > MAX_SNAPSHOT_TIMES or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                        and np.isfinite(v) for v in times)):
+            raise RecordError(source, f"snapshot_times {times if len(times) <= 20 else f'<{len(times)} entries>'} "
+                                      f"is not a list of at most {MAX_SNAPSHOT_TIMES} finite numbers "
+                                      "(MAX_SNAPSHOT_TIMES in cbf_lab/config.py)")
 
     # ------------------------------------------------------------------ files
     def write_npz(self, fh: BinaryIO) -> None:
@@ -298,43 +350,66 @@ class Record:
         return atomic_write(path, self.write_npz)
 
     @staticmethod
-    def _read(data: Any, file: str) -> tuple[dict[str, Any], dict[str, np.ndarray], list[np.ndarray]]:
-        """Meta, arrays and outlines of an open ``.npz``, with the meta checked."""
+    def _read(data: Any, file: str, members: dict[str, tuple[tuple[int, ...], np.dtype]]
+              ) -> tuple[dict[str, Any], dict[str, np.ndarray], list[np.ndarray]]:
+        """Meta, arrays and outlines of an open ``.npz``; the meta and the declared shapes are checked
+        (``members``: :func:`_members`) before any array is read."""
         import json
 
         if "meta" not in data.files:
             raise RecordError(file, "no 'meta' entry: an .npz file not written by cbf_lab's Record.save")
+        shape, dtype = members["meta.npy"]
+        if shape != () or dtype.kind != "U" or dtype.itemsize > MAX_META_BYTES:
+            raise RecordError(file, f"'meta' is a {dtype} array of shape {shape}; expected one string of at most "
+                                    f"{MAX_META_BYTES} bytes (MAX_META_BYTES in cbf_lab/record.py)")
         try:
             meta = json.loads(str(data["meta"]))
         except json.JSONDecodeError as exc:
             raise RecordError(file, f"'meta' is not valid JSON ({exc})") from None
+        except RecursionError:
+            raise RecordError(file, "'meta' is JSON nested too deeply; not written by Record.save") from None
         if not isinstance(meta, dict):
             raise RecordError(file, "'meta' is not a JSON object")
         for key, kind in _META.items():
             if key not in meta:
                 raise RecordError(file, f"meta has no {key!r}")
             if not isinstance(meta[key], kind) or (kind is int and isinstance(meta[key], bool)):
-                raise RecordError(file, f"meta {key!r} = {meta[key]!r} is not a {kind.__name__}")
+                raise RecordError(file, f"meta {key!r} = {shown(meta[key])} is not a {kind.__name__}")
         unknown = sorted(set(meta) - set(_META))
         if unknown:
-            raise RecordError(file, f"meta has unknown key {unknown[0]!r}")
+            raise RecordError(file, f"meta has unknown key {shown(unknown[0])}")
         n_obs = meta.pop("n_obstacles")
         names = [*_ARRAYS, *(f"obstacle_outline_{i}" for i in range(n_obs))]
         missing = [k for k in names if k not in data.files and k not in _OPTIONAL]
         if missing:
             raise RecordError(file, f"array {missing[0]!r} is missing")
-        arrays = {key: data[key] for key in _ARRAYS if key in data.files}  # a record saved before liveness
-        return meta, arrays, [data[f"obstacle_outline_{i}"] for i in range(n_obs)]
+        meta["params"] = _params_from_dict(meta["params"], file)
+
+        def stand_in(key: str) -> np.ndarray:
+            """A zero-memory array of the shape and dtype ``key`` declares (read-only, all zeros)."""
+            shape, dtype = members[f"{key}.npy"]
+            return np.broadcast_to(np.zeros((), dtype=dtype), shape)
+
+        present = [key for key in _ARRAYS if key in data.files]  # a record saved before liveness has none
+        outline_keys = [f"obstacle_outline_{i}" for i in range(n_obs)]
+        # The declared shapes must make a consistent record before a byte of them is allocated.
+        Record(**meta, **{key: stand_in(key) for key in present},
+               obstacle_outlines=[stand_in(key) for key in outline_keys]).validate(file)
+        arrays = {key: data[key] for key in present}
+        return meta, arrays, [data[key] for key in outline_keys]
 
     @classmethod
     def load(cls, path: str | Path) -> "Record":
-        """Read a record written by :meth:`save`, and check it.
+        """Read a record written by :meth:`save`, and check it (see the module docstring).
 
         Raises
         ------
         RecordError
-            The file is empty, truncated, not an ``.npz`` written by :meth:`save` (no or bad
-            ``meta``, a missing array), or its arrays do not agree in length.
+            The file is empty, not a regular file, truncated, not an ``.npz`` written by
+            :meth:`save` (no or bad ``meta``, a missing array), crafted (a duplicated member, a
+            header whose shape does not match the member's size, more than
+            :data:`MAX_RECORD_BYTES` or a compression ratio over :data:`MAX_COMPRESSION_RATIO`),
+            or its arrays do not agree in length; all but the last before any array is read.
         FileNotFoundError, OSError
             The file cannot be opened.
         """
@@ -343,25 +418,95 @@ class Record:
 
         path = Path(path)
         file = str(path)
+        kind = irregular_kind(os.stat(path).st_mode)  # before opening: opening a FIFO would block
+        if kind is not None:
+            raise RecordError(file, f"is {kind}, not a regular file; give a saved record (.npz)")
         with open(path, "rb") as fh:  # opened here, so that it is closed whatever np.load raises
             if os.fstat(fh.fileno()).st_size == 0:
                 raise RecordError(file, "empty file; not a saved record")
+            head = fh.read(6)
+            fh.seek(0)
+            if head == b"\x93NUMPY":
+                raise RecordError(file, "a single .npy array, not a saved record (.npz)")
+            if not head.startswith(b"PK"):
+                raise RecordError(file, "not a saved record (neither a .npz archive nor a .npy array)")
             try:
+                members = _members(fh, file)
+                fh.seek(0)
                 data = np.load(fh, allow_pickle=False)
             except (zipfile.BadZipFile, EOFError, zlib.error) as exc:
                 raise RecordError(file, f"truncated or corrupt .npz ({exc})") from None
-            except ValueError as exc:  # neither .npz nor .npy (np.load would need pickle)
+            except ValueError as exc:
+                if isinstance(exc, RecordError):
+                    raise
                 raise RecordError(file, f"not a saved record ({exc})") from None
-            if not isinstance(data, np.lib.npyio.NpzFile):
-                raise RecordError(file, "a single .npy array, not a saved record (.npz)")
             with data:
                 try:
-                    meta, arrays, outlines = cls._read(data, file)
+                    meta, arrays, outlines = cls._read(data, file, members)
                 except (zipfile.BadZipFile, EOFError, zlib.error, ValueError, OSError) as exc:
                     if isinstance(exc, RecordError):
                         raise
                     raise RecordError(file, f"truncated or corrupt .npz ({exc})") from None
-        meta["params"] = _params_from_dict(meta["params"], file)
         rec = cls(**meta, **arrays, obstacle_outlines=outlines)
         rec.validate(file)
         return rec
+
+
+def _members(fh: BinaryIO, file: str) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """The shape and dtype each member of an ``.npz`` declares, checked against the archive (see the
+    module docstring); only the members' ``.npy`` headers are decompressed.
+
+    Raises
+    ------
+    RecordError
+        A duplicated or non-``.npy`` member, a compression method other than stored or deflated,
+        a ratio over :data:`MAX_COMPRESSION_RATIO`, more than :data:`MAX_RECORD_BYTES` in all, an
+        object (pickled) dtype, or a header whose shape and dtype do not take the member's size.
+    zipfile.BadZipFile, EOFError, zlib.error, ValueError
+        A damaged archive or header (the caller names the file).
+    """
+    import zipfile
+
+    out: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
+    total = 0
+    with zipfile.ZipFile(fh) as zf:
+        infos = zf.infolist()
+        for info in infos:
+            name = info.filename
+            if name in out:
+                raise RecordError(file, f"member {shown(name)} appears twice in the archive: a saved record holds each "
+                                        "array once (a crafted or damaged file); save the record again")
+            out[name] = ((), np.dtype(float))  # filled in below
+            if not name.endswith(".npy"):
+                raise RecordError(file, f"member {shown(name)} is not an array (.npy); not a saved record")
+            if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+                raise RecordError(file, f"member {name!r} uses compression method {info.compress_type}; a saved "
+                                        "record has only stored or deflated members")
+            if info.file_size > MAX_COMPRESSION_RATIO * max(info.compress_size, 1):
+                raise RecordError(file, f"member {name!r} declares {info.file_size} bytes from {info.compress_size} "
+                                        f"compressed, a ratio over {MAX_COMPRESSION_RATIO}:1 (MAX_COMPRESSION_RATIO in "
+                                        "cbf_lab/record.py): a zip bomb or a forged size")
+            total += info.file_size
+            if total > MAX_RECORD_BYTES:
+                raise RecordError(file, f"its arrays take at least {total} bytes uncompressed, over the limit of "
+                                        f"{MAX_RECORD_BYTES} (MAX_RECORD_BYTES in cbf_lab/record.py): no run within "
+                                        "the package's limits records that much (a zip bomb?)")
+        for info in infos:
+            with zf.open(info) as member:
+                version = np.lib.format.read_magic(member)
+                if version == (1, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_1_0(member)
+                else:
+                    shape, _, dtype = np.lib.format.read_array_header_2_0(member)
+                header = member.tell()
+            name = info.filename
+            if dtype.hasobject:
+                raise RecordError(file, f"member {name!r} holds Python objects ({dtype}); a saved record holds "
+                                        "numbers and one string only")
+            size = header + math.prod(shape) * dtype.itemsize
+            if size != info.file_size:
+                raise RecordError(file, f"member {name!r} declares an array of shape {shape} {dtype} "
+                                        f"({size - header} bytes) but holds {info.file_size - header}: a crafted or "
+                                        "damaged file")
+            out[name] = (tuple(int(n) for n in shape), dtype)
+    return out
