@@ -61,6 +61,7 @@ import math
 import warnings
 from ctypes import c_int
 from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 
@@ -468,10 +469,9 @@ class CLFCBFQP:
                 violation = max(violation, abs(zl[i]) - u_max[i])
             violation = max(violation, 0.0)
             if violation > tol:
-                raise SolverError(
-                    f"backend 'daqp' returned a point violating a constraint by {violation:.3g} "
-                    f"(> feasibility_tol {tol:g})", step=step, state=x, min_h=_min(rows.h), status="backend 'daqp'",
-                )
+                self._raise_failure(x, rows, G_cbf.copy(), h_cbf.copy(), step, "backend 'daqp'",
+                                    f"backend 'daqp' returned a point violating a constraint by {violation:.3g} "
+                                    f"(> feasibility_tol {tol:g})")
             return QPSolution(z[:m], z[m:], V, violation)
 
         return solve
@@ -530,11 +530,9 @@ class CLFCBFQP:
                 status = f"backend 'osqp': {self.osqp_answer.status}"
             else:
                 status = _status(self.solver, solution, caught)
-            raise SolverError(
-                f"backend {self.solver!r} returned a point violating a constraint by {violation:.3g} "
-                f"(> feasibility_tol {self.feasibility_tol:g})",
-                step=step, state=x, min_h=_min(rows.h), status=status,
-            )
+            self._raise_failure(x, rows, G[nc:, :m].copy(), h[nc:].copy(), step, status,
+                                f"backend {self.solver!r} returned a point violating a constraint by {violation:.3g} "
+                                f"(> feasibility_tol {self.feasibility_tol:g})")
         return QPSolution(z[:m], z[m:], V, violation)
 
     def _solve_osqp(self, x, rows: CBFRows, G: np.ndarray, h: np.ndarray, nc: int, step: int) -> np.ndarray:
@@ -576,21 +574,41 @@ class CLFCBFQP:
             self._raise_failure(x, rows, G[nc:, :m], h[nc:], step, status)
         return solution.x, solution, caught
 
-    def _raise_failure(self, x, rows: CBFRows, A_u: np.ndarray, b: np.ndarray, step: int, status: str) -> None:
-        """Tell an infeasible QP from a solver failure with a phase-1 LP, then raise."""
+    def _raise_failure(self, x, rows: CBFRows, A_u: np.ndarray, b: np.ndarray, step: int, status: str,
+                       problem: str | None = None) -> NoReturn:
+        """Tell an infeasible QP from a solver failure with :func:`phase1_margin`, then raise.
+
+        Parameters
+        ----------
+        A_u, b : numpy.ndarray
+            The CBF rows as A_u u <= b.
+        status : str
+            What the backend reported.
+        problem : str or None
+            The failure when the QP is feasible (default: the backend found no solution).
+
+        Raises
+        ------
+        InfeasibleQPError
+            When no u in the input box meets every CBF row (whatever the backend did).
+        SolverError
+            Otherwise: the QP is feasible, or the phase-1 LP could not tell.
+        """
         margin = phase1_margin(A_u, b, self.model.u_min_array, self.model.u_max_array)
         if margin < -1e-9:
             raise InfeasibleQPError(
                 f"the CLF-CBF-QP is infeasible: no control in the input box satisfies all {len(rows)} CBF rows "
                 f"(best achievable worst-row margin {margin:.3g} m/s; try a larger alpha, larger input bounds, "
-                f"or check that the robot does not start inside an obstacle)",
+                f"a smaller margin, or check that the robot does not start inside an obstacle)",
                 step=step, state=x, min_h=_min(rows.h), status=status,
             )
-        raise SolverError(
-            f"backend {self.solver!r} found no solution although the problem is feasible "
-            f"(phase-1 margin {margin:.3g}); try another backend",
-            step=step, state=x, min_h=_min(rows.h), status=status,
-        )
+        if problem is None and math.isnan(margin):
+            problem = (f"backend {self.solver!r} found no solution, and the phase-1 LP could not tell whether "
+                       f"the problem is feasible (the CBF rows hold numbers it cannot handle); try another backend")
+        elif problem is None:
+            problem = (f"backend {self.solver!r} found no solution although the problem is feasible "
+                       f"(phase-1 margin {margin:.3g}); try another backend")
+        raise SolverError(problem, step=step, state=x, min_h=_min(rows.h), status=status)
 
 
 def phase1_margin(A_u: np.ndarray, b: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> float:
@@ -598,6 +616,11 @@ def phase1_margin(A_u: np.ndarray, b: np.ndarray, u_min: np.ndarray, u_max: np.n
 
     The CLF rows always hold with a large enough slack, so the QP of eq. (24) is feasible
     exactly when this margin is >= 0 for the CBF rows alone.
+
+    The margin is at most that of the worst single row, ``min_i (b_i - min_u A_i u)`` (the
+    minimum over the box in closed form). When the LP cannot answer (HiGHS reads numbers of
+    1e20 and more as infinite, so a huge ``margin`` parameter, h of -1e20 m, made it fail) and
+    that bound is negative, the bound is returned: the QP is infeasible whatever the LP says.
 
     Parameters
     ----------
@@ -611,19 +634,25 @@ def phase1_margin(A_u: np.ndarray, b: np.ndarray, u_min: np.ndarray, u_max: np.n
     Returns
     -------
     float
-        The margin (inf when there are no rows).
+        The margin (inf when there are no rows); NaN when the LP failed and no single row
+        shows the QP infeasible.
     """
     from scipy.optimize import linprog
 
     if A_u.shape[0] == 0:
         return float("inf")
+    with np.errstate(invalid="ignore", over="ignore"):
+        row_bound = float(np.min(b - np.minimum(A_u * u_min, A_u * u_max).sum(axis=1)))
     m = A_u.shape[1]
     c = np.zeros(m + 1)
     c[-1] = -1.0
     A = np.hstack((A_u, np.ones((A_u.shape[0], 1))))
     bounds = [(lo, hi) for lo, hi in zip(u_min, u_max)] + [(None, 1e6)]
-    res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
-    return float(-res.fun) if res.status == 0 else float("nan")
+    if np.all(np.isfinite(A)) and np.all(np.isfinite(b)):
+        res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+        if res.status == 0:
+            return float(-res.fun)
+    return row_bound if row_bound < 0 else float("nan")
 
 
 def _inaccurate_but_usable(solution) -> bool:

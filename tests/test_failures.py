@@ -154,9 +154,11 @@ def test_a_folder_named_like_a_toml_file(tmp_path, capsys):
     folder.mkdir()
     before = tree_hash(tmp_path)
     assert status_of(["simulate", str(folder), "--out", str(tmp_path / "o")]) == 2
-    assert one_line(capsys) == f"error: {folder}: Is a directory"
+    assert one_line(capsys) == (f"error: {folder}: key 'scenario' = {str(folder)!r}: is a folder, not a regular "
+                                "file; give a .toml file")
     assert status_of(["reproduce", "--out", str(tmp_path / "o"), "--params", str(folder)]) == 2
-    assert one_line(capsys) == f"error: {folder}: Is a directory"
+    assert one_line(capsys) == (f"error: {folder}: key 'parameter_set' = {str(folder)!r}: is a folder, not a regular "
+                                "file; give a .toml file")
     assert tree_hash(tmp_path) == before
 
 
