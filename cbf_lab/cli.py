@@ -7,6 +7,9 @@
 - ``study sampling --out DIR [--escape NAME]``: the sampling study (study.md, study.json, study.png).
 - ``study bakeoff --out DIR [--methods ...] [--escape A,B] [--sets ...]``: the liveness bake-off of
   every (CBF method, escape) pair (bakeoff.md, bakeoff.json, bakeoff.png).
+  Both studies check every flag and every run (the horizon's steps, each method's rows and
+  memory on each scenario) in this process before the first run starts, and run locally
+  (``--n-jobs``) or on a Dask cluster (``--scheduler``).
 - ``course student|grade ...``: the course's student edition and grading (:mod:`cbf_lab.course.cli`).
 
 Every input is checked before anything is written. ``reproduce`` writes into a staging folder
@@ -30,7 +33,7 @@ from typing import NoReturn
 import numpy as np
 
 from cbf_lab.config import ESCAPES
-from cbf_lab.errors import CbfLabError, ScenarioError
+from cbf_lab.errors import ArgumentError, CbfLabError, ScenarioError
 from cbf_lab.files import atomic_write, check_out_dir, results_folder, safe_name, write_files
 from cbf_lab.params import Params, load_params
 from cbf_lab.record import Record
@@ -44,6 +47,11 @@ PAPER_SCENARIOS = (("single_integrator", "S1 single integrator"), ("unicycle", "
 FIGURES = tuple(f"fig{i}.png" for i in range(1, 6))
 #: Everything ``reproduce`` writes; an existing --out folder may hold only these.
 REPRODUCE_FILES = (*FIGURES, *(f"{key}.npz" for key, _ in PAPER_SCENARIOS), "report.md", "report.json")
+
+#: How a refusal of ``study`` names the arguments of :func:`cbf_lab.study.runner.sampling_study`
+#: and :func:`cbf_lab.liveness.bakeoff.bakeoff`: by the flags that set them.
+STUDY_FLAGS = {"methods": "--methods", "t_max": "--t-max", "n_jobs": "--n-jobs", "client": "--scheduler",
+               "escape": "--escape", "escapes": "--escape", "sets": "--sets", "seeds": "--seeds", "params": "--params"}
 
 #: Exit statuses (also in ``--help``).
 EXIT_OK = 0
@@ -275,7 +283,7 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
     n_jobs : int or None
         Local worker processes (default: all cores).
     scheduler : str or None
-        Dask scheduler address; runs on that cluster instead of locally.
+        Dask scheduler address; runs on that cluster instead of locally (either study).
     t_max : float or None
         Horizon in seconds (default the parameter set's).
     params_name : str
@@ -294,20 +302,34 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
     """
     from cbf_lab.study.runner import DEFAULT_METHODS, sampling_study
 
-    def split(text: str | None) -> tuple[str, ...] | None:
-        return None if text is None else tuple(m.strip() for m in text.split(",") if m.strip())
+    source = f"study {kind}"
+    names = {**STUDY_FLAGS, "source": source}
+
+    def split(flag: str, text: str | None) -> tuple[str, ...] | None:
+        """The comma-separated names of a flag (None when it is absent); an empty one is refused."""
+        if text is None:
+            return None
+        items = tuple(m.strip() for m in text.split(","))
+        if items == ("",):
+            return ()  # the study refuses "none given" with the list it accepts
+        if not all(items):
+            raise ArgumentError(source, flag, text, "holds an empty name between commas; separate the names "
+                                                    "by single commas, e.g. M24,exact")
+        return items
 
     if kind == "bakeoff":
         check_out_dir(out)
-        return _run_bakeoff(out, split(methods), split(escape), split(sets), seeds, n_jobs, t_max, params_name)
+        return _run_bakeoff(out, split("--methods", methods), split("--escape", escape), split("--sets", sets), seeds,
+                            n_jobs, t_max, params_name, scheduler, names)
     if kind != "sampling":  # argparse's choices already refuse it; kept for direct calls
         raise ValueError(f"unknown study {kind!r}; use 'sampling' or 'bakeoff'")
     if sets is not None:
-        raise ValueError("--sets is for 'study bakeoff' only")
+        raise ArgumentError(source, "--sets", sets, "is for 'study bakeoff' only; leave it out")
     check_out_dir(out)
-    names = DEFAULT_METHODS if methods is None else split(methods)
-    result = sampling_study(seeds, methods=names, client=scheduler, n_jobs=n_jobs, progress=progress,
-                            params=params_name, t_max=t_max, escape=escape or "none")
+    names_given = split("--methods", methods)
+    result = sampling_study(seeds, methods=DEFAULT_METHODS if names_given is None else names_given, client=scheduler,
+                            n_jobs=n_jobs, progress=progress, params=params_name, t_max=t_max,
+                            escape="none" if escape is None else escape, argument_names=names)
     paths = result.save(out)
     print(result.table_markdown())
     print(f"wrote {', '.join(p.name for p in paths.values())} to {out} "
@@ -316,12 +338,13 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
     return result
 
 
-def _run_bakeoff(out: Path, methods, escapes, sets, seeds, n_jobs, t_max, params_name):
+def _run_bakeoff(out: Path, methods, escapes, sets, seeds, n_jobs, t_max, params_name, scheduler, names):
     """``study bakeoff``: every (method, escape) pair on the chosen sets; writes bakeoff.md/.json/.png."""
     from cbf_lab.liveness.bakeoff import DEFAULT_ESCAPES, DEFAULT_METHODS, SETS, bakeoff
 
-    result = bakeoff(methods or DEFAULT_METHODS, escapes or DEFAULT_ESCAPES, sets or SETS, n_jobs,
-                     params=params_name, t_max=t_max, seeds=seeds)
+    result = bakeoff(DEFAULT_METHODS if methods is None else methods, DEFAULT_ESCAPES if escapes is None else escapes,
+                     SETS if sets is None else sets, n_jobs, params=params_name, t_max=t_max, seeds=seeds,
+                     client=scheduler, argument_names=names)
     paths = result.save(out)
     print(result.markdown())
     print(f"wrote {', '.join(p.name for p in paths.values())} to {out} ({len(result.runs)} runs, "

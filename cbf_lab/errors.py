@@ -58,6 +58,20 @@ class ScenarioError(CbfLabError, ValueError):
         super().__init__(f"{self.file}: key '{key}' = {shown(value)}: {problem}")
 
 
+class ArgumentError(ScenarioError):
+    """A bad value of a command-line flag or of a function's argument, e.g. ``study --t-max 1e-9``.
+
+    The message is ``SOURCE: FLAG VALUE: PROBLEM`` for a flag (``study sampling: --t-max 1e-09:
+    ...``) and ``SOURCE: NAME = VALUE: PROBLEM`` for an argument (``sampling_study(): t_max = 1e-09:
+    ...``); ``file`` is the source, ``key`` the flag or argument.
+    """
+
+    def __init__(self, source: str, name: str, value: object, problem: str) -> None:
+        super().__init__(source, name, value, problem)
+        sep = " " if name.startswith("-") else " = "
+        self.args = (f"{self.file}: {name}{sep}{shown(value)}: {problem}",)
+
+
 class ScenarioWarning(UserWarning):
     """A scenario that runs but may not do what its author meant (e.g. a goal that a moving
     obstacle covers at the start)."""

@@ -120,8 +120,8 @@ def test_cli_writes_the_study(tmp_path, serial, capsys):
 @pytest.mark.parametrize("argv, match", [
     (["--methods", "M8,bogus"], "unknown method 'bogus'"),
     (["--seeds", "missing.toml"], "seed-set file not found"),
-    (["--t-max", "-1"], "t_max must be a positive number"),
-    (["--n-jobs", "0"], "n_jobs must be a positive integer"),
+    (["--t-max", "-1"], "--t-max -1.0: the horizon must be a positive finite number of seconds; e.g. 20"),
+    (["--n-jobs", "0"], "--n-jobs 0: the number of worker processes must be a positive integer"),
 ])
 def test_cli_errors(tmp_path, capsys, argv, match):
     status = main(["study", "sampling", "--out", str(tmp_path), "--no-progress", *argv])

@@ -29,20 +29,21 @@ import os
 import tempfile
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cbf_lab.errors import ArgumentError
 from cbf_lab.liveness import ESCAPES
 from cbf_lab.liveness.scenarios import deadlock_scenario, deadlock_seeds
 from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulate import simulate
 from cbf_lab.study.generator import load_seed_set, random_scenario
-from cbf_lab.study.runner import method_params
+from cbf_lab.study.runner import check_methods, check_options, check_runs, method_params, run_on_dask
 
 __all__ = ["SETS", "DEFAULT_METHODS", "DEFAULT_ESCAPES", "PENETRATION_TOL", "BakeoffRun", "BakeoffResult",
            "bakeoff", "run_pair", "pair_label"]
@@ -329,7 +330,8 @@ def _tasks(sets: Sequence[str], methods: Sequence[str], escapes: Sequence[str], 
 def bakeoff(methods: Sequence[str] = DEFAULT_METHODS, escapes: Sequence[str] = DEFAULT_ESCAPES,
             sets: Sequence[str] = SETS, n_jobs: int | None = None, *, params: str = "paper",
             t_max: float | None = None, seeds: str | Path | None = None,
-            n_deadlock: int = 20) -> BakeoffResult:
+            n_deadlock: int = 20, client: Any = None,
+            argument_names: Mapping[str, str] | None = None) -> BakeoffResult:
     """Run every (method, escape) pair on every scenario of the chosen sets.
 
     Parameters
@@ -347,44 +349,77 @@ def bakeoff(methods: Sequence[str] = DEFAULT_METHODS, escapes: Sequence[str] = D
     t_max : float, optional
         Horizon, s (default the parameter set's).
     seeds : str or pathlib.Path, optional
-        Seed-set file of the study set (default ``data/study/seeds.toml``).
+        Seed-set file of the study set (default ``data/study/seeds.toml``); only with that set.
     n_deadlock : int
         Deadlock scenarios (seeds 0..n-1).
+    client : distributed.Client or str, optional
+        Run on this Dask cluster (a Client or a scheduler address), as
+        :func:`cbf_lab.study.runner.sampling_study` does, instead of local processes.
+    argument_names : mapping or None
+        How a refusal names the arguments (the CLI gives its flags and ``"source"``).
+
+    Every argument and every run (:func:`cbf_lab.study.runner.check_runs`) is checked here,
+    before the first run starts.
 
     Returns
     -------
     BakeoffResult
-        Runs in task order, identical (step times aside) for any ``n_jobs``.
+        Runs in task order, identical (step times aside) for any ``n_jobs`` or cluster.
 
     Raises
     ------
-    ValueError
-        For an unknown method, escape or set, none given, one listed twice, or a bad n_jobs.
+    ArgumentError
+        For an unknown method, escape or set, none given, one listed twice, seeds without the
+        study set, a bad ``n_jobs`` or ``t_max``, or a run they make impossible.
     """
-    for what, items, known in (("method", methods, None), ("escape", escapes, ESCAPES), ("set", sets, SETS)):
+    names = argument_names or {}
+    source = names.get("source", "bakeoff()")
+    methods = check_methods(methods, source=source, names=names)
+    for what, items, known in (("escapes", escapes, ESCAPES), ("sets", sets, SETS)):
         items = list(items)
+        key = names.get(what, what)
         if not items:
-            raise ValueError(f"no {what}s given")
-        if len(set(items)) != len(items):
-            raise ValueError(f"a {what} is listed twice: {items}")
-        bad = [i for i in items if known is not None and i not in known]
+            raise ArgumentError(source, key, "", f"no {what} given; use some of {', '.join(known)}")
+        twice = [i for n, i in enumerate(items) if i in items[:n]]
+        if twice:
+            raise ArgumentError(source, key, ",".join(map(str, items)), f"{twice[0]!r} is listed twice; list each once")
+        bad = [i for i in items if i not in known]
         if bad:
-            raise ValueError(f"unknown {what} {bad[0]!r}; use one of {', '.join(known)}")
-    if n_jobs is not None and (isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1):
-        raise ValueError(f"n_jobs must be a positive integer, got {n_jobs!r}")
+            raise ArgumentError(source, key, bad[0], f"unknown {what[:-1]} {bad[0]!r}; use one of {', '.join(known)}")
+    if seeds is not None and "study" not in sets:
+        raise ArgumentError(source, names.get("seeds", "seeds"), str(seeds),
+                            "is the seed set of the 'study' set, which is not among the sets; add it or leave this out")
+    check_options(t_max, n_jobs, client, source=source, names=names)
+    scenarios = []
+    for s in sets:
+        if s == "study":
+            scenarios += [(f"study set seed {seed} ({dyn})", random_scenario(seed, dyn))
+                          for seed, dyn in (load_seed_set() if seeds is None else load_seed_set(seeds))]
+        elif s == "deadlock":
+            scenarios += [(f"deadlock set seed {seed} ({dyn})", deadlock_scenario(seed, dyn))
+                          for seed, dyn in deadlock_seeds(n_deadlock)]
+        else:
+            scenarios += [(f"paper set {dyn}", load_scenario(dyn)) for _, dyn in _PAPER]
+    param_sets = check_runs(scenarios, methods, params, t_max, source=source, names=names)  # before any run
     tasks = _tasks(sets, methods, escapes, params, t_max, seeds, n_deadlock)
     t0 = time.perf_counter()
-    workers = min(n_jobs or os.cpu_count() or 1, len(tasks))
-    if workers == 1:
-        runs = [_task(t) for t in tasks]
+    if client is not None:
+        results: list[BakeoffRun | None] = [None] * len(tasks)
+        backend, workers = run_on_dask(client, _task, tasks, results, count=lambda run: 1)
+        runs = [r for r in results if r is not None]
     else:
-        method = "fork" if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods() \
-            else "spawn"
-        with multiprocessing.get_context(method).Pool(workers) as pool:
-            runs = pool.map(_task, tasks, chunksize=4)
-    p0 = load_params(params, "single_integrator")
+        workers = min(n_jobs or os.cpu_count() or 1, len(tasks))
+        backend = "serial" if workers == 1 else "process pool"
+        if workers == 1:
+            runs = [_task(t) for t in tasks]
+        else:
+            method = "fork" if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods() \
+                else "spawn"
+            with multiprocessing.get_context(method).Pool(workers) as pool:
+                runs = pool.map(_task, tasks, chunksize=4)
+    p0 = param_sets.get("single_integrator") or next(iter(param_sets.values()))
     meta = {"study": "bakeoff", "params": params, "t_max": float(t_max) if t_max is not None else p0.t_max,
-            "dt": p0.dt, "sets": list(sets), "backend": "serial" if workers == 1 else "process pool",
+            "dt": p0.dt, "sets": list(sets), "backend": backend,
             "workers": workers, "wall_time_s": round(time.perf_counter() - t0, 3),
             "penetration_tol_m": PENETRATION_TOL}
     pairs = [pair_label(m, e) for m in methods for e in escapes]

@@ -26,22 +26,24 @@ import functools
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cbf_lab.config import ESCAPES
+from cbf_lab.config import ESCAPES, MAX_STEPS
+from cbf_lab.errors import ArgumentError, ScenarioError
 from cbf_lab.params import MODELS, Params, load_params
 from cbf_lab.scenario import Scenario
 from cbf_lab.simulate import simulate
 from cbf_lab.study.generator import SEED_SET, check_seed, load_seed_set, random_scenario
-from cbf_lab.study.methods import DEFAULT_METHODS, Method, method_params
+from cbf_lab.study.methods import DEFAULT_METHODS, NAMED_METHODS, Method, method_params
 from cbf_lab.study.results import PENETRATION_TOL, RunResult, StudyResult
 
-__all__ = ["DEFAULT_METHODS", "run_one", "sampling_study"]
+__all__ = ["DEFAULT_METHODS", "check_methods", "check_options", "check_runs", "run_on_dask", "run_one",
+           "sampling_study"]
 
 
 @functools.lru_cache(maxsize=4)
@@ -183,6 +185,7 @@ def sampling_study(
     params: str = "paper",
     t_max: float | None = None,
     escape: str = "none",
+    argument_names: Mapping[str, str] | None = None,
 ) -> StudyResult:
     """Run every method on every scenario of a seed set and collect the rows.
 
@@ -208,6 +211,13 @@ def sampling_study(
         Horizon in seconds (default the parameter set's).
     escape : str
         The deadlock escape every method runs with (:mod:`cbf_lab.liveness`; default "none").
+    argument_names : mapping or None
+        How a refusal names the arguments (``{"t_max": "--t-max", ..., "source": "study
+        sampling"}`` from the CLI); default their own names and ``"sampling_study()"``.
+
+    Every argument and every run (:func:`check_runs`) is checked here, before the first run
+    starts, so a bad horizon or method is an :class:`~cbf_lab.errors.ArgumentError` of this
+    process, never a failure inside a worker.
 
     Returns
     -------
@@ -218,17 +228,23 @@ def sampling_study(
     Raises
     ------
     TypeError, ValueError
-        On a bad seed, dynamics, method name, ``n_jobs`` or ``t_max``.
+        On a bad seed or dynamics.
+    ArgumentError
+        On a bad method, ``n_jobs``, ``t_max`` or escape, or a run they make impossible.
     RuntimeError
         If a run fails (names the seed and the method).
     """
+    source = (argument_names or {}).get("source", "sampling_study()")
     pairs = _normalise_seeds(seeds)
-    methods = _method_labels(methods)
-    _check_options(t_max, n_jobs)
-    p0 = load_params(params, pairs[0][1])  # refuses a bad set before any work
+    methods = check_methods(methods, source=source, names=argument_names)
+    check_options(t_max, n_jobs, client, source=source, names=argument_names)
     if escape not in ESCAPES:
-        raise ValueError(f"unknown escape {escape!r}; use one of {', '.join(ESCAPES)}")
-    sets = {dyn: load_params(params, dyn) for dyn in dict.fromkeys(d for _, d in pairs)}  # each set read once
+        raise ArgumentError(source, _name(argument_names, "escape"), escape,
+                            f"unknown escape {escape!r}; use one of {', '.join(ESCAPES)}")
+    # Every run checked here, before any starts (each set read once).
+    sets = check_runs([(f"seed {seed} ({dyn})", random_scenario(seed, dyn)) for seed, dyn in pairs], methods,
+                      params, t_max, source=source, names=argument_names)
+    p0 = sets[pairs[0][1]]
     tasks = [(seed, dyn, tuple(methods), sets[dyn], t_max, escape) for seed, dyn in pairs]  # one per scenario
     results: list[list[RunResult] | None] = [None] * len(tasks)
     t0 = time.perf_counter()
@@ -237,7 +253,7 @@ def sampling_study(
         return _progress_bar(len(tasks) * len(methods), progress)
 
     if client is not None:
-        backend, workers = _run_dask(client, tasks, results, make_bar)
+        backend, workers = run_on_dask(client, _run_task, tasks, results, make_bar)
     else:
         workers = min((os.cpu_count() or 1) if n_jobs is None else n_jobs, len(tasks))
         backend = "serial" if workers == 1 else "process pool"
@@ -261,23 +277,141 @@ def sampling_study(
     return StudyResult([r for rows in results if rows is not None for r in rows], methods, meta)
 
 
-def _method_labels(methods: Sequence[Method | str]) -> list[str]:
-    """The labels of the methods, in order; ValueError for an unknown one, none, or one listed twice."""
-    labels = [Method.parse(m).label for m in methods]
-    if not labels:
-        raise ValueError("no methods given")
-    if len(set(labels)) != len(labels):
-        raise ValueError(f"a method is listed twice: {labels}")
+def _name(names: Mapping[str, str] | None, argument: str) -> str:
+    """How an argument is called in a refusal: its flag when the CLI passes ``names``, else itself."""
+    return (names or {}).get(argument, argument)
+
+
+def check_methods(methods: Sequence[Method | str], *, source: str = "sampling_study()",
+                  names: Mapping[str, str] | None = None) -> list[str]:
+    """The labels of the methods, in order.
+
+    Raises
+    ------
+    ArgumentError
+        For an unknown method, none, or one listed twice.
+    """
+    methods = list(methods)
+    key = _name(names, "methods")
+    if not methods:
+        raise ArgumentError(source, key, ",".join(map(str, methods)),
+                            f"no methods given; give e.g. M24,exact (known: {', '.join(NAMED_METHODS)})")
+    labels = []
+    for m in methods:
+        try:
+            labels.append(Method.parse(m).label)
+        except ValueError as exc:
+            raise ArgumentError(source, key, m if isinstance(m, str) else repr(m), str(exc)) from None
+    twice = [m for i, m in enumerate(labels) if m in labels[:i]]
+    if twice:
+        raise ArgumentError(source, key, ",".join(labels), f"method {twice[0]!r} is listed twice; list each once")
     return labels
 
 
-def _check_options(t_max: float | None, n_jobs: int | None) -> None:
-    """ValueError unless t_max is None or a positive finite number and n_jobs None or a positive integer."""
-    if t_max is not None and not (isinstance(t_max, (int, float)) and not isinstance(t_max, bool)
-                                  and math.isfinite(t_max) and t_max > 0):
-        raise ValueError(f"t_max must be a positive number of seconds, got {t_max!r}")
+def check_options(t_max: float | None, n_jobs: int | None, client: Any = None, *, source: str = "sampling_study()",
+                  names: Mapping[str, str] | None = None) -> None:
+    """Refuse a horizon that is not a positive finite number, a worker count that is not a positive
+    integer, and a worker count together with a cluster (whose workers run the study).
+
+    Raises
+    ------
+    ArgumentError
+        Naming the argument (or flag) and the value.
+    """
+    if t_max is not None:
+        wanted = "the horizon must be a positive finite number of seconds"
+        if isinstance(t_max, bool) or not isinstance(t_max, (int, float)):
+            raise ArgumentError(source, _name(names, "t_max"), t_max, f"{wanted}; e.g. 20")
+        if not (math.isfinite(t_max) and t_max > 0):
+            got = " (got NaN)" if math.isnan(t_max) else (" (got an infinity)" if math.isinf(t_max) else "")
+            raise ArgumentError(source, _name(names, "t_max"), t_max, f"{wanted}{got}; e.g. 20")
     if n_jobs is not None and (isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1):
-        raise ValueError(f"n_jobs must be a positive integer, got {n_jobs!r}")
+        raise ArgumentError(source, _name(names, "n_jobs"), n_jobs,
+                            "the number of worker processes must be a positive integer (1 runs serially)")
+    if n_jobs is not None and client is not None:
+        raise ArgumentError(source, _name(names, "n_jobs"), n_jobs,
+                            f"local worker processes, but {_name(names, 'client')} runs the study on a Dask "
+                            "cluster (its workers); give one of the two")
+
+
+def check_runs(scenarios: Sequence[tuple[str, Scenario]], methods: Sequence[str], params: str | Params,
+               t_max: float | None, *, source: str = "sampling_study()",
+               names: Mapping[str, str] | None = None) -> dict[str, Params]:
+    """Check every run of a study in this process, before any starts (a worker's refusal would be
+    an internal error after the work began).
+
+    Each method's parameters on each robot model (the set with the method's values and the
+    horizon ``t_max``) must be a valid :class:`~cbf_lab.params.Params` (at most
+    :data:`~cbf_lab.config.MAX_STEPS` steps, at least one, ``M`` within its limit, ...), and
+    every (scenario, method) run must pass :func:`cbf_lab.preflight.check_run` (rows per step,
+    memory, obstacles within bounds, a goal free at the end of the horizon). A few milliseconds
+    per scenario.
+
+    Parameters
+    ----------
+    scenarios : sequence of (str, Scenario)
+        Each scenario with its name in a refusal (e.g. ``"seed 3 (unicycle)"``).
+    methods : sequence of str
+        Method labels (:func:`check_methods`).
+    params : str or Params
+        Parameter set name or path (loaded for each robot model), or a set.
+    t_max : float or None
+        Horizon (checked by :func:`check_options`), None for the set's.
+    source, names
+        Named in a refusal: the caller, and the arguments' names (the CLI gives its flags).
+
+    Returns
+    -------
+    dict
+        The parameter set of each robot model in ``scenarios``.
+
+    Raises
+    ------
+    ArgumentError
+        For a horizon or a method the runs cannot take, naming the argument and the value.
+    ScenarioError
+        From the parameter set itself.
+    """
+    import warnings
+
+    from cbf_lab.errors import ScenarioWarning
+    from cbf_lab.preflight import check_run
+
+    models = dict.fromkeys(s.dynamics for _, s in scenarios)
+    sets = {dyn: params if isinstance(params, Params) else load_params(params, dyn) for dyn in models}
+    per_method: dict[tuple[str, str], Params] = {}
+    for dyn, base in sets.items():
+        if t_max is not None:
+            steps = float(t_max) / base.dt
+            of = f"{steps:.3g} steps of dt = {base.dt:g} s (parameter set {base.name!r})"
+            if round(steps) < 1:
+                raise ArgumentError(source, _name(names, "t_max"), t_max,
+                                    f"is {of}, less than one step; give at least {base.dt:g} s")
+            if steps > MAX_STEPS:
+                raise ArgumentError(source, _name(names, "t_max"), t_max,
+                                    f"is {of}, over the limit of {MAX_STEPS} steps (MAX_STEPS in cbf_lab/config.py); "
+                                    f"give at most {MAX_STEPS * base.dt:g} s")
+            base = dataclasses.replace(base, t_max=float(t_max))
+        for label in methods:
+            try:
+                per_method[dyn, label] = dataclasses.replace(base, **Method.parse(label).overrides())
+            except ScenarioError as exc:
+                raise ArgumentError(source, _name(names, "methods"), label,
+                                    f"sets {exc.key} = {exc.value!r}, which {exc.problem}") from None
+    for what, scenario in scenarios:
+        for label in methods:
+            p = per_method[scenario.dynamics, label]
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ScenarioWarning)  # the run itself warns
+                    check_run(scenario, p)
+            except ScenarioError as exc:
+                flag = _name(names, "methods") if exc.key in ("M", "spacing") else _name(names, "t_max")
+                value = label if flag == _name(names, "methods") else t_max
+                if value is None:  # the set's own horizon: the set is at fault, as the run would say
+                    raise
+                raise ArgumentError(source, flag, value, f"{what} under {label}: {exc}") from None
+    return sets
 
 
 def _run_serial(tasks: list[tuple], results: list, make_bar) -> None:
@@ -343,7 +477,42 @@ def _probe_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> None
             raise OSError(f"{address}: the Dask scheduler did not answer within {timeout:g} s") from None
 
 
-def _run_dask(client: Any, tasks: list[tuple], results: list, make_bar) -> tuple[str, int]:
+class _NoBar:
+    """A progress bar that shows nothing."""
+
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def run_on_dask(client: Any, fn: Any, tasks: list[tuple], results: list, make_bar: Any = _NoBar,
+                count: Any = len) -> tuple[str, int]:
+    """Run ``fn(task)`` for every task on a Dask cluster; ``results[i]`` gets task i's result.
+
+    Parameters
+    ----------
+    client : distributed.Client or str
+        A Client, or a scheduler address (probed within :data:`SCHEDULER_TIMEOUT_S`, then a
+        Client is opened and closed here).
+    fn : callable
+        A module-level function (sent to the workers by reference).
+    tasks : list of tuple
+    results : list
+        As long as ``tasks``; filled in task order, whatever the completion order.
+    make_bar : callable
+        Makes the progress bar (``update(n)``, ``close()``); default none.
+    count : callable
+        The runs in one result, for the bar (default ``len``).
+
+    Returns
+    -------
+    backend : str
+        ``"dask"``.
+    workers : int
+        The cluster's threads.
+    """
     try:
         from distributed import Client, as_completed as dask_completed
     except ImportError as exc:  # pragma: no cover - the dask extra is missing
@@ -355,13 +524,13 @@ def _run_dask(client: Any, tasks: list[tuple], results: list, make_bar) -> tuple
     elif not isinstance(client, Client):
         raise TypeError(f"client must be a distributed.Client or a scheduler address, got {client!r}")
     try:
-        futures = client.map(_run_task, tasks, pure=False)
+        futures = client.map(fn, tasks, pure=False)
         index = {fut.key: i for i, fut in enumerate(futures)}
         bar = make_bar()
         try:
             for fut in dask_completed(futures):
                 rows = results[index[fut.key]] = fut.result()
-                bar.update(len(rows))
+                bar.update(count(rows))
         except BaseException:
             client.cancel(futures)
             raise
