@@ -4,25 +4,40 @@
 horizon and huge polygons are refused with the numbers and the key, by
 :class:`~cbf_lab.params.Params` or :func:`cbf_lab.preflight.check_run`, before :func:`simulate`
 builds a row builder or an obstacle track (both are replaced by a trap here to prove it).
+
+Issue 17: the study's flags (``--t-max``, ``--methods``, ``--n-jobs``) are checked with every run
+in the parent before a run starts (runs are a trap here); more snapshot times than the figure's
+panels, deep TOML, long strings and files over the size limit are refused at load; a record's
+declared sizes are checked before an array is allocated (tracemalloc's peak is asserted).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import io
+import subprocess
+import sys
+import tracemalloc
+import warnings
+import zipfile
 
 import numpy as np
 import pytest
 
 from cbf_lab.cli import main
-from cbf_lab.config import MAX_MEMORY_BYTES, MAX_POLYGON_VERTICES, MAX_ROWS_PER_STEP, MAX_STEPS
+from cbf_lab.config import (
+    MAX_MEMORY_BYTES, MAX_POLYGON_VERTICES, MAX_ROWS_PER_STEP, MAX_SNAPSHOT_TIMES, MAX_STEPS, MAX_STRING_CHARS,
+    MAX_TOML_BYTES, MAX_TOML_DEPTH,
+)
 from cbf_lab.dynamics import MovingObstacle
-from cbf_lab.errors import ScenarioError
+from cbf_lab.errors import MAX_SHOWN_CHARS, RecordError, ScenarioError
+from cbf_lab.record import Record
 from cbf_lab.params import PARAMS_DIR, SCENARIOS_DIR, load_params
 from cbf_lab.preflight import STEP_OVERHEAD_BYTES, check_run, estimate_run, obstacle_track
 from cbf_lab.scenario import load_scenario, scenario_from_mapping
 from cbf_lab.simulate import collision_points, simulate
-from helpers import write
+from helpers import tree_hash, write
 from test_bad_input_numbers import assert_cli_refuses, params_file, scenario_mapping
 
 S1 = load_scenario("single_integrator")
@@ -187,3 +202,307 @@ def test_cli_reproduce_refuses_sizes_before_writing(tmp_path, capsys):
     out = tmp_path / "out"
     assert_cli_refuses(capsys, ["reproduce", "--out", out, "--params", path], "dt", "1e-09")
     assert not out.exists() or not any(out.iterdir())
+
+
+# ---------------------------------------------------------------- study flags, checked before any run (issue 17)
+@pytest.fixture
+def no_study_run(monkeypatch):
+    """A study must refuse in this process before it runs anything: a run is a trap."""
+    def trap(*args, **kwargs):
+        raise AssertionError("a study run started before the flags were checked")
+
+    monkeypatch.setattr(importlib.import_module("cbf_lab.study.runner"), "run_one", trap)
+    monkeypatch.setattr(importlib.import_module("cbf_lab.liveness.bakeoff"), "run_pair", trap)
+
+
+STUDY_FLAG_CASES = [
+    (["--t-max", "200000"], "--t-max 200000.0", "MAX_STEPS"),
+    (["--t-max", "1e-9"], "--t-max 1e-09", "less than one step"),
+    (["--t-max", "nan"], "--t-max nan", "NaN"),
+    (["--t-max", "inf"], "--t-max inf", "infinity"),
+    (["--t-max", "-1"], "--t-max -1.0", "positive"),
+    (["--t-max", "0"], "--t-max 0.0", "positive"),
+    (["--n-jobs", "0"], "--n-jobs 0", "positive integer"),
+    (["--n-jobs", "-3"], "--n-jobs -3", "positive integer"),
+    (["--methods", "M1000000"], "--methods 'M1000000'", "100000"),
+    (["--methods", "M60000"], "--methods 'M60000'", "MAX_ROWS_PER_STEP"),   # M is allowed, the rows are not
+    (["--methods", "spacing0.00001"], "--methods 'spacing0.00001'", "rows per step"),
+    (["--methods", ""], "--methods ''", "no methods given"),
+    (["--methods", "M8,,exact"], "--methods 'M8,,exact'", "empty name"),
+    (["--methods", "M8,bogus"], "--methods 'bogus'", "unknown method"),
+    (["--methods", "M8,M8"], "--methods 'M8,M8'", "listed twice"),
+]
+
+
+@pytest.mark.parametrize("kind", ["sampling", "bakeoff"])
+@pytest.mark.parametrize("flags, shown, why", STUDY_FLAG_CASES, ids=[" ".join(c[0]) or "empty" for c in STUDY_FLAG_CASES])
+def test_study_flags_are_checked_before_any_run(tmp_path, capsys, no_study_run, kind, flags, shown, why):
+    seeds = write(tmp_path, "single_integrator = [0]\nunicycle = [1]\n", "seeds.toml")
+    out = tmp_path / "out"
+    jobs = [] if "--n-jobs" in flags else ["--n-jobs", "1"]  # one process: the trap would fire here
+    sets = ["--sets", "study,paper"] if kind == "bakeoff" else []
+    before = tree_hash(tmp_path)
+    assert main(["study", kind, "--out", str(out), "--seeds", str(seeds), "--no-progress", *sets, *jobs, *flags]) == 2
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err + captured.out
+    (line,) = captured.err.splitlines()
+    assert line.startswith(f"error: study {kind}: {shown}: "), line
+    assert why in line, line
+    assert tree_hash(tmp_path) == before
+
+
+@pytest.mark.parametrize("argv, shown", [
+    (["bakeoff", "--escape", ""], "--escape ''"),
+    (["bakeoff", "--escape", "none,bogus"], "--escape 'bogus'"),
+    (["bakeoff", "--sets", ""], "--sets ''"),
+    (["bakeoff", "--sets", "paper,paper"], "--sets 'paper,paper'"),
+    (["bakeoff", "--sets", "paper"], "--seeds"),  # a seed set without the study set would be ignored
+    (["sampling", "--escape", ""], "--escape ''"),
+    (["sampling", "--sets", "paper"], "--sets 'paper'"),
+    (["sampling", "--scheduler", "tcp://127.0.0.1:9", "--n-jobs", "2"], "--n-jobs 2"),
+])
+def test_study_names_are_not_defaulted_or_ignored(tmp_path, capsys, no_study_run, argv, shown):
+    seeds = write(tmp_path, "single_integrator = [0]\n", "seeds.toml")
+    before = tree_hash(tmp_path)
+    kind, *flags = argv
+    assert main(["study", kind, "--out", str(tmp_path / "out"), "--seeds", str(seeds), "--no-progress", *flags]) == 2
+    captured = capsys.readouterr()
+    (line,) = captured.err.splitlines()
+    assert line.startswith(f"error: study {kind}: {shown}"), line
+    assert tree_hash(tmp_path) == before
+
+
+def test_study_check_in_a_real_process_is_one_line(tmp_path):
+    """The issue's command through ``python -m cbf_lab`` on all cores: exit 2 in the parent, no worker traceback."""
+    seeds = write(tmp_path, "single_integrator = [0, 2]\nunicycle = [1]\n", "seeds.toml")
+    before = tree_hash(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "cbf_lab", "study", "sampling", "--out", str(tmp_path / "o"),
+                           "--seeds", str(seeds), "--no-progress", "--t-max", "200000"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    (line,) = proc.stderr.splitlines()
+    assert line.startswith("error: study sampling: --t-max 200000.0: is 2e+06 steps") and "at most 100000 s" in line
+    assert tree_hash(tmp_path) == before
+
+
+# ---------------------------------------------------------------- snapshot times: what the figure can draw
+def test_nine_snapshot_times_refused_at_load(tmp_path, capsys):
+    text = (SCENARIOS_DIR / "single_integrator.toml").read_text()
+    old = "snapshot_times = [0.0, 2.3, 4.5, 12.2]"
+    assert old in text
+    nine = "[0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]"
+    path = write(tmp_path, text.replace(old, f"snapshot_times = {nine}", 1))
+    out = tmp_path / "out"
+    assert_cli_refuses(capsys, ["simulate", path, "--out", out], str(path), "snapshot_times", nine,
+                       f"at most {MAX_SNAPSHOT_TIMES}", "MAX_SNAPSHOT_TIMES")
+    assert not out.exists()
+
+
+def test_the_snapshot_limit_is_what_the_figure_draws(tmp_path):
+    from cbf_lab.output.plotting import PANEL_LETTERS, fig_snapshots
+
+    data = scenario_mapping("single_integrator")
+    data["snapshot_times"] = [0.1 * i for i in range(MAX_SNAPSHOT_TIMES)]
+    scenario = scenario_from_mapping(data, file="eight.toml")
+    rec = simulate(scenario, dataclasses.replace(PARAMS, t_max=1.0))
+    fig = fig_snapshots(rec)  # eight panels: (a) to (h)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
+    assert len(titles) == MAX_SNAPSHOT_TIMES == len(PANEL_LETTERS) and titles[-1].startswith("(h)")
+    with pytest.raises(ValueError, match="MAX_SNAPSHOT_TIMES"):
+        fig_snapshots(rec, times=[0.0] * (MAX_SNAPSHOT_TIMES + 1))
+    data["snapshot_times"].append(0.9)
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_mapping(data, file="nine.toml")
+    assert info.value.key == "snapshot_times"
+
+
+# ---------------------------------------------------------------- TOML files: size, depth, string length
+@pytest.mark.parametrize("text, key", [
+    ("a = " + "[" * 1000 + "]" * 1000 + "\n", "<file>"),                      # RecursionError in tomllib
+    ("a = " + "{b = " * 1000 + "1" + "}" * 1000 + "\n", "<file>"),            # nested inline tables
+    ("a = " + "[" * (MAX_TOML_DEPTH + 1) + "]" * (MAX_TOML_DEPTH + 1) + "\n", "a"),  # parsed, one too deep
+    ('name = "x"\n' + "[" + ".".join(["t"] * (MAX_TOML_DEPTH + 1)) + "]\nv = 1\n", "t"),  # dotted table headers
+], ids=["array-1000", "inline-1000", "array-65", "headers-65"])
+def test_deeply_nested_toml_refused(tmp_path, capsys, text, key):
+    path = write(tmp_path, text, "deep.toml")
+    out = tmp_path / "out"
+    assert_cli_refuses(capsys, ["simulate", path, "--out", out], f"{path}: key '{key}'", f"{MAX_TOML_DEPTH} deep",
+                       "MAX_TOML_DEPTH")
+    assert not out.exists()
+
+
+def test_nesting_up_to_the_limit_is_parsed(tmp_path):
+    from cbf_lab.config import read_toml_file
+
+    depth = MAX_TOML_DEPTH
+    data = read_toml_file(write(tmp_path, "a = " + "[" * depth + "]" * depth + "\n", "ok.toml"), "scenario")
+    node, levels = data["a"], 1
+    while node:
+        node, levels = node[0], levels + 1
+    assert levels == depth
+
+
+@pytest.mark.parametrize("key, old, new", [
+    ("title", 'title = "S1', 'title = "' + "x" * 10_000_000 + ' S1'),
+    ("obstacles[0].name", 'name = "circle"', 'name = "' + "c" * (MAX_STRING_CHARS + 1) + '"'),
+])
+def test_long_strings_refused_at_load(tmp_path, capsys, key, old, new):
+    text = (SCENARIOS_DIR / "single_integrator.toml").read_text()
+    assert old in text
+    path = write(tmp_path, text.replace(old, new, 1))
+    out = tmp_path / "out"
+    assert_cli_refuses(capsys, ["simulate", path, "--out", out], f"key '{key}'", "characters>",
+                       f"limit of {MAX_STRING_CHARS}", "MAX_STRING_CHARS")
+    assert not out.exists()
+
+
+def test_long_description_of_a_parameter_set_refused(tmp_path, capsys):
+    text = (PARAMS_DIR / "paper.toml").read_text()
+    path = write(tmp_path, text.replace('description = "', 'description = "' + "d" * (MAX_STRING_CHARS + 1), 1),
+                 "long.toml")
+    assert_cli_refuses(capsys, ["reproduce", "--out", tmp_path / "out", "--params", path], str(path),
+                       "key 'description'", "MAX_STRING_CHARS")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_message_quotes_a_long_value_cut(tmp_path):
+    data = scenario_mapping("single_integrator")
+    data["surprise"] = list(range(100_000))  # an unknown key whose value the message quotes
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_mapping(data, file="mine.toml")
+    msg = str(info.value)
+    assert "key 'surprise'" in msg and "characters)" in msg and len(msg) < MAX_SHOWN_CHARS + 400, len(msg)
+
+
+def test_a_file_over_the_size_limit_is_refused_before_reading(tmp_path, capsys):
+    path = tmp_path / "huge.toml"
+    with open(path, "wb") as fh:  # sparse: no 16 MB written
+        fh.truncate(MAX_TOML_BYTES + 1)
+    assert_cli_refuses(capsys, ["simulate", path, "--out", tmp_path / "out"], str(path),
+                       f"<{MAX_TOML_BYTES + 1} bytes>", "MAX_TOML_BYTES")
+    assert_cli_refuses(capsys, ["reproduce", "--out", tmp_path / "out", "--params", path], str(path), "MAX_TOML_BYTES")
+    assert_cli_refuses(capsys, ["study", "sampling", "--out", tmp_path / "out", "--seeds", path], str(path),
+                       "MAX_TOML_BYTES")
+    assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------- records: sizes checked before allocating
+@pytest.fixture(scope="module")
+def saved_record(tmp_path_factory):
+    rec = simulate(S1, dataclasses.replace(PARAMS, t_max=1.0))
+    path = rec.save(tmp_path_factory.mktemp("rec") / "good.npz")
+    with zipfile.ZipFile(path) as zf:
+        members = [(info.filename, zf.read(info)) for info in zf.infolist()]
+    return rec, path, members
+
+
+def npy_header(shape, descr="<f8") -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": descr, "fortran_order": False, "shape": shape})
+    return buf.getvalue()
+
+
+def zip_members(path, members, method=zipfile.ZIP_DEFLATED):
+    with zipfile.ZipFile(path, "w", method) as zf:
+        for name, data in members:
+            zf.writestr(name, data)
+    return path
+
+
+def load_refused(path) -> str:
+    """Record.load refuses ``path`` with one line naming it, having allocated little memory."""
+    tracemalloc.start()
+    try:
+        with pytest.raises(RecordError) as info:
+            Record.load(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: ") and "\n" not in msg, msg
+    assert peak < 20 * 2**20, f"{peak / 2**20:.0f} MiB allocated before refusing"
+    return info.value.problem
+
+
+def replaced(members, name, data):
+    assert name in [n for n, _ in members]
+    return [(n, data if n == name else d) for n, d in members]
+
+
+def test_the_checked_load_reads_a_saved_record_back(saved_record):
+    rec, path, _ = saved_record
+    back = Record.load(path)
+    np.testing.assert_array_equal(back.state, rec.state)
+    assert back.snapshot_times == rec.snapshot_times
+
+
+def test_record_header_declaring_1e9_rows(tmp_path, saved_record):
+    _, _, members = saved_record
+    path = zip_members(tmp_path / "rows.npz", replaced(members, "state.npy", npy_header((10**9, 2))))
+    problem = load_refused(path)
+    assert "member 'state.npy' declares an array of shape (1000000000, 2) float64 (16000000000 bytes)" in problem
+
+
+def test_record_zip_bomb_with_shapes_that_do_not_agree(tmp_path, saved_record):
+    """160 MB of zeros in 160 kB: a valid member whose shape disagrees with the record's t, refused unread."""
+    _, _, members = saved_record
+    path = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in members:
+            if name != "state.npy":
+                zf.writestr(name, data)
+        with zf.open("state.npy", "w") as member:
+            member.write(npy_header((10**7, 2)))
+            for _ in range(10):
+                member.write(bytes(16 * 10**6))
+    assert path.stat().st_size < 2**20
+    problem = load_refused(path)
+    assert "array 'state' has shape (10000000, 2); expected (11, 2)" in problem
+
+
+def test_record_over_the_total_size_limit(tmp_path, saved_record, monkeypatch):
+    import cbf_lab.record
+
+    _, path, _ = saved_record
+    monkeypatch.setattr(cbf_lab.record, "MAX_RECORD_BYTES", 4096)  # the good record is larger
+    problem = load_refused(path)
+    assert "uncompressed, over the limit of 4096 (MAX_RECORD_BYTES in cbf_lab/record.py)" in problem
+
+
+def test_record_over_the_compression_ratio(tmp_path, saved_record, monkeypatch):
+    import cbf_lab.record
+
+    _, path, _ = saved_record
+    monkeypatch.setattr(cbf_lab.record, "MAX_COMPRESSION_RATIO", 1.5)  # some members compress better
+    assert "MAX_COMPRESSION_RATIO" in load_refused(path)
+    assert cbf_lab.record.MAX_RECORD_BYTES >= MAX_MEMORY_BYTES // 3  # every run's record fits the real limits
+
+
+def test_record_with_a_duplicated_member(tmp_path, saved_record):
+    _, _, members = saved_record
+    state = dict(members)["state.npy"]
+    path = tmp_path / "dup.npz"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # zipfile: "Duplicate name"
+        zip_members(path, [*members, ("state.npy", state)])
+    assert "member 'state.npy' appears twice" in load_refused(path)
+
+
+@pytest.mark.parametrize("name, data, method, words", [
+    ("state.npy", None, zipfile.ZIP_BZIP2, "compression method 12"),
+    ("notes.txt", b"hello", zipfile.ZIP_DEFLATED, "member 'notes.txt' is not an array"),
+    ("state.npy", npy_header((11, 2), "|O") + bytes(8 * 22), zipfile.ZIP_DEFLATED, "holds Python objects"),
+])
+def test_record_with_a_foreign_member(tmp_path, saved_record, name, data, method, words):
+    _, _, members = saved_record
+    items = list(members) if data is None else [m for m in members if m[0] != name] + [(name, data)]
+    assert words in load_refused(zip_members(tmp_path / "foreign.npz", items, method))
+
+
+def test_record_declaring_more_steps_than_its_horizon(tmp_path, saved_record):
+    rec, _, _ = saved_record
+    assert rec.steps == rec.params.n_steps == 10
+    short = dataclasses.replace(rec, params=dataclasses.replace(rec.params, t_max=0.5))
+    path = short.save(tmp_path / "short.npz")
+    assert "10 steps, more than the horizon of its parameters allows (t_max / dt = 5 steps)" in load_refused(path)
