@@ -22,7 +22,8 @@ def assert_names(err: ScenarioError, file, key, value):
 
 
 def tree_hash(root) -> dict[str, str]:
-    """``{relative path: sha256}`` of every file under ``root`` (hidden ones too; folders as "dir").
+    """``{relative path: sha256}`` of every file under ``root`` (hidden ones too; folders as "dir", a FIFO
+    or another special file as "special", never opened: opening a FIFO would block).
 
     Equal before and after a command means the command left the tree exactly as it was.
     """
@@ -39,5 +40,5 @@ def tree_hash(root) -> dict[str, str]:
             out[os.path.relpath(os.path.join(dirpath, d), root)] = "dir"
         for f in filenames:
             p = Path(dirpath) / f
-            out[os.path.relpath(p, root)] = hashlib.sha256(p.read_bytes()).hexdigest()
+            out[os.path.relpath(p, root)] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "special"
     return out
