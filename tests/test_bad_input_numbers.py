@@ -357,3 +357,34 @@ def test_cli_refuses_a_bad_scenario_file(tmp_path, capsys, old, new, key, shown)
     out = tmp_path / "out"
     assert_cli_refuses(capsys, ["simulate", path, "--out", out], str(path), key, shown)
     assert not out.exists()
+
+
+# ---------------------------------------------------------------- a margin that makes the QP infeasible (issue 17)
+@pytest.mark.parametrize("key, value", [("margin", 1e20), ("margin", 1e300), ("margin", 100.0),
+                                        ("discrete_guard", 1e20)])
+def test_a_huge_margin_is_infeasible_not_a_solver_failure(tmp_path, capsys, key, value):
+    """margin = 1e20 made HiGHS (which reads 1e20 as infinite) fail in the phase-1 LP, and the run was
+    'a solver failure although the problem is feasible' (exit 4): it is infeasible, exit 3."""
+    path = params_file(tmp_path, key, value)
+    if key == "discrete_guard":  # the guard is the exact CBF's
+        path.write_text(path.read_text().replace('cbf = "sampled"', 'cbf = "exact"'))
+    src = SCENARIOS_DIR / "single_integrator.toml"
+    out = tmp_path / "out"
+    assert main(["simulate", str(src), "--out", str(out), "--params", str(path), "--no-figures"]) == 3
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err + captured.out
+    (line,) = captured.err.splitlines()
+    assert line.startswith(f"{src}: infeasible: the CLF-CBF-QP is infeasible") and "at step 0" in line, line
+    assert "a smaller margin" in line and "although the problem is feasible" not in line, line
+    assert (out / "single_integrator.npz").is_file()  # a recorded outcome, not bad input
+
+
+def test_phase1_margin_of_rows_too_large_for_the_lp():
+    from cbf_lab.controller import phase1_margin
+
+    box = (np.array([-2.0, -2.0]), np.array([2.0, 2.0]))
+    A = np.array([[1.0, 0.0], [0.0, -1.0]])
+    assert phase1_margin(A, np.array([1.0, 1.0]), *box) == pytest.approx(3.0)  # u = (-2, 2): both rows 3 below
+    assert phase1_margin(A, np.array([-1e20, 1.0]), *box) == pytest.approx(-1e20)  # the LP alone fails here
+    assert phase1_margin(A, np.array([-INF, 1.0]), *box) == -INF
+    assert math.isnan(phase1_margin(A, np.array([NAN, 1.0]), *box))  # cannot tell: not called feasible
