@@ -276,3 +276,25 @@ def test_a_failing_run_is_named(monkeypatch):
     monkeypatch.setattr(study, "run_one", broken)
     with pytest.raises(RuntimeError, match=r"seed=0 dynamics=single_integrator method=M8 failed: ArithmeticError: boom"):
         sampling_study(PAIRS, ["M8"], n_jobs=1, progress=False)
+
+
+def test_bakeoff_runs_on_the_scheduler_it_is_given(tmp_path, capsys):
+    """``study bakeoff --scheduler ADDR`` ran locally and said nothing; it runs on that cluster (issue 17)."""
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "b"
+    argv = ["study", "bakeoff", "--out", str(out), "--sets", "paper", "--methods", "M8", "--escape", "none",
+            "--t-max", "0.5"]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        assert main([*argv, "--scheduler", cluster.scheduler_address]) == 0
+    on_dask = json.loads((out / "bakeoff.json").read_text())
+    assert on_dask["meta"]["backend"] == "dask" and on_dask["meta"]["workers"] == 1
+    assert main([*argv, "--n-jobs", "1"]) == 0
+    local = json.loads((out / "bakeoff.json").read_text())
+    assert local["meta"]["backend"] == "serial"
+
+    def identity(data):
+        return [{k: v for k, v in r.items() if not k.endswith("_ms")} for r in data["runs"]]
+
+    assert identity(on_dask) == identity(local) and len(local["runs"]) == 2
+    capsys.readouterr()
