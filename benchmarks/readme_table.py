@@ -1,9 +1,10 @@
-"""Rewrite README.md's speed table from benchmarks/results/speed.json (written by benchmarks/speed.py).
+"""Rewrite the speed table of docs/speed.md from benchmarks/results/speed.json (written by benchmarks/speed.py).
 
 The table sits between the lines ``<!-- speed-table:begin -->`` and ``<!-- speed-table:end -->``;
-everything else in the README is left as it is.
+everything else on the page is left as it is. (The table lived in README.md before the README was
+shortened, hence this file's name; ``--readme`` is kept as another name of ``--page``.)
 
-    .venv/bin/python benchmarks/readme_table.py [--json benchmarks/results/speed.json] [--readme README.md]
+    .venv/bin/python benchmarks/readme_table.py [--json benchmarks/results/speed.json] [--page docs/speed.md]
 """
 
 from __future__ import annotations
@@ -64,29 +65,30 @@ def table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def rewrite(readme: Path, report: dict) -> None:
-    """Replace the text between the markers of ``readme`` (atomically)."""
-    text = readme.read_text()
+def rewrite(page: Path, report: dict) -> None:
+    """Replace the text between the markers of ``page`` (atomically)."""
+    text = page.read_text()
     if text.count(BEGIN) != 1 or text.count(END) != 1 or text.index(BEGIN) > text.index(END):
-        raise SystemExit(f"error: {readme} must hold one {BEGIN} line followed by one {END} line")
+        raise SystemExit(f"error: {page} must hold one {BEGIN} line followed by one {END} line")
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
-    tmp = readme.with_suffix(".md.tmp")
+    tmp = page.with_suffix(".md.tmp")
     tmp.write_text(f"{head}{BEGIN}\n{table(report)}\n{END}{tail}")
-    os.replace(tmp, readme)
+    os.replace(tmp, page)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "speed.json")
-    parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    parser.add_argument("--page", "--readme", dest="page", type=Path, default=ROOT / "docs" / "speed.md",
+                        help="the Markdown page whose table is rewritten (default: docs/speed.md)")
     args = parser.parse_args()
     try:
         report = json.loads(args.json.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         sys.exit(f"error: cannot read benchmark results {args.json}: {exc}")
-    rewrite(args.readme, report)
-    print(f"rewrote the speed table of {args.readme} from {args.json}")
+    rewrite(args.page, report)
+    print(f"rewrote the speed table of {args.page} from {args.json}")
 
 
 if __name__ == "__main__":

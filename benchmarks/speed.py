@@ -27,7 +27,7 @@ round, so a slow spell of this shared machine falls on both.
 
     .venv/bin/python benchmarks/speed.py [--rounds N] [--baseline REF] [--out benchmarks/results/speed.json]
     .venv/bin/python benchmarks/speed.py --startup-only [--baseline REF]   # start-up only, printed
-    .venv/bin/python benchmarks/readme_table.py     # README's speed table from the JSON
+    .venv/bin/python benchmarks/readme_table.py     # the speed table of docs/speed.md from the JSON
 
 Timings are wall clock; the JSON keeps every median, the machine and the command.
 """
@@ -416,7 +416,7 @@ def main() -> None:
 
 
 def summary(report: dict) -> str:
-    """Plain-text digest of a report (the README table is made by readme_table.py)."""
+    """Plain-text digest of a report (the table of docs/speed.md is made by readme_table.py)."""
     lines = []
     for name, tree in report["trees"].items():
         for label in SCENARIOS:

@@ -30,7 +30,7 @@ osqp       0.13            0.17            2.8e-14
 proxqp     refused (see UNSUPPORTED_BACKENDS)
 =========  ==============  ==============  =================
 
-The README keeps the full, current table for every installed backend.
+docs/speed.md keeps the full, current table for every installed backend.
 
 Speed (issue 12)
 ----------------

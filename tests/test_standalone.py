@@ -14,8 +14,9 @@ Markdown (README.md, docs/*.md, notebooks/*.md and the notebooks' markdown cells
 relative link to a file that does not exist, or to a heading anchor its target does not have.
 README.md and docs/*.md also fail on a repository path in backticks (``cbf_lab/...``,
 ``tests/...``, ...) that does not exist, and on a ``tests/test_x.py::name`` that is not defined.
-The tree in the README's "Layout" section must name every module and folder of the package and
-every top-level folder of the repository, and nothing that does not exist.
+The tree in the "Layout" section of docs/layout.md (the page the README points to for the layout)
+must name every module and folder of the package and every top-level folder of the repository, and
+nothing that does not exist.
 """
 
 from __future__ import annotations
@@ -145,13 +146,13 @@ def missing_repo_paths(text: str, root: Path = ROOT) -> list[str]:
     return missing
 
 
-def layout_entries(readme: str) -> list[str]:
-    """Paths named by the tree in the README's "Layout" section (its first fenced block).
+def layout_entries(page: str) -> list[str]:
+    """Paths named by the tree in a page's "Layout" section (its first fenced block; docs/layout.md).
 
     Two spaces of indent per level; an entry is the text before the first run of two spaces, a
     folder ends in ``/``, ``a.py, b.py`` names two files.
     """
-    section = readme.split("\n## Layout\n", 1)[1].split("\n## ", 1)[0]
+    section = page.split("\n## Layout\n", 1)[1].split("\n## ", 1)[0]
     block = section.split("```", 2)[1].split("\n", 1)[1]
     entries: list[str] = []
     stack: list[str] = []
@@ -184,6 +185,7 @@ def package_entries(root: Path = ROOT) -> set[str]:
 # ----------------------------------------------------------------------------- the repository
 FILES = repo_files()
 MARKDOWN = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+LAYOUT = ROOT / "docs" / "layout.md"
 LINKED = [*MARKDOWN, *sorted((ROOT / "notebooks").glob("*.md")), *sorted((ROOT / "notebooks").glob("*.ipynb"))]
 
 
@@ -265,22 +267,22 @@ def test_missing_repo_paths_are_found(tmp_path: Path) -> None:
         "cbf_lab/gone.py", "tests/*.txt", "tests/test_a.py::test_two", "tests/test_b.py::test_one"]
 
 
-def test_readme_layout_matches_the_tree() -> None:
-    entries = layout_entries((ROOT / "README.md").read_text(encoding="utf-8"))
+def test_layout_page_matches_the_tree() -> None:
+    entries = layout_entries(LAYOUT.read_text(encoding="utf-8"))
     missing = [e for e in entries if not (ROOT / e).exists()]
-    assert not missing, f"README Layout names what does not exist: {missing}"
+    assert not missing, f"docs/layout.md Layout names what does not exist: {missing}"
     unlisted = sorted(package_entries() - set(entries))
-    assert not unlisted, f"README Layout leaves out: {unlisted}"
+    assert not unlisted, f"docs/layout.md Layout leaves out: {unlisted}"
 
 
-def test_readme_layout_names_every_top_level_folder() -> None:
+def test_layout_page_names_every_top_level_folder() -> None:
     proc = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True)
     if proc.returncode != 0:
         pytest.skip(f"not a git checkout: {proc.stderr.strip()}")
     tracked = {line.split("/")[0] for line in proc.stdout.splitlines() if "/" in line}
     tracked |= {line for line in proc.stdout.splitlines() if (ROOT / line).is_symlink() and (ROOT / line).is_dir()}
-    entries = {e.split("/")[0] for e in layout_entries((ROOT / "README.md").read_text(encoding="utf-8"))}
-    assert tracked <= entries, f"README Layout leaves out top-level folders: {sorted(tracked - entries)}"
+    entries = {e.split("/")[0] for e in layout_entries(LAYOUT.read_text(encoding="utf-8"))}
+    assert tracked <= entries, f"docs/layout.md Layout leaves out top-level folders: {sorted(tracked - entries)}"
 
 
 def test_layout_parser(tmp_path: Path) -> None:
