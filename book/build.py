@@ -7,12 +7,17 @@ Step 1 lays out the book's sources in ``book/_build/src/``, mirroring the reposi
 pages' relative links resolve as they do in the repository:
 
     book/*.md                       -> src/*.md        (landing page, results, speed, errata, ...)
-    README.md                       -> src/README.md   (a page; the other pages include its sections)
+    README.md                       -> src/README.md   (a page)
     notebooks/[0-9][0-9]_*.ipynb    -> src/notebooks/  (every numbered notebook, as committed)
     notebooks/INSTRUCTOR.md         -> src/notebooks/  (if it exists)
-    docs/*.md                       -> src/docs/       (if any)
+    docs/*.md                       -> src/docs/       (pages; results, speed, errata and the landing
+                                                        page include their <!-- book:NAME --> sections)
     any other repository file these link to (e.g. ../cbf_lab/data/params/paper.toml), at the
     same path: Sphinx serves it as a download, so the link works on the site too
+
+A page including a section of a docs/ page gives the include ``:relative-docs: ../``, and the
+section's relative links start with ``../`` (``../docs/reference.md``, ``../cbf_lab/...``): MyST then
+resolves them from the docs page, where they resolve in the repository too.
 
 Only files whose bytes changed are rewritten, and files no longer in the list are removed, so
 Sphinx rebuilds only what changed. Step 2 runs Sphinx (configuration ``book/conf.py``) with

@@ -1,7 +1,7 @@
 """Sphinx configuration of the course site (``make book`` -> ``book/_build/html/``).
 
 The site is built from the notebooks as committed (never re-executed) and works with no
-network: MathJax, fonts and scripts are served from the site itself. See README.md,
+network: MathJax, fonts and scripts are served from the site itself. See docs/commands.md,
 "The course site".
 """
 

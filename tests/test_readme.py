@@ -91,15 +91,18 @@ def test_the_readme_is_short_and_starts_with_use() -> None:
         assert command in lines, f"README.md must keep the line {command!r}"
 
 
-BOOK_INCLUDE = re.compile(r"```\{include\} (\S+)\n:start-after: <!-- book:(\w+) -->\n:end-before: <!-- /book:\2 -->\n")
+BOOK_INCLUDE = re.compile(r"```\{include\} (\S+)\n:start-after: <!-- book:(\w+) -->\n:end-before: <!-- /book:\2 -->\n"
+                          r"((?::[\w-]+:.*\n)*)```")
+LINK = re.compile(r"\]\(\s*<?([^)\s>]+)>?")
 
 
 def test_every_book_include_finds_its_section() -> None:
     pages = sorted((ROOT / "book").glob("*.md"))
-    found = [(page, src, name) for page in pages for src, name in BOOK_INCLUDE.findall(page.read_text())]
-    names = {name for _, _, name in found}
+    found = [(page, src, name, options) for page in pages
+             for src, name, options in BOOK_INCLUDE.findall(page.read_text())]
+    names = {name for _, _, name, _ in found}
     assert {"results", "exact", "speed", "errata", "choices", "notebooks"} <= names, sorted(names)
-    for page, src, name in found:
+    for page, src, name, options in found:
         # the book lays out the repository's files at the same paths (book/build.py)
         origin = ROOT / src
         assert origin.is_file(), f"{page.name} includes {src}, which does not exist"
@@ -107,8 +110,16 @@ def test_every_book_include_finds_its_section() -> None:
         begin, end = f"<!-- book:{name} -->", f"<!-- /book:{name} -->"
         assert text.count(begin) == 1 and text.count(end) == 1 and text.index(begin) < text.index(end), \
             f"{src} must hold one {begin} ... {end} pair (included by book/{page.name})"
+        # a section of a docs/ page links from docs/: its relative links start with ../ and the include
+        # resolves them from there (:relative-docs: ../); else the book's page would look beside itself
+        if Path(src).parent != Path("."):
+            assert ":relative-docs: ../\n" in options, f"book/{page.name}: include of {src} needs :relative-docs: ../"
+            section = text.split(begin, 1)[1].split(end, 1)[0]
+            local = [t for t in LINK.findall(section) if not re.match(r"[A-Za-z][\w+.-]*:|#", t)]
+            assert all(t.startswith("../") for t in local), \
+                f"{src}, book:{name}: relative links must start with ../ (included by book/{page.name}): {local}"
     # and nothing else in the repository claims a section the book includes from elsewhere
     for md in [README, *sorted((ROOT / "docs").glob("*.md"))]:
         for name in re.findall(r"<!-- book:(\w+) -->", md.read_text(encoding="utf-8")):
-            sources = {src for _, src, n in found if n == name}
+            sources = {src for _, src, n, _ in found if n == name}
             assert sources == {md.relative_to(ROOT).as_posix()}, f"{md.name}: book:{name} is included from {sources}"
