@@ -8,8 +8,13 @@ The constructors check what they are given as a scenario file is checked (:mod:`
   ``velocity`` (m/s) or with a ``motion(t) -> (positions, velocities)``;
 - :func:`make_scenario`: the :class:`~cbf_lab.scenario.Scenario` of a robot, a goal and those
   obstacles. The robot polygon, its rectangle parts, the goal and the name go through the
-  scenario reader (:func:`cbf_lab.scenario.scenario_from_mapping`); the obstacles are checked
+  scenario reader (:func:`cbf_lab.scenario.read_scenario_fields`), and the scenario through
+  :meth:`Scenario.validate <cbf_lab.scenario.Scenario.validate>`, which checks the obstacles
   against the robot's start pose (no overlap) and the goal (not inside a static one).
+
+Each value is checked with the check a scenario file's value gets (:mod:`cbf_lab.config`), and
+refused with its message, naming the function and the obstacle (``<circle_obstacle 'c'>: key
+'radius' = -1.0: ...``). Lists, tuples and arrays are taken alike.
 
 A time-function obstacle's track and velocity are checked when a run starts
 (:func:`cbf_lab.preflight.check_run` over the run's time grid). Give the result to
@@ -23,29 +28,39 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from cbf_lab.config import (
+    check_boxes, check_label, check_point, check_radius, check_size, check_velocity, polygon_shape,
+)
 from cbf_lab.dynamics import Motion, MovingObstacle
-from cbf_lab.errors import ScenarioError
-from cbf_lab.geometry.clearance import clearance
+from cbf_lab.errors import ScenarioError, ShapeError
 from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, Shape
 from cbf_lab.lazy import lazy_import
-from cbf_lab.scenario import Scenario, scenario_from_mapping
+from cbf_lab.scenario import FILE_KEYS, Scenario, checked_scenario, read_scenario_fields
 
 shapely = lazy_import("shapely")
 
 __all__ = ["circle_obstacle", "rectangle_obstacle", "polygon_obstacle", "make_scenario"]
 
 
-def _place(shape: Shape, position: np.ndarray, velocity: object, motion: Motion | None, name: str) -> MovingObstacle:
+def _source(function: str, name: object) -> str:
+    """The "file" of a constructor's messages, ``<circle_obstacle 'c'>``, once the name is checked."""
+    check_label(name, f"<{function}>", "name")
+    return f"<{function} {name!r}>"
+
+
+def _place(file: str, shape: Shape, position: np.ndarray, velocity: object, motion: Motion | None,
+           name: str) -> MovingObstacle:
     """The obstacle of ``shape`` at ``position`` (static or at ``velocity``), or following ``motion``."""
     if motion is None:
-        return MovingObstacle(shape, position, np.zeros(2) if velocity is None else velocity, name=name)
+        velocity = np.zeros(2) if velocity is None else check_velocity(velocity, file, "velocity")
+        return MovingObstacle(shape, position, velocity, name=name)
     if velocity is not None:
-        raise ScenarioError(f"<obstacle {name!r}>", "velocity", velocity,
+        raise ScenarioError(file, "velocity", velocity,
                             "a motion function gives the velocity; give velocity or motion, not both")
     obs = MovingObstacle.following(shape, motion, name)
     if not np.allclose(obs.position, position, rtol=0.0, atol=1e-9):
-        raise ScenarioError(f"<obstacle {name!r}>", "motion", getattr(motion, "__qualname__", motion),
-                            f"starts at {obs.position.tolist()}, not at the obstacle's position {list(position)}; "
+        raise ScenarioError(file, "motion", getattr(motion, "__qualname__", motion),
+                            f"starts at {obs.position.tolist()}, not at the obstacle's position {position.tolist()}; "
                             f"give the position motion(0) has")
     return obs
 
@@ -75,14 +90,14 @@ def circle_obstacle(center: Sequence[float], radius: float, *, velocity: Sequenc
 
     Raises
     ------
-    ShapeError
-        A radius that is not a positive finite number.
     ScenarioError
-        Both ``velocity`` and ``motion``, or a motion that does not start at ``center``.
-    ValueError
-        A centre or velocity that is not 2 finite numbers.
+        As a scenario file's circle is refused (a centre or velocity that is not 2 finite
+        numbers within +-MAX_COORDINATE, a radius that is not a positive finite number, a bad
+        name), both ``velocity`` and ``motion``, or a motion that does not start at ``center``.
     """
-    return _place(Circle(radius), np.asarray(center, dtype=float), velocity, motion, name)
+    file = _source("circle_obstacle", name)
+    position = check_point(center, file, "center")
+    return _place(file, Circle(check_radius(radius, file, "radius")), position, velocity, motion, name)
 
 
 def rectangle_obstacle(center: Sequence[float], size: Sequence[float], *, velocity: Sequence[float] | None = None,
@@ -101,9 +116,21 @@ def rectangle_obstacle(center: Sequence[float], size: Sequence[float], *, veloci
     Returns
     -------
     MovingObstacle
+
+    Raises
+    ------
+    ScenarioError
+        As :func:`circle_obstacle`, and a size that is not 2 positive finite numbers (or too
+        thin a rectangle).
     """
-    length, width = (float(v) for v in size)
-    return _place(Rectangle(length / 2, width / 2), np.asarray(center, dtype=float), velocity, motion, name)
+    file = _source("rectangle_obstacle", name)
+    position = check_point(center, file, "center")
+    length, width = check_size(size, file, "size")
+    try:
+        shape = Rectangle(length / 2, width / 2)
+    except ShapeError as exc:  # too thin to have a normal
+        raise ScenarioError(file, "size", [float(length), float(width)], str(exc)) from None
+    return _place(file, shape, position, velocity, motion, name)
 
 
 def polygon_obstacle(vertices: Sequence[Sequence[float]], *, velocity: Sequence[float] | None = None,
@@ -127,13 +154,15 @@ def polygon_obstacle(vertices: Sequence[Sequence[float]], *, velocity: Sequence[
 
     Raises
     ------
-    ShapeError
-        A polygon that is not simple, clockwise, degenerate or not finite.
+    ScenarioError
+        As a scenario file's polygon is refused: not (V, 2) finite numbers, too many vertices,
+        not simple, clockwise or degenerate (the message of
+        :class:`~cbf_lab.geometry.shapes.Polygon`); and as :func:`circle_obstacle`.
     """
-    v = np.asarray(vertices, dtype=float)
-    Polygon(v)  # the checks, with the vertices as given
+    file = _source("polygon_obstacle", name)
+    v, _ = polygon_shape(vertices, file, "vertices")
     position = v.mean(axis=0)
-    return _place(Polygon(v - position), position, velocity, motion, name)
+    return _place(file, Polygon(v - position), position, velocity, motion, name)
 
 
 def make_scenario(
@@ -186,46 +215,32 @@ def make_scenario(
     ScenarioError
         Anything a scenario file would be refused for (a bad name, polygon, parts that do not
         make up the polygon, a goal inside a static obstacle, an obstacle overlapping the robot
-        at the start), no robot at all, parts whose union is not one polygon without holes, or
-        an obstacle that is not a MovingObstacle.
+        at the start; with the file's keys, e.g. ``goal.position``), no robot at all, parts
+        whose union is not one polygon without holes, or an obstacle that is not a
+        MovingObstacle.
     """
     file = f"<make_scenario {name!r}>"
     if robot_vertices is None:
-        if not robot_parts:
-            raise ScenarioError(file, "robot_vertices", None, "give the robot polygon, its rectangle parts, or both")
-        union = shapely.union_all([shapely.box(*box) for box in robot_parts])
+        if robot_parts is None or not len(robot_parts):
+            raise ScenarioError(file, FILE_KEYS["robot_vertices"], None,
+                                "give the robot polygon, its rectangle parts, or both")
+        boxes = check_boxes(robot_parts, file, FILE_KEYS["robot_parts"])
+        union = shapely.union_all(shapely.box(boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3]))
         if union.geom_type != "Polygon" or len(union.interiors):
-            raise ScenarioError(file, "robot_parts", [list(b) for b in robot_parts],
+            raise ScenarioError(file, FILE_KEYS["robot_parts"], boxes.tolist(),
                                 "the union of the parts is not one polygon without holes; give robot_vertices")
         ring = np.asarray(union.simplify(0.0).exterior.coords)[:-1]
         x, y = ring[:, 0], ring[:, 1]
         if float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)) < 0:  # twice the signed area
             ring = ring[::-1]  # counter-clockwise, as the scenario reader wants
-        robot_vertices = ring.tolist()
-    robot: dict = {"vertices": [list(map(float, v)) for v in robot_vertices], "heading": float(heading)}
-    if robot_parts:
-        robot["parts"] = [list(map(float, b)) for b in robot_parts]
-    data = {"name": name, "title": title or name, "dynamics": dynamics, "robot": robot,
-            "goal": {"position": [float(v) for v in goal]}, "snapshot_times": [float(t) for t in snapshot_times]}
+        robot_vertices = ring
+    robot: dict = {"vertices": robot_vertices, "heading": heading}
+    if robot_parts is not None:
+        robot["parts"] = robot_parts
+    data = {"name": name, "title": name if title is None else title, "dynamics": dynamics, "robot": robot,
+            "goal": {"position": goal}, "snapshot_times": snapshot_times}
     if cbf is not None:
         data["cbf"] = cbf
-    base = scenario_from_mapping(data, file)
-    obstacles = tuple(obstacles)
-    robot_w = Polygon(base.robot_vertices).transformed(base.start, base.start_heading)
-    for i, obs in enumerate(obstacles):
-        if not isinstance(obs, MovingObstacle):
-            raise ScenarioError(file, f"obstacles[{i}]", obs, "is not a MovingObstacle; build it with "
-                                                             "circle_obstacle, rectangle_obstacle or polygon_obstacle")
-        placed = obs.shape.transformed(obs.position, 0.0)
-        gap = clearance(robot_w, placed)
-        if gap < 0:
-            raise ScenarioError(file, f"obstacles[{i}]", obs.name,
-                                f"starts overlapping the robot (clearance {gap:.3g} m); move it away from the robot's "
-                                f"start pose")
-        if obs.is_static and placed.sdf(base.goal[None, :])[0][0] < 0:
-            raise ScenarioError(file, "goal", base.goal.tolist(),
-                                f"lies inside the static obstacle obstacles[{i}] ({obs.name!r}): the robot can never "
-                                f"arrive; move the goal or the obstacle")
-    return Scenario(name=base.name, title=base.title, dynamics=base.dynamics, robot_vertices=base.robot_vertices,
-                    robot_parts=base.robot_parts, start=base.start, start_heading=base.start_heading, goal=base.goal,
-                    obstacles=obstacles, snapshot_times=base.snapshot_times, source=file, cbf=base.cbf)
+    values, shown = read_scenario_fields(data, file)
+    values["obstacles"] = obstacles if isinstance(obstacles, (list, tuple)) else tuple(obstacles)
+    return checked_scenario(file, values, shown)

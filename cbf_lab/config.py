@@ -40,6 +40,7 @@ import os
 import stat
 import tomllib
 from pathlib import Path
+from functools import partial
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -180,13 +181,28 @@ def check_boolean(value: Any, file: str, key: str) -> bool:
     return bool(value)
 
 
-def check_string(value: Any, file: str, key: str, *, nonempty: bool = True) -> str:
-    """A string, non-empty unless ``nonempty`` is False."""
+def string_too_long(file: str, key: str, text: str, what: str = "string") -> ScenarioError:
+    """The refusal of a string (or key) longer than :data:`MAX_STRING_CHARS` (the value shown is its length)."""
+    return ScenarioError(file, key, f"<{what} of {len(text)} characters>",
+                         f"longer than the limit of {MAX_STRING_CHARS} characters (MAX_STRING_CHARS in "
+                         "cbf_lab/config.py); shorten it")
+
+
+def check_string(value: Any, file: str, key: str, *, nonempty: bool = True, max_chars: int | None = None) -> str:
+    """A string, non-empty unless ``nonempty`` is False, of at most ``max_chars`` characters (if given)."""
     if not isinstance(value, str):
         raise ScenarioError(file, key, value, "must be a string")
+    if max_chars is not None and len(value) > max_chars:
+        raise string_too_long(file, key, value)
     if nonempty and not value.strip():
         raise ScenarioError(file, key, value, "must be a non-empty string")
     return value
+
+
+def check_label(value: Any, file: str, key: str) -> str:
+    """A non-empty string of at most :data:`MAX_STRING_CHARS` characters (a title, an obstacle's name):
+    what a file may hold (:func:`check_tree`), checked alike in code."""
+    return check_string(value, file, key, max_chars=MAX_STRING_CHARS)
 
 
 def check_choice(value: Any, file: str, key: str, choices: Sequence[str]) -> str:
@@ -202,20 +218,25 @@ def check_choice(value: Any, file: str, key: str, choices: Sequence[str]) -> str
 
 def check_vector(value: Any, file: str, key: str, n: int, *, positive: bool = False, unit: str = "",
                  max_abs: float | None = None) -> np.ndarray:
-    """A list of exactly ``n`` finite numbers (each > 0 if ``positive``; |v| <= ``max_abs``), as (n,) floats."""
-    wanted = f"must be a list of {n} finite numbers{_range_text(positive, None, None, unit)}"
-    if max_abs is not None:
-        wanted += f", each within +-{max_abs:g}"
-    if (not isinstance(value, (list, tuple, np.ndarray)) or len(value) != n
-            or not all(_is_number(v) for v in value)):
-        raise ScenarioError(file, key, _plain(value), wanted)
-    arr = np.array([float(v) for v in value])
-    if not np.all(np.isfinite(arr)):
-        bad = [_non_finite_text(v) for v in arr if not math.isfinite(v)]
-        raise ScenarioError(file, key, _plain(value), f"{wanted}; got {bad[0]}")
-    if (positive and not np.all(arr > 0)) or (max_abs is not None and np.any(np.abs(arr) > max_abs)):
-        raise ScenarioError(file, key, _plain(value), wanted)
-    return arr
+    """A list, tuple or (n,) array of exactly ``n`` finite numbers (each > 0 if ``positive``; |v| <= ``max_abs``),
+    as a new (n,) float array."""
+    if isinstance(value, np.ndarray):
+        items = value.tolist() if value.shape == (n,) and value.dtype.kind in "iuf" else None
+    elif isinstance(value, (list, tuple)) and len(value) == n and all(map(_is_number, value)):
+        items = value
+    else:
+        items = None
+    # Plain floats, one at a time: n is small (2), and numpy's reductions cost more than the loop.
+    floats = None if items is None else [float(v) for v in items]
+    if floats is None or not all(map(math.isfinite, floats)) \
+            or (positive and not all(x > 0 for x in floats)) \
+            or (max_abs is not None and not all(abs(x) <= max_abs for x in floats)):
+        wanted = f"must be a list of {n} finite numbers{_range_text(positive, None, None, unit)}"
+        if max_abs is not None:
+            wanted += f", each within +-{max_abs:g}"
+        bad = [_non_finite_text(x) for x in floats or () if not math.isfinite(x)]
+        raise ScenarioError(file, key, _plain(value), f"{wanted}; got {bad[0]}" if bad else wanted)
+    return np.array(floats)
 
 
 def check_numbers(value: Any, file: str, key: str, *, min: float | None = None, unit: str = "") -> tuple[float, ...]:
@@ -234,17 +255,26 @@ def check_numbers(value: Any, file: str, key: str, *, min: float | None = None, 
 
 def check_rows(value: Any, file: str, key: str, width: int, what: str, *, min_rows: int = 0,
                max_rows: int | None = None) -> np.ndarray:
-    """A list of lists of ``width`` finite numbers within +-MAX_COORDINATE, as a (rows, width) array."""
+    """A list of lists of ``width`` finite numbers within +-MAX_COORDINATE, as a new (rows, width) float array.
+
+    A (rows, width) numpy array of integers or floats is taken as it is (one check over the
+    array, no loop over its entries), and so is a list or tuple of (width,) arrays.
+    """
     wanted = f"must be a list of {what} (finite numbers within +-{MAX_COORDINATE:g} m)"
-    ok = (isinstance(value, (list, tuple)) and all(isinstance(r, (list, tuple)) and len(r) == width
-                                                   and all(_is_number(v) for v in r) for r in value))
-    if not ok:
-        raise ScenarioError(file, key, _plain(value), wanted)
-    arr = np.array([[float(v) for v in r] for r in value]).reshape(len(value), width)
-    if not np.all(np.isfinite(arr)):
+    if isinstance(value, np.ndarray):
+        if value.ndim != 2 or value.shape[1] != width or value.dtype.kind not in "iuf":
+            raise ScenarioError(file, key, _plain(value), wanted)
+        arr = value.astype(float)
+    else:
+        ok = (isinstance(value, (list, tuple)) and all(isinstance(r, (list, tuple, np.ndarray)) and len(r) == width
+                                                       and all(_is_number(v) for v in r) for r in value))
+        if not ok:
+            raise ScenarioError(file, key, _plain(value), wanted)
+        arr = np.array([[float(v) for v in r] for r in value]).reshape(len(value), width)
+    if not np.isfinite(arr).all():
         bad = [_non_finite_text(v) for v in arr.ravel() if not math.isfinite(v)]
         raise ScenarioError(file, key, _plain(value), f"{wanted}; got {bad[0]}")
-    if np.any(np.abs(arr) > MAX_COORDINATE):
+    if (np.abs(arr) > MAX_COORDINATE).any():
         raise ScenarioError(file, key, _plain(value), wanted)
     if len(arr) < min_rows:
         raise ScenarioError(file, key, _plain(value), f"{wanted}, at least {min_rows} of them")
@@ -254,9 +284,68 @@ def check_rows(value: Any, file: str, key: str, width: int, what: str, *, min_ro
     return arr
 
 
+def check_polygon(value: Any, file: str, key: str) -> np.ndarray:
+    """A simple counter-clockwise polygon ``[[x, y], ...]`` (3 to MAX_POLYGON_VERTICES vertices), as (V, 2).
+
+    Raises
+    ------
+    ScenarioError
+        Not (V, 2) finite numbers within +-MAX_COORDINATE, too few or too many vertices, or a
+        polygon that :class:`~cbf_lab.geometry.shapes.Polygon` refuses (not simple, clockwise,
+        degenerate), with its message.
+    """
+    return polygon_shape(value, file, key)[0]
+
+
+def polygon_shape(value: Any, file: str, key: str) -> tuple[np.ndarray, Polygon]:
+    """The vertices ``value`` checked as by :func:`check_polygon`, as a new (V, 2) float array, and
+    their :class:`~cbf_lab.geometry.shapes.Polygon`."""
+    arr = check_rows(value, file, key, 2, "[x, y] pairs", min_rows=3, max_rows=MAX_POLYGON_VERTICES)
+    try:
+        return arr, Polygon(arr)
+    except ShapeError as exc:
+        raise ScenarioError(file, key, arr.tolist(), str(exc)) from None
+
+
+def check_boxes(value: Any, file: str, key: str) -> np.ndarray:
+    """A list of ``[xmin, ymin, xmax, ymax]`` with xmax > xmin and ymax > ymin, as a (B, 4) array (B may be 0)."""
+    arr = check_rows(value, file, key, 4, "[xmin, ymin, xmax, ymax]", max_rows=MAX_POLYGON_VERTICES)
+    bad = ~((arr[:, 2] > arr[:, 0]) & (arr[:, 3] > arr[:, 1]))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ScenarioError(file, f"{key}[{i}]", arr[i].tolist(), "needs xmax > xmin and ymax > ymin")
+    return arr
+
+
 def _plain(value: Any) -> Any:
-    """A numpy array as a list, so that messages show ``[1.0, nan]``, not ``array(...)``."""
-    return value.tolist() if isinstance(value, np.ndarray) else value
+    """A numpy array as a list, so that messages show ``[1.0, nan]``, not ``array(...)`` (also inside a
+    list or tuple of arrays)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)) and any(isinstance(v, np.ndarray) for v in value):
+        return [_plain(v) for v in value]
+    return value
+
+
+# ---------------------------------------------------------------- the values of a scenario and its obstacles
+# One check per kind of value, shared by the scenario reader (cbf_lab.scenario) and the objects'
+# own validation (Scenario, MovingObstacle, StopRule and the constructors of cbf_lab.build), so
+# that a file and a call are refused with the same message.
+#: A point (an obstacle's centre, the goal, the robot's start), metres.
+check_point: Check = partial(check_vector, n=2, max_abs=MAX_COORDINATE)
+#: An obstacle's velocity, m/s.
+check_velocity: Check = partial(check_vector, n=2, unit="m/s", max_abs=MAX_COORDINATE)
+#: An obstacle's acceleration, m/s^2.
+check_acceleration: Check = partial(check_vector, n=2, unit="m/s^2", max_abs=MAX_COORDINATE)
+#: A circle's radius, metres.
+check_radius: Check = partial(check_finite_float, positive=True, max=MAX_COORDINATE, unit="metres")
+#: A rectangle's length and width, metres.
+check_size: Check = partial(check_vector, n=2, positive=True, unit="metres, length and width",
+                            max_abs=MAX_COORDINATE)
+#: A stop rule's threshold, metres.
+check_stop_value: Check = partial(check_finite_float, unit="metres")
+#: The robot's start heading, rad.
+check_heading: Check = partial(check_finite_float, unit="rad")
 
 
 # ---------------------------------------------------------------- the reader
@@ -380,25 +469,14 @@ class Table:
                          "a list of numbers")
 
     def boxes(self, key: str, default: Any = MISSING) -> np.ndarray:
-        """A list of ``[xmin, ymin, xmax, ymax]`` with xmax > xmin and ymax > ymin, as a (B, 4) array."""
-        def check(value: Any, file: str, where: str) -> np.ndarray:
-            arr = check_rows(value, file, where, 4, "[xmin, ymin, xmax, ymax]", max_rows=MAX_POLYGON_VERTICES)
-            for i, box in enumerate(arr):
-                if not (box[2] > box[0] and box[3] > box[1]):
-                    raise ScenarioError(file, f"{where}[{i}]", box.tolist(), "needs xmax > xmin and ymax > ymin")
-            return arr
-        return self.read(key, check, default, "a list of [xmin, ymin, xmax, ymax]")
+        """A list of ``[xmin, ymin, xmax, ymax]`` with xmax > xmin and ymax > ymin, as a (B, 4) array
+        (see :func:`check_boxes`)."""
+        return self.read(key, check_boxes, default, "a list of [xmin, ymin, xmax, ymax]")
 
     def polygon(self, key: str, default: Any = MISSING) -> np.ndarray:
-        """A simple counter-clockwise polygon ``[[x, y], ...]`` (3 to MAX_POLYGON_VERTICES vertices), as (V, 2)."""
-        def check(value: Any, file: str, where: str) -> np.ndarray:
-            arr = check_rows(value, file, where, 2, "[x, y] pairs", min_rows=3, max_rows=MAX_POLYGON_VERTICES)
-            try:
-                Polygon(arr)
-            except ShapeError as exc:
-                raise ScenarioError(file, where, arr.tolist(), str(exc)) from None
-            return arr
-        return self.read(key, check, default, "a list of [x, y] vertices")
+        """A simple counter-clockwise polygon ``[[x, y], ...]`` (3 to MAX_POLYGON_VERTICES vertices), as (V, 2)
+        (see :func:`check_polygon`)."""
+        return self.read(key, check_polygon, default, "a list of [x, y] vertices")
 
 
 # ---------------------------------------------------------------- reading a file
@@ -508,9 +586,7 @@ def check_tree(data: dict[str, Any], file: str) -> None:
         Naming the dotted key of the too deep value or of the long string.
     """
     def long_string(link: tuple | None, text: str, what: str) -> ScenarioError:
-        return ScenarioError(file, _dotted(link), f"<{what} of {len(text)} characters>",
-                             f"longer than the limit of {MAX_STRING_CHARS} characters (MAX_STRING_CHARS in "
-                             "cbf_lab/config.py); shorten it")
+        return string_too_long(file, _dotted(link), text, what)
 
     checked = {str, dict, list}  # what may hold a long string or a deeper value
     stack: list[tuple[Any, tuple | None, int]] = [(data, None, 0)]

@@ -578,6 +578,21 @@ class StopRule:
     op: str
     value: float
 
+    def __post_init__(self) -> None:
+        """Check the rule (as a scenario file's ``stop = {axis, op, value}`` is checked).
+
+        Raises
+        ------
+        ScenarioError
+            ``axis`` not 0 or 1, ``op`` not "<=" or ">=", or ``value`` not a finite number.
+        """
+        from cbf_lab import config  # here: cbf_lab.config imports this module
+
+        file = "<StopRule>"
+        object.__setattr__(self, "axis", config.check_integer(self.axis, file, "axis", min=0, max=1))
+        object.__setattr__(self, "op", config.check_choice(self.op, file, "op", config.STOP_OPS))
+        object.__setattr__(self, "value", config.check_stop_value(self.value, file, "value"))
+
     def reached(self, position: np.ndarray) -> bool:
         """True once ``position`` (2,) satisfies the rule."""
         c = position[self.axis]
@@ -634,11 +649,32 @@ class MovingObstacle:
     motion: Motion | None = None
 
     def __post_init__(self) -> None:
-        for attr in ("position", "velocity", "acceleration"):
-            value = np.asarray(getattr(self, attr), dtype=float)
-            if value.shape != (2,) or not np.all(np.isfinite(value)):
-                raise ValueError(f"obstacle {self.name!r}: {attr} must be 2 finite numbers, got {value!r}")
-            object.__setattr__(self, attr, value)
+        """Check every value with the checks of a scenario file's obstacle (:mod:`cbf_lab.config`).
+
+        Lists and tuples are taken where arrays are (kept as (2,) float arrays).
+
+        Raises
+        ------
+        ScenarioError
+            Naming the field (``"<MovingObstacle 'NAME'>: key 'velocity' = ...``): a name that
+            is not a non-empty string of at most MAX_STRING_CHARS characters, a shape that is
+            not a :class:`~cbf_lab.geometry.shapes.Shape`, a position, velocity or acceleration
+            that is not 2 finite numbers within +-MAX_COORDINATE, a stop rule that is not a
+            :class:`StopRule`, or a motion that is not a function starting at the position.
+        """
+        from cbf_lab import config  # here: cbf_lab.config imports this module
+        from cbf_lab.geometry.shapes import Shape
+
+        config.check_label(self.name, "<MovingObstacle>", "name")
+        file = f"<MovingObstacle {self.name!r}>"
+        if not isinstance(self.shape, Shape):
+            raise ScenarioError(file, "shape", self.shape, "must be a Shape of cbf_lab.geometry.shapes (a Circle, "
+                                                           "Rectangle or Polygon in the obstacle's frame)")
+        object.__setattr__(self, "position", config.check_point(self.position, file, "position"))
+        object.__setattr__(self, "velocity", config.check_velocity(self.velocity, file, "velocity"))
+        object.__setattr__(self, "acceleration", config.check_acceleration(self.acceleration, file, "acceleration"))
+        if self.stop is not None and not isinstance(self.stop, StopRule):
+            raise ScenarioError(file, "stop", self.stop, "must be None or a StopRule(axis, op, value)")
         if self.motion is not None:
             if not callable(self.motion):
                 raise self._motion_error(self.motion, "must be a function of time, motion(t) -> (positions, velocities)")

@@ -50,7 +50,7 @@ def exact_inside() -> Record:
     """S1 under the exact CBF with the circle moved onto the robot's start (a scenario file refuses that)."""
     s = load_scenario("single_integrator")
     circle = dataclasses.replace(s.obstacles[0], position=s.start + np.array([0.3, 0.2]))
-    return simulate(dataclasses.replace(s, obstacles=(circle, s.obstacles[1])),
+    return simulate(dataclasses.replace(s, obstacles=(circle, s.obstacles[1]), allow_start_overlap=True),
                     load_params("paper", "single_integrator"), cbf="exact")
 
 

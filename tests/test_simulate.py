@@ -188,18 +188,20 @@ def test_scenario_without_obstacles_arrives():
 
 # ---------------------------------------------------------------- failures
 @pytest.mark.parametrize("model", MODELS)
-def test_nan_start_raises_state_error(model):
-    scenario, params = load_scenario(model), load_params("paper", model)
-    bad = dataclasses.replace(scenario, start=np.array([np.nan, 0.0]))
-    with pytest.raises(StateError):
-        simulate(bad, params)
+def test_nan_start_is_refused_when_the_scenario_is_built(model):
+    # Issue 18: a Scenario checks its values when it is built, so a NaN start never reaches
+    # simulate (whose StateError on a non-finite start state stays as a guard).
+    scenario = load_scenario(model)
+    with pytest.raises(ScenarioError) as info:
+        dataclasses.replace(scenario, start=np.array([np.nan, 0.0]))
+    assert info.value.key == "start" and "NaN" in str(info.value)
 
 
-def test_nan_start_heading_raises_state_error():
-    scenario, params = load_scenario("unicycle"), load_params("paper", "unicycle")
-    bad = dataclasses.replace(scenario, start_heading=float("nan"))
-    with pytest.raises(StateError):
-        simulate(bad, params)
+def test_nan_start_heading_is_refused_when_the_scenario_is_built():
+    scenario = load_scenario("unicycle")
+    with pytest.raises(ScenarioError) as info:
+        dataclasses.replace(scenario, start_heading=float("nan"))
+    assert info.value.key == "robot.heading" and "NaN" in str(info.value)
 
 
 def crushing_scenario():
