@@ -35,13 +35,26 @@ def with_parts(parts, name="single_integrator"):
 
 
 # ---------------------------------------------------------------- parts against vertices
-@pytest.mark.parametrize("parts", [
+#: Parts of the single_integrator robot whose union is not its polygon, and their ids.
+BAD_PARTS = [
     [[5.0, 5.0, 6.5, 5.8], [5.0, 5.0, 5.8, 6.5]],          # the L, 5 m away: a phantom robot
     [[0.0, 0.0, 1.5, 0.8]],                                # one arm left unprotected
     [[0.0, 0.0, 1.5, 1.5]],                                # the bounding box: more than the robot
     [[0.0, 0.0, 1.5, 0.8], [0.0, 0.9, 0.8, 1.5]],          # a gap between the parts
     [[0.0, 0.0, 1.5, 0.8], [0.0, 0.0, 0.8, 1.5 + 1e-3]],   # 1 mm too long
-], ids=["shifted", "one-arm", "box", "gap", "1mm"])
+]
+BAD_PARTS_IDS = ["shifted", "one-arm", "box", "gap", "1mm"]
+#: Parts whose union is the polygon (the paper's, and other cuts), and their ids.
+GOOD_PARTS = [
+    L_PARTS,
+    [[0.0, 0.0, 1.5, 0.8], [0.0, 0.8, 0.8, 1.5]],          # the same L without the overlap
+    [[0.0, 0.0, 0.8, 1.5], [0.8, 0.0, 1.5, 0.8]],          # cut the other way
+    [[0.0, 0.0, 1.5, 0.8], [0.0, 0.0, 0.8, 1.5 + PARTS_TOLERANCE / 2]],
+]
+GOOD_PARTS_IDS = ["paper", "stacked", "side-by-side", "within-tolerance"]
+
+
+@pytest.mark.parametrize("parts", BAD_PARTS, ids=BAD_PARTS_IDS)
 def test_parts_that_are_not_the_polygon(parts):
     with pytest.raises(ScenarioError) as info:
         scenario_from_mapping(with_parts(parts), file="mine.toml")
@@ -49,12 +62,7 @@ def test_parts_that_are_not_the_polygon(parts):
     assert "not the robot polygon" in str(info.value)
 
 
-@pytest.mark.parametrize("parts", [
-    L_PARTS,
-    [[0.0, 0.0, 1.5, 0.8], [0.0, 0.8, 0.8, 1.5]],          # the same L without the overlap
-    [[0.0, 0.0, 0.8, 1.5], [0.8, 0.0, 1.5, 0.8]],          # cut the other way
-    [[0.0, 0.0, 1.5, 0.8], [0.0, 0.0, 0.8, 1.5 + PARTS_TOLERANCE / 2]],
-], ids=["paper", "stacked", "side-by-side", "within-tolerance"])
+@pytest.mark.parametrize("parts", GOOD_PARTS, ids=GOOD_PARTS_IDS)
 def test_parts_that_make_up_the_polygon_are_accepted(parts):
     s = scenario_from_mapping(with_parts(parts), file="mine.toml")
     assert len(s.robot_parts) == len(parts)

@@ -238,31 +238,42 @@ def test_non_finite_number_in_scenario(path, build, value):
     assert_names(info.value, "mine.toml", _dotted(path), build(value))
 
 
-@pytest.mark.parametrize("value", NON_FINITE, ids=["nan", "inf", "-inf"])
-@pytest.mark.parametrize("path, build", [
+#: A circle added to the unicycle file as obstacles[2], and its numbers with one entry replaced by x.
+EXTRA_CIRCLE = {"name": "c", "shape": "circle", "center": [20.0, -5.0], "radius": 0.5}
+CIRCLE_NUMBERS = [
     (("obstacles", 2, "center"), lambda x: [x, -5.0]),
     (("obstacles", 2, "radius"), lambda x: x),
-], ids=["center", "radius"])
+]
+
+
+@pytest.mark.parametrize("value", NON_FINITE, ids=["nan", "inf", "-inf"])
+@pytest.mark.parametrize("path, build", CIRCLE_NUMBERS, ids=["center", "radius"])
 def test_non_finite_circle(path, build, value):
     data = copy.deepcopy(scenario_mapping())
-    data["obstacles"].append({"name": "c", "shape": "circle", "center": [20.0, -5.0], "radius": 0.5})
+    data["obstacles"].append(copy.deepcopy(EXTRA_CIRCLE))
     set_in(data, path, build(value))
     with pytest.raises(ScenarioError) as info:
         scenario_from_mapping(data, file="mine.toml")
     assert_names(info.value, "mine.toml", _dotted(path), build(value))
 
 
-@pytest.mark.parametrize("value", [NAN, INF, [1.0, NAN], [INF, 1.0], [1.0], True, "big"],
-                         ids=["nan", "inf", "nan-entry", "inf-entry", "short", "bool", "str"])
+#: A rectangle added to the unicycle file as obstacles[2] (its size is the bad value).
+EXTRA_RECTANGLE = {"name": "r", "shape": "rectangle", "center": [20.0, -5.0]}
+BAD_RECTANGLE_SIZES = [NAN, INF, [1.0, NAN], [INF, 1.0], [1.0], True, "big"]
+BAD_RECTANGLE_SIZE_IDS = ["nan", "inf", "nan-entry", "inf-entry", "short", "bool", "str"]
+
+
+@pytest.mark.parametrize("value", BAD_RECTANGLE_SIZES, ids=BAD_RECTANGLE_SIZE_IDS)
 def test_bad_rectangle_size(value):
     data = copy.deepcopy(scenario_mapping())
-    data["obstacles"].append({"name": "r", "shape": "rectangle", "center": [20.0, -5.0], "size": value})
+    data["obstacles"].append({**EXTRA_RECTANGLE, "size": value})
     with pytest.raises(ScenarioError) as info:
         scenario_from_mapping(data, file="mine.toml")
     assert_names(info.value, "mine.toml", "obstacles[2].size", value)
 
 
-@pytest.mark.parametrize("path, value", [
+#: Values of the wrong type (or shape) in the unicycle file, by their path in it.
+WRONG_SCENARIO_VALUES = [
     (("robot", "heading"), True),
     (("robot", "heading"), "north"),
     (("goal", "position"), [12.0, True]),
@@ -289,7 +300,10 @@ def test_bad_rectangle_size(value):
     (("obstacles", 0, "velocity"), "fast"),
     (("obstacles", 0, "stop", "axis"), 0),
     (("obstacles", 0, "stop", "op"), True),
-])
+]
+
+
+@pytest.mark.parametrize("path, value", WRONG_SCENARIO_VALUES)
 def test_wrong_type_in_scenario(path, value):
     data = copy.deepcopy(scenario_mapping())
     set_in(data, path, value)
@@ -298,9 +312,12 @@ def test_wrong_type_in_scenario(path, value):
     assert_names(info.value, "mine.toml", _dotted(path), value)
 
 
+#: The values of the issue's report (issue 16), by their path in the unicycle file.
+REPORTED_SCENARIO_VALUES = [(("obstacles", 0, "acceleration"), [1e300, 1e300]), (("snapshot_times",), [-5, 1e9, NAN])]
+
+
 def test_the_reported_acceleration_and_snapshots_are_refused():
-    for path, value in ((("obstacles", 0, "acceleration"), [1e300, 1e300]),
-                        (("snapshot_times",), [-5, 1e9, NAN])):
+    for path, value in REPORTED_SCENARIO_VALUES:
         data = copy.deepcopy(scenario_mapping())
         set_in(data, path, value)
         with pytest.raises(ScenarioError) as info:

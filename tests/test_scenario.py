@@ -171,19 +171,20 @@ def test_unknown_scenario_name():
 
 
 # ---------------------------------------------------------------- bad mappings
-@pytest.mark.parametrize(
-    "mutate, key, value",
-    [
-        (lambda d: d.__setitem__("dynamics", "bicycle"), "dynamics", "bicycle"),
-        (lambda d: d.__setitem__("colour", "red"), "colour", "red"),
-        (lambda d: d["goal"].__setitem__("position", [12.0]), "goal.position", [12.0]),
-        (lambda d: d["obstacles"][1].__setitem__("shape", "blob"), "obstacles[1].shape", "blob"),
-        (lambda d: d["obstacles"][0].__setitem__("center", [3.0, float("nan")]), "obstacles[0].center", None),
-        (lambda d: d["robot"].__setitem__("heading", "north"), "robot.heading", "north"),
-        (lambda d: d["obstacles"].append({"shape": "rectangle", "center": [6.0, 6.0], "size": [1.0, -1.0]}),
-         "obstacles[2].size", [1.0, -1.0]),
-    ],
-)
+#: Edits of the parsed single_integrator file, each with the key and the value it is refused for.
+BAD_MAPPINGS = [
+    (lambda d: d.__setitem__("dynamics", "bicycle"), "dynamics", "bicycle"),
+    (lambda d: d.__setitem__("colour", "red"), "colour", "red"),
+    (lambda d: d["goal"].__setitem__("position", [12.0]), "goal.position", [12.0]),
+    (lambda d: d["obstacles"][1].__setitem__("shape", "blob"), "obstacles[1].shape", "blob"),
+    (lambda d: d["obstacles"][0].__setitem__("center", [3.0, float("nan")]), "obstacles[0].center", None),
+    (lambda d: d["robot"].__setitem__("heading", "north"), "robot.heading", "north"),
+    (lambda d: d["obstacles"].append({"shape": "rectangle", "center": [6.0, 6.0], "size": [1.0, -1.0]}),
+     "obstacles[2].size", [1.0, -1.0]),
+]
+
+
+@pytest.mark.parametrize("mutate, key, value", BAD_MAPPINGS)
 def test_bad_mapping(mutate, key, value):
     data = copy.deepcopy(shipped_mapping("single_integrator"))
     mutate(data)
