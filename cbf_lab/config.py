@@ -7,7 +7,10 @@ keys, and reads each value with one typed method (:meth:`Table.finite_float`,
 :meth:`Table.polygon`, ...). Every refusal is a :class:`~cbf_lab.errors.ScenarioError`
 whose one-line message names the file, the key, the value, what is wrong and how to fix it.
 The same ``check_*`` functions validate values that come from code
-(``dataclasses.replace(params, ...)``), so a file and a call are refused alike.
+(``dataclasses.replace(params, ...)``, ``Scenario(...)``, ``MovingObstacle(...)``), so a file
+and a call are refused alike: :func:`check_polygon`, :func:`check_boxes`, :func:`check_label`
+and the checks of a scenario's values (:data:`check_point`, :data:`check_velocity`,
+:data:`check_radius`, ...) are shared by the scenario reader and the objects it builds.
 
 Numbers are checked completely: NaN and +-inf are refused explicitly (a comparison such as
 ``x < 0`` is False for NaN, so a range test alone would let NaN through); ``True`` is not a

@@ -725,7 +725,7 @@ class MovingObstacle:
         >>> MovingObstacle.following(Circle(0.5), orbit, "orbiter").position.tolist()
         [7.0, 5.0]
         """
-        probe = cls(shape, np.zeros(2), name=name)  # validates the name only
+        probe = cls(shape, np.zeros(2), name=name)  # validates the name and the shape
         p0, v0 = probe._evaluate(motion, np.zeros(1))
         return cls(shape, p0[0], v0[0], name=name, motion=motion)
 

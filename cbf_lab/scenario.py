@@ -217,7 +217,7 @@ class Scenario:
             return Union([Rectangle.from_bounds(*part) for part in self.robot_parts])
         if model == "polygon":
             return Polygon(self.robot_vertices)
-        check_choice(model, self.source, "body_model", BODY_MODELS)
+        check_choice(model, "Scenario.robot_shape()", "model", BODY_MODELS)  # the call's argument, not the file's
         raise AssertionError(model)  # pragma: no cover - check_choice refused it
 
     def dynamics_model(self, params: Params) -> RobotModel:
