@@ -35,7 +35,7 @@ from cbf_lab.barriers.exact_cbf import ExactCBF, robot_vertex_rows
 from cbf_lab.geometry.frames import cos_sin, unrotate
 from cbf_lab.geometry.shapes import Circle, Rectangle, rectangles_sdf
 from cbf_lab.scenario import scenario_from_mapping
-from cbf_lab.simulate import make_cbf, make_controller
+from cbf_lab.simulation import make_cbf, make_controller
 from cbf_lab.study.generator import random_scenario
 
 L_WORLD = [[0.0, 0.0], [1.5, 0.0], [1.5, 0.8], [0.8, 0.8], [0.8, 1.5], [0.0, 1.5]]

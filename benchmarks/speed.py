@@ -59,7 +59,7 @@ def _setup(key: str, solver: str = "daqp"):
     """Scenario, params, model, controller, row builder and obstacle tracks of one paper run."""
     from cbf_lab import load_params, load_scenario
     from cbf_lab.controller import CLFCBFQP
-    from cbf_lab.simulate import make_cbf
+    from cbf_lab.simulation import make_cbf
 
     scenario = load_scenario(key)
     params = load_params("paper", scenario.dynamics)

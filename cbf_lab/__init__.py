@@ -11,7 +11,7 @@ Where things live:
 - :mod:`cbf_lab.barriers`: the CLFs (eqs. 12-14) and the CBF rows, sampled and exact;
 - the core modules here: :mod:`~cbf_lab.dynamics` (the dynamics protocol, :class:`RobotModel`),
   :mod:`~cbf_lab.models` (models beyond the paper's), :mod:`~cbf_lab.controller` (the QP of
-  eq. 24), :mod:`~cbf_lab.simulate`, :mod:`~cbf_lab.record`, :mod:`~cbf_lab.config`,
+  eq. 24), :mod:`~cbf_lab.simulation`, :mod:`~cbf_lab.record`, :mod:`~cbf_lab.config`,
   :mod:`~cbf_lab.params`, :mod:`~cbf_lab.scenario`, :mod:`~cbf_lab.build` (scenarios and
   obstacles from Python), :mod:`~cbf_lab.cli`;
 - :mod:`cbf_lab.output`: the paper's figures and the claims report (needs matplotlib);
@@ -30,7 +30,7 @@ from cbf_lab.models import DoubleIntegrator, LookAheadUnicycle
 from cbf_lab.params import Params, load_params
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario, load_scenario
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 
 __version__ = "0.1.0"
 

@@ -38,7 +38,7 @@ from cbf_lab.files import atomic_write, check_out_dir, check_targets, results_fo
 from cbf_lab.params import Params, load_params
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario, load_scenario
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 from cbf_lab.verdict import COLLISION_TOL
 
 #: Collision points per obstacle for the C12 check (S1 rerun at each).

@@ -6,7 +6,7 @@ Robots are control-affine, x_dot = f(x) + g(x) u (eq. 4):
   (the paper's single-integrator robot never turns), so theta is a constant of the model.
 - :class:`Unicycle`, eq. (2): x = (x, y, theta), u = (v, omega).
 - any other model: a subclass of :class:`RobotModel` (the dynamics protocol, below), given to
-  :func:`cbf_lab.simulate.simulate` as ``dynamics=``; :mod:`cbf_lab.models` ships two
+  :func:`cbf_lab.simulation.simulate` as ``dynamics=``; :mod:`cbf_lab.models` ships two
   (a unicycle steered by a look-ahead point, and a double integrator that is refused).
 
 The dynamics protocol

@@ -7,7 +7,7 @@
   goal alone: no heading CLF (24c).
 - :class:`DoubleIntegrator`: a translating robot driven by its acceleration. No input moves
   its pose directly, so the position CBF has relative degree 2 and
-  :func:`cbf_lab.simulate.simulate` refuses it (:class:`~cbf_lab.errors.RelativeDegreeError`):
+  :func:`cbf_lab.simulation.simulate` refuses it (:class:`~cbf_lab.errors.RelativeDegreeError`):
   it is here to show the refusal and what a higher-order CBF would need.
 
 Both are frozen dataclasses defined at module level, so they pickle (process pools, Dask).
@@ -128,7 +128,7 @@ class DoubleIntegrator(RobotModel):
     x_dot = (v_x, v_y, 0, 0) + [[0, 0], [0, 0], [1, 0], [0, 1]] u: drift f(x) = (v, 0) and no
     input in the position's derivative. The pose is ((x, y), heading), with a fixed heading.
     Every CBF row has L_g h = dh/dp (dp/dx g) = 0, so the position CBF has relative degree 2:
-    :func:`cbf_lab.dynamics.check_model` (and so :func:`cbf_lab.simulate.simulate`) refuses it
+    :func:`cbf_lab.dynamics.check_model` (and so :func:`cbf_lab.simulation.simulate`) refuses it
     with :class:`~cbf_lab.errors.RelativeDegreeError`. A higher-order CBF would use
     psi_1 = L_f h + dh/dt + alpha_1 h, whose row psi_1_dot + alpha_2 psi_1 >= 0 has u in it
     through L_g L_f h (it needs the Hessian of the RC-ESDF).

@@ -99,7 +99,7 @@ class Params:
         deadlock; no escape changes a CBF row (optional, default "none": the paper's).
     dynamics : {"single_integrator", "unicycle"} or None
         The robot model the set was read for (:func:`load_params` sets it);
-        :func:`cbf_lab.simulate.simulate` refuses a set made for the other robot. None: a set
+        :func:`cbf_lab.simulation.simulate` refuses a set made for the other robot. None: a set
         built in code, usable with either.
     name : str
         Name of the parameter set.
@@ -231,7 +231,7 @@ def params_from_mapping(data: Mapping[str, Any], model: str, file: str = "<dict>
         Parsed TOML: ``name``, ``description``, ``[common]`` and optional per-model tables.
     model : {"single_integrator", "unicycle"}
         Which robot the set is for; the result's ``dynamics`` is set to it, and
-        :func:`cbf_lab.simulate.simulate` refuses it for a scenario of the other robot.
+        :func:`cbf_lab.simulation.simulate` refuses it for a scenario of the other robot.
     file : str
         Name used in error messages.
 

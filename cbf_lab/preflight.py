@@ -1,6 +1,6 @@
 """Checks of one run (a scenario with a parameter set) before it spends time or memory.
 
-:func:`cbf_lab.simulate.simulate` calls :func:`check_run` first, so the Python API, the CLI,
+:func:`cbf_lab.simulation.simulate` calls :func:`check_run` first, so the Python API, the CLI,
 the widgets and the study refuse alike, before a single array of the run is allocated:
 
 - a parameter set read for the other robot (``params.dynamics`` is not the scenario's);
@@ -146,7 +146,7 @@ def check_run(scenario: Scenario, params: Params, *, feasibility_tol: float = 1e
     scenario : Scenario
     params : Params
     feasibility_tol : float
-        :func:`~cbf_lab.simulate.simulate`'s tolerance: >= 0, ``inf`` allowed, NaN refused.
+        :func:`~cbf_lab.simulation.simulate`'s tolerance: >= 0, ``inf`` allowed, NaN refused.
     solver : str or None
         A backend name given to the call (None: ``params.solver``).
 

@@ -1,6 +1,6 @@
 """The trajectory record: everything a run produced, and everything a figure needs.
 
-A :class:`Record` is what :func:`cbf_lab.simulate.simulate` returns. Figures and reports
+A :class:`Record` is what :func:`cbf_lab.simulation.simulate` returns. Figures and reports
 read only the record, so they can be redrawn from a saved ``.npz`` without simulating
 again. Arrays over time use K = number of recorded states (steps + 1):
 

@@ -21,7 +21,7 @@ from cbf_lab.errors import ScenarioError, ScenarioWarning
 from cbf_lab.params import SCENARIOS_DIR, load_params
 from cbf_lab.preflight import check_run
 from cbf_lab.scenario import PARTS_TOLERANCE, load_scenario, scenario_from_mapping
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 from helpers import assert_names, write
 from test_bad_input_numbers import assert_cli_refuses, params_file, scenario_mapping
 

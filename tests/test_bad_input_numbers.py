@@ -21,7 +21,7 @@ from cbf_lab.cli import main
 from cbf_lab.errors import ScenarioError
 from cbf_lab.params import PARAMS_DIR, SCENARIOS_DIR, Params, load_params, params_from_mapping
 from cbf_lab.scenario import load_scenario, scenario_from_mapping
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 from helpers import assert_names, write
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel

@@ -36,7 +36,7 @@ from cbf_lab.record import Record
 from cbf_lab.params import PARAMS_DIR, SCENARIOS_DIR, load_params
 from cbf_lab.preflight import STEP_OVERHEAD_BYTES, check_run, estimate_run, obstacle_track
 from cbf_lab.scenario import load_scenario, scenario_from_mapping
-from cbf_lab.simulate import collision_points, simulate
+from cbf_lab.simulation import collision_points, simulate
 from helpers import tree_hash, write
 from test_bad_input_numbers import assert_cli_refuses, params_file, scenario_mapping
 
@@ -52,8 +52,7 @@ def no_allocation(monkeypatch):
     def trap(*args, **kwargs):
         raise AssertionError("simulate allocated before refusing")
 
-    # (cbf_lab.simulate is also the name of the function; take the module itself)
-    monkeypatch.setattr(importlib.import_module("cbf_lab.simulate"), "make_cbf", trap)
+    monkeypatch.setattr(importlib.import_module("cbf_lab.simulation"), "make_cbf", trap)
     monkeypatch.setattr(MovingObstacle, "trajectory", trap)
 
 

@@ -13,7 +13,7 @@ from cbf_lab.controller import CLFCBFQP, UNSUPPORTED_BACKENDS, available_solvers
 from cbf_lab.errors import InfeasibleQPError, SolverError
 from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
-from cbf_lab.simulate import collision_points, simulate
+from cbf_lab.simulation import collision_points, simulate
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 

@@ -103,7 +103,7 @@ def numpy_modules() -> set[str]:
 @pytest.mark.parametrize("code", ["import cbf_lab", FROM_LINE])
 def test_import_loads_no_optional_library_and_no_module_a_simulation_does_not_use(code: str, numpy_modules) -> None:
     loaded = modules_after(code)
-    assert "cbf_lab.simulate" in loaded and "cbf_lab.liveness.detector" in loaded  # the probe sees cbf_lab's
+    assert "cbf_lab.simulation" in loaded and "cbf_lab.liveness.detector" in loaded  # the probe sees cbf_lab's
     assert _under(loaded, NOT_AT_IMPORT) == [], f"{code!r} loaded {_under(loaded, NOT_AT_IMPORT)}"
     assert _under(loaded, NOT_ON_SIMULATE_PATH) == [], f"{code!r} loaded {_under(loaded, NOT_ON_SIMULATE_PATH)}"
     extra = sorted((loaded - numpy_modules) & set(NOT_AT_IMPORT_STDLIB))

@@ -342,7 +342,7 @@ def test_checker_output_is_the_same_on_every_run(sol) -> None:
 
 
 def test_the_closed_loop_cannot_borrow_simulates_loop() -> None:
-    from cbf_lab.simulate import collision_points, make_controller, obstacle_tracks, run_loop
+    from cbf_lab.simulation import collision_points, make_controller, obstacle_tracks, run_loop
 
     def borrowed(scenario, params):
         model = scenario.dynamics_model(params)

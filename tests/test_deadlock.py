@@ -15,7 +15,7 @@ from cbf_lab.liveness.detector import DEADLOCKED, MOVING, DeadlockDetector, acti
 from cbf_lab.params import load_params
 from cbf_lab.record import OUTCOMES, Record
 from cbf_lab.scenario import load_scenario
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 

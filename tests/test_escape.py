@@ -18,7 +18,7 @@ from cbf_lab.liveness.scenarios import FAMILIES, deadlock_mapping, deadlock_scen
 from cbf_lab.params import SCENARIOS_DIR, load_params, params_from_mapping
 from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario
-from cbf_lab.simulate import make_cbf, simulate
+from cbf_lab.simulation import make_cbf, simulate
 from cbf_lab.study.generator import random_scenario
 from cbf_lab.study.runner import method_params
 from cbf_lab.barriers.cbf import smallest_per_obstacle

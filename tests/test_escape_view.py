@@ -8,7 +8,7 @@ import pytest
 from cbf_lab.course import deadlock_view as view
 from cbf_lab.liveness.scenarios import deadlock_scenario
 from cbf_lab.params import load_params
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 from cbf_lab.study.runner import method_params
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel

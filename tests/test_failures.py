@@ -36,7 +36,7 @@ from cbf_lab.errors import RecordError, SolverError
 from cbf_lab.params import PARAMS_DIR, SCENARIOS_DIR, load_params
 from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 

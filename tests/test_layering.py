@@ -83,7 +83,7 @@ def private_imports(source: str) -> list[tuple[int, str]]:
 
 def test_the_sources_are_found():
     names = {_rel(p) for p in SOURCES}
-    assert {"cbf_lab/geometry/frames.py", "cbf_lab/barriers/exact_cbf.py", "cbf_lab/simulate.py",
+    assert {"cbf_lab/geometry/frames.py", "cbf_lab/barriers/exact_cbf.py", "cbf_lab/simulation.py",
             "cbf_lab/course/exact_view.py", "cbf_lab/study/runner.py"} <= names
 
 

@@ -17,7 +17,7 @@ from cbf_lab import load_params, load_scenario, simulate
 from cbf_lab.barriers.cbf import point_rows, smallest_per_obstacle
 from cbf_lab.controller import SLACK_BOUND, CLFCBFQP
 from cbf_lab.osqp_native import KKT_TOL, NativeOSQP, kkt_errors
-from cbf_lab.simulate import collision_points
+from cbf_lab.simulation import collision_points
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 

@@ -23,7 +23,7 @@ from cbf_lab.barriers.clf import V_d
 from cbf_lab.dynamics import MovingObstacle
 from cbf_lab.errors import RecordError
 from cbf_lab.record import Record
-from cbf_lab.simulate import make_cbf, obstacle_tracks
+from cbf_lab.simulation import make_cbf, obstacle_tracks
 
 pytestmark = pytest.mark.numbers
 

@@ -11,7 +11,7 @@ import pytest
 from cbf_lab.errors import ScenarioError
 from cbf_lab.params import PARAMS_DIR, Params, load_params, params_from_mapping
 from cbf_lab.scenario import load_scenario
-from cbf_lab.simulate import collision_points
+from cbf_lab.simulation import collision_points
 from helpers import assert_names, write
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel

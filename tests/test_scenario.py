@@ -212,7 +212,7 @@ def test_start_heading_with_parts_matches_the_polygon_model():
     import dataclasses
 
     from cbf_lab.params import load_params
-    from cbf_lab.simulate import exact_clearance, simulate
+    from cbf_lab.simulation import exact_clearance, simulate
 
     data = copy.deepcopy(shipped_mapping("unicycle"))
     data["robot"]["heading"] = 0.7

@@ -15,7 +15,7 @@ from cbf_lab.errors import InfeasibleQPError, ScenarioError, StateError
 from cbf_lab.params import SCENARIOS_DIR, Params, load_params
 from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario, scenario_from_mapping
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 
@@ -281,7 +281,7 @@ def test_cbf_method_per_scenario_file_and_per_call(tmp_path):
 @pytest.mark.parametrize("model", MODELS)
 def test_simulate_is_its_pieces_composed(paper_runs, model):
     """make_controller + make_cbf + obstacle_tracks + run_loop give the record's states and controls bit for bit."""
-    from cbf_lab.simulate import make_cbf, make_controller, obstacle_tracks, run_loop
+    from cbf_lab.simulation import make_cbf, make_controller, obstacle_tracks, run_loop
 
     scenario, params, rec = paper_runs[model]
     dyn = scenario.dynamics_model(params)
@@ -303,7 +303,7 @@ def test_simulate_is_its_pieces_composed(paper_runs, model):
 
 
 def test_obstacle_tracks_without_obstacles():
-    from cbf_lab.simulate import obstacle_tracks
+    from cbf_lab.simulation import obstacle_tracks
 
     scenario = dataclasses.replace(load_scenario("single_integrator"), obstacles=())
     pos, vel = obstacle_tracks(scenario, 5, 0.1)
@@ -312,7 +312,7 @@ def test_obstacle_tracks_without_obstacles():
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf])
 def test_run_loop_refuses_a_non_finite_start(paper_runs, bad):
-    from cbf_lab.simulate import make_cbf, make_controller, obstacle_tracks, run_loop
+    from cbf_lab.simulation import make_cbf, make_controller, obstacle_tracks, run_loop
 
     scenario, params, _ = paper_runs["unicycle"]
     dyn = scenario.dynamics_model(params)

@@ -76,7 +76,7 @@ def test_fused_box_rows_equal_the_general_rows_bit_for_bit(key, dh_dt):
 
     from cbf_lab import load_params, load_scenario
     from cbf_lab.barriers.cbf import BoxUnionRows, point_rows
-    from cbf_lab.simulate import make_cbf
+    from cbf_lab.simulation import make_cbf
 
     scenario = load_scenario(key)
     params = dataclasses.replace(load_params("paper", scenario.dynamics), dh_dt=dh_dt, margin=0.05)
@@ -120,7 +120,7 @@ def test_direct_daqp_call_equals_the_qpsolvers_call():
     import qpsolvers
 
     from cbf_lab import load_params, load_scenario
-    from cbf_lab.simulate import make_cbf
+    from cbf_lab.simulation import make_cbf
 
     scenario = load_scenario("unicycle")
     params = load_params("paper", "unicycle")

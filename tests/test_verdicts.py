@@ -19,7 +19,7 @@ import pytest
 from cbf_lab.output.report import claims, write_report
 from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 

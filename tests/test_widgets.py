@@ -193,7 +193,7 @@ def test_with_obstacle_speed_rejects_bad_scale(s1, scale) -> None:
 
 # ---------------------------------------------------------------------------- rerun
 def test_rerun_without_changes_is_simulate(s1) -> None:
-    from cbf_lab.simulate import simulate
+    from cbf_lab.simulation import simulate
 
     scenario, params = s1
     a, b = rerun(scenario, params), simulate(scenario, params)

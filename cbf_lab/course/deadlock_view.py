@@ -24,7 +24,7 @@ from cbf_lab.output.plotting import draw_scene, scene_extent
 from cbf_lab.params import Params
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
-from cbf_lab.simulate import make_cbf, simulate
+from cbf_lab.simulation import make_cbf, simulate
 
 __all__ = ["StepPicture", "step_picture", "fig_control_plane", "fig_escapes", "fig_liveness", "run_choice",
            "escape_panel", "escape_view", "EscapePanel"]

@@ -45,7 +45,7 @@ from cbf_lab.output.plotting import draw_polygon, draw_scene, scene_extent
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
 from cbf_lab.geometry.shapes import Polygon, Rectangle, Shape, paper_L
-from cbf_lab.simulate import collision_points, make_cbf, simulate
+from cbf_lab.simulation import collision_points, make_cbf, simulate
 from cbf_lab.study.methods import Method, method_params
 from cbf_lab.course.panel import Panel
 from cbf_lab.course.widgets import min_clearance, outcome_text

@@ -38,7 +38,7 @@ from cbf_lab.params import Params
 from cbf_lab.output.plotting import draw_scene, plot_cbf, plot_controls, scene_extent
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 
 __all__ = [
     "SLIDERS", "ScenarioPanel", "ScenarioView", "draw", "make_slider", "min_clearance", "outcome_text", "rerun",

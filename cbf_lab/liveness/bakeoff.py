@@ -44,7 +44,7 @@ from cbf_lab.liveness import ESCAPES
 from cbf_lab.liveness.scenarios import deadlock_scenario, deadlock_seeds
 from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 from cbf_lab.study.generator import load_seed_set, random_scenario
 from cbf_lab.study.results import REPLAY_ATOL, identities_agree
 from cbf_lab.study.runner import check_methods, check_options, check_runs, method_params, run_on_dask

@@ -25,7 +25,7 @@ The detector
   dragged along is stalled too), and minus the CLF gradient lies in the cone of the active
   CBF rows' normals (:func:`in_kkt_cone`, a non-negative least-squares fit);
 * ``"infeasible"``: the QP had no solution (:meth:`DeadlockDetector.mark_infeasible`; the
-  closed loop of :func:`cbf_lab.simulate.simulate` stops there and says so in the Record's outcome);
+  closed loop of :func:`cbf_lab.simulation.simulate` stops there and says so in the Record's outcome);
 * ``"moving"``: anything else.
 
 A run that times out while deadlocked ends as ``"deadlocked at step k"``, k the first step of

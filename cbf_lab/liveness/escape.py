@@ -92,7 +92,7 @@ class Escape:
     """Base class: the CLF sees the true goal (no escape).
 
     Subclasses override :meth:`goal`. They keep their own state between steps; one instance
-    serves one run (the loop builds a fresh one per :func:`~cbf_lab.simulate.simulate`).
+    serves one run (the loop builds a fresh one per :func:`~cbf_lab.simulation.simulate`).
     """
 
     name = "none"

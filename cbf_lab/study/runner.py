@@ -37,7 +37,7 @@ from cbf_lab.config import ESCAPES, MAX_STEPS
 from cbf_lab.errors import ArgumentError, ScenarioError
 from cbf_lab.params import MODELS, Params, load_params
 from cbf_lab.scenario import Scenario
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 from cbf_lab.study.generator import SEED_SET, check_seed, load_seed_set, random_scenario
 from cbf_lab.study.methods import DEFAULT_METHODS, NAMED_METHODS, Method, method_params
 from cbf_lab.study.results import PENETRATION_TOL, RunResult, StudyResult

@@ -16,7 +16,7 @@ from cbf_lab.course.checks.common import QP_NAMES, compare_qp, infinite_bounds, 
 from cbf_lab.course.exercises import Wrong, as_array, exercise, number, rng_for, unpack
 from cbf_lab.params import Params, load_params
 from cbf_lab.scenario import Scenario, load_scenario
-from cbf_lab.simulate import collision_points, simulate
+from cbf_lab.simulation import collision_points, simulate
 
 QP = (
     "cbf_lab.controller:CLFCBFQP.__init__",
@@ -25,9 +25,9 @@ QP = (
     "cbf_lab.barriers.clf:V_d",
 )
 LOOP = QP + (
-    "cbf_lab.simulate:simulate",
-    "cbf_lab.simulate:run_loop",
-    "cbf_lab.simulate:make_controller",
+    "cbf_lab.simulation:simulate",
+    "cbf_lab.simulation:run_loop",
+    "cbf_lab.simulation:make_controller",
     "cbf_lab:simulate",
     "cbf_lab.course.teaching:point_robot_run",
     "cbf_lab.course.widgets:rerun",

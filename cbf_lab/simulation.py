@@ -17,7 +17,13 @@ for bit (wall-clock step times aside).
 
 :func:`simulate` composes one function per job: :func:`make_controller` (the QP from the
 parameters), :func:`make_cbf` (the row builder), :func:`obstacle_tracks` (eq. 3 over the
-horizon), :func:`run_loop` (the loop above) and :func:`exact_clearance` (the score).
+horizon), :func:`run_loop` (the loop above) and :func:`exact_clearance` (the score);
+:func:`check_simulation` makes every check of :func:`simulate` without running.
+
+The module is ``cbf_lab.simulation``; its function :func:`simulate` is exported as
+``cbf_lab.simulate`` (``from cbf_lab import simulate``). The two names differ so that neither
+hides the other: ``help(cbf_lab.simulation)`` shows this page, ``help(cbf_lab.simulate)`` the
+function's.
 """
 
 from __future__ import annotations
@@ -344,16 +350,7 @@ def simulate(
     RelativeDegreeError
         If no input of ``dynamics`` moves the pose (L_g h = 0: a double integrator).
     """
-    method = cbf or scenario.cbf
-    if method is not None and method != params.cbf:
-        params = dataclasses.replace(params, cbf=method)  # validates the name
-    if escape is not None and escape != params.escape:
-        params = dataclasses.replace(params, escape=escape)  # validates the name
-    R = None
-    if dynamics is not None:
-        x0 = start_state(dynamics, scenario.start, scenario.start_heading)  # checks the protocol
-        params, R = _params_for(dynamics, params)
-    check_run(scenario, params, feasibility_tol=feasibility_tol, solver=solver)  # refuse before allocating
+    params, x0, R = _prepared(scenario, params, solver, feasibility_tol, cbf, escape, dynamics)
     if dynamics is None:
         model, x0 = scenario.dynamics_model(params), scenario.initial_state()
     else:
@@ -374,6 +371,53 @@ def simulate(
                                 obs_pos[:K])
     return _record(scenario, params, solver, model, controller, rows, run, state, pose, clearance,
                    obs_pos[:K], obs_vel[:K], own_model=dynamics is not None)
+
+
+def check_simulation(
+    scenario: Scenario,
+    params: Params,
+    *,
+    solver: str | None = None,
+    feasibility_tol: float = 1e-6,
+    cbf: str | None = None,
+    escape: str | None = None,
+    dynamics: RobotModel | None = None,
+) -> Params:
+    """Every check :func:`simulate` makes before it allocates, and the parameters it would run with.
+
+    Takes the arguments of :func:`simulate` (see there) and runs nothing: a few milliseconds. A
+    caller that starts many runs (:func:`cbf_lab.study.sweep.sweep`) checks them all this way first.
+
+    Returns
+    -------
+    Params
+        The parameters of the run (what its ``Record.params`` will be): ``params`` with the CBF
+        method of ``cbf`` or the scenario, the ``escape``, and for a user's ``dynamics`` its
+        ``u_max`` and ``R``.
+
+    Raises
+    ------
+    ScenarioError, ModelError
+        As :func:`simulate` would, before any run.
+    """
+    return _prepared(scenario, params, solver, feasibility_tol, cbf, escape, dynamics)[0]
+
+
+def _prepared(scenario: Scenario, params: Params, solver: str | None, feasibility_tol: float, cbf: str | None,
+              escape: str | None, dynamics: RobotModel | None
+              ) -> tuple[Params, np.ndarray | None, tuple[float, ...] | None]:
+    """The run's parameters, the start state of a user's model (None: the scenario's) and its R, all checked."""
+    method = cbf or scenario.cbf
+    if method is not None and method != params.cbf:
+        params = dataclasses.replace(params, cbf=method)  # validates the name
+    if escape is not None and escape != params.escape:
+        params = dataclasses.replace(params, escape=escape)  # validates the name
+    x0 = R = None
+    if dynamics is not None:
+        x0 = start_state(dynamics, scenario.start, scenario.start_heading)  # checks the protocol
+        params, R = _params_for(dynamics, params)
+    check_run(scenario, params, feasibility_tol=feasibility_tol, solver=solver)  # refuse before allocating
+    return params, x0, R
 
 
 def _params_for(model: RobotModel, params: Params) -> tuple[Params, tuple[float, ...]]:
