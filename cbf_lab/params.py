@@ -9,12 +9,16 @@ did-you-mean), mistyped, NaN or infinite value raises :class:`~cbf_lab.errors.Sc
 naming the file, the key and the value. Files are read with :class:`cbf_lab.config.Table`,
 and the same checks of :mod:`cbf_lab.config` run in :meth:`Params.__post_init__`.
 
-To change one value in code: ``dataclasses.replace(params, alpha=2.0)`` (checked alike).
+To change one value in code: ``dataclasses.replace(params, alpha=2.0)`` (checked alike). The
+copy keeps ``name`` ("paper"); :attr:`Params.changed` (``{"alpha": 2.0}``) and
+:attr:`Params.label` (``"paper (alpha=2.0)"``) say what differs from the shipped set of that name.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import re
 from dataclasses import dataclass, fields
 from functools import partial
 from pathlib import Path
@@ -177,6 +181,73 @@ class Params:
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict copy (for JSON reports and .npz metadata)."""
         return dataclasses.asdict(self)
+
+    # ------------------------------------------------------------ what was changed
+    @property
+    def named_set(self) -> Params | None:
+        """The shipped parameter set this one is named after, or None.
+
+        The set of ``data/params/<name>.toml`` (``"paper"``, ``"authors"``) for this set's
+        robot model. A set without a model (``dynamics = None``: built in code, or the run of a
+        user's model) is compared with the variant of the named set it differs from least (ties:
+        the first of :data:`~cbf_lab.config.DYNAMICS`). None when ``name`` names no shipped set
+        (a name of your own, ``"custom"``, or one that says what changed, ``"paper + M8"``).
+        """
+        if not _SET_NAME.fullmatch(self.name) or not (PARAMS_DIR / f"{self.name}.toml").is_file():
+            return None
+        if self.dynamics is not None:
+            return _shipped(self.name, self.dynamics)
+        variants = [_shipped(self.name, model) for model in MODELS]
+        return min(variants, key=lambda base: len(_differences(self, base)))  # min keeps the first of a tie
+
+    @property
+    def changed(self) -> dict[str, Any]:
+        """The values that differ from the named set (:attr:`named_set`), in field order.
+
+        E.g. ``{"M": 4}`` for ``dataclasses.replace(load_params("paper", model), M=4)``; ``{}``
+        for the set as shipped, and for a set that names no shipped set. ``name`` and
+        ``dynamics`` are not parameters of the method and never count.
+        """
+        base = self.named_set
+        return {} if base is None else _differences(self, base)
+
+    @property
+    def label(self) -> str:
+        """The set's name, with what was changed from the named set: ``"paper (M=4, alpha=2.0)"``.
+
+        ``name`` alone when nothing was changed or the name is not a shipped set's (it then says
+        itself what it is). Unlike ``name``, which ``dataclasses.replace`` keeps, the label
+        follows every change, so two runs with different parameters never share a label when
+        they share a named set. Floats are written exactly (Python's shortest repr).
+        """
+        changed = self.changed
+        if not changed:
+            return self.name
+        return f"{self.name} ({', '.join(f'{k}={_text(v)}' for k, v in changed.items())})"
+
+
+#: A name that can be a shipped set's file name (no path, no suffix).
+_SET_NAME = re.compile(r"[A-Za-z0-9_-]+")
+#: Fields that describe a set rather than set a value of the method.
+_NOT_COMPARED = ("name", "dynamics")
+
+
+@functools.lru_cache(maxsize=16)
+def _shipped(name: str, model: str) -> Params:
+    """A shipped set, read once per process (the package's own data files)."""
+    return load_params(name, model)
+
+
+def _differences(params: Params, base: Params) -> dict[str, Any]:
+    """``params``' values that differ from ``base``'s, in field order (``name`` and ``dynamics`` aside)."""
+    return {k: getattr(params, k) for k in _FIELDS if k not in _NOT_COMPARED and getattr(params, k) != getattr(base, k)}
+
+
+def _text(value: Any) -> str:
+    """A parameter value in a label: exact floats, ``(2.0, 1.0)`` for a pair, bare strings."""
+    if isinstance(value, tuple):
+        return f"({', '.join(_text(v) for v in value)})"
+    return repr(value) if isinstance(value, float) else str(value)
 
 
 def _pair(unit: str) -> Callable[[Any, str, str], tuple[float, ...]]:

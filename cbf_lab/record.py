@@ -81,7 +81,7 @@ from cbf_lab.errors import RecordError, ScenarioError, shown
 from cbf_lab.files import atomic_write
 from cbf_lab.geometry.frames import body_to_world
 from cbf_lab.params import Params
-from cbf_lab.verdict import COLLISION_TOL, VERDICT_VERSION, Collision, collision
+from cbf_lab.verdict import COLLISION_TOL, VERDICT_VERSION, Collision, collision, depth_text
 
 #: At most this many bytes, uncompressed, in all the arrays of a record file together. A run
 #: that passes :func:`cbf_lab.preflight.check_run` records less than a third of
@@ -154,7 +154,7 @@ def _params_from_dict(data: dict[str, Any], file: str) -> Params:
         raise RecordError(file, f"meta.params is incomplete ({exc})") from None
 
 
-@dataclass
+@dataclass(repr=False)
 class Record:
     """One closed-loop run (see the module docstring for the arrays and the outcomes).
 
@@ -364,6 +364,54 @@ class Record:
             "message": self.message,
             "non_finite": self.first_non_finite(),
         }
+
+    def summary_row(self) -> dict[str, Any]:
+        """The run as one flat row of scalars, for a DataFrame (:func:`cbf_lab.tables.summary_row`).
+
+        Names, verdict, extremes, timing and the parameters changed from the named set
+        (``param_M``, ...); ``pandas.DataFrame([r.summary_row() for r in records])``.
+        """
+        from cbf_lab.tables import summary_row
+
+        return summary_row(self)
+
+    def steps_table(self) -> dict[str, np.ndarray]:
+        """The run as one row per recorded state: column name -> (K,) array (:func:`cbf_lab.tables.steps_table`).
+
+        ``pandas.DataFrame(rec.steps_table())`` takes it as it is.
+        """
+        from cbf_lab.tables import steps_table
+
+        return steps_table(self)
+
+    def __repr__(self) -> str:
+        """One line: scenario, dynamics, parameters, the verdict, steps and the smallest clearance.
+
+        E.g. ``Record(scenario='unicycle', dynamics='unicycle', params='paper (M=4)',
+        outcome='collided' (with rectangle at step 23, t = 2.3 s; loop: arrived at step 80),
+        steps=80, min_clearance=-1.104 m)``. The arrays are left out (``steps_table()`` has them).
+        """
+        try:
+            return f"Record({self._repr_fields()})"
+        except Exception as exc:  # a malformed record (before validate) still has a repr
+            return f"Record(scenario={self.scenario!r}, outcome={self.outcome!r}, <{type(exc).__name__} in repr>)"
+
+    def _repr_fields(self) -> str:
+        def at(k: int) -> str:
+            return f"t = {float(self.t[k]):.1f} s" if 0 <= k < self.t.size else f"state {k}"
+
+        hit = self.collision if self.collided else None
+        if hit is not None:
+            verdict = (f"with {hit.obstacle_name} at step {hit.step}, {at(hit.step)}; "
+                       f"loop: {self.loop_outcome} at step {self.loop_step}")
+        elif self.outcome == "deadlocked":
+            verdict = f"from step {self.outcome_step}, {at(self.outcome_step)}"
+        else:
+            verdict = f"at step {self.outcome_step}, {at(self.outcome_step)}"
+        c = np.asarray(self.clearance, dtype=float)
+        smallest = "none (no obstacles)" if c.size == 0 else depth_text(float(np.min(c)) + 0.0)
+        return (f"scenario={self.scenario!r}, dynamics={self.dynamics!r}, params={self.params.label!r}, "
+                f"outcome={self.outcome!r} ({verdict}), steps={self.steps}, min_clearance={smallest}")
 
     # ------------------------------------------------------------------ checks
     def validate(self, source: str = "<Record>") -> None:
