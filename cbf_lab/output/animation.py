@@ -4,7 +4,8 @@ The paper shows each experiment as four snapshots (Fig. 2a-d for S1, Fig. 4a-d f
 animation shows the whole run instead: the robot, its trajectory so far, the obstacles with
 their paths and collision points, and the goal, drawn with
 :func:`cbf_lab.output.plotting.draw_scene`, one frame per ``every`` recorded states (0.1 s
-each), the paper's snapshot times always included and marked in the frame's title.
+each), the paper's snapshot times always included and marked in the frame's title. Only a run
+of the paper's own S1 or S2 is titled "Fig. 2" / "Fig. 4" (:func:`~cbf_lab.output.plotting.paper_figures`).
 
 Frames are rendered with matplotlib's Agg canvas (no pyplot) and written with Pillow:
 
@@ -32,7 +33,7 @@ from PIL import Image
 
 from cbf_lab.errors import StateError
 from cbf_lab.files import atomic_write
-from cbf_lab.output.plotting import draw_scene, scene_extent
+from cbf_lab.output.plotting import draw_scene, paper_figures, scene_extent
 from cbf_lab.record import Record
 
 __all__ = ["FORMATS", "frame_indices", "frames", "encode", "save", "show"]
@@ -117,7 +118,9 @@ def frames(
     dpi : float
         Resolution; ``width * dpi`` is the frame width in pixels.
     fig_number : int or None
-        Paper figure number for the title (None: 2 for the single integrator, 4 otherwise).
+        Figure number for the title; None: the paper's (2 for S1, 4 for S2) when the record is
+        the paper's experiment (:func:`cbf_lab.output.plotting.paper_figures`), else the
+        scenario's name and no number.
     show_points : bool
         Draw the obstacles' collision points.
 
@@ -136,7 +139,10 @@ def frames(
     times = list(record.snapshot_times if times is None else times)
     ks = frame_indices(record, every, times)
     snap = {record.index_at(float(tq)): "abcdefgh"[j] for j, tq in enumerate(times[:8])}
-    fig_number = fig_number or (2 if record.dynamics == "single_integrator" else 4)
+    numbers = paper_figures(record) if fig_number is None else None
+    fig_number = fig_number if numbers is None else numbers[0]
+    head = f"Fig. {fig_number} animated" if fig_number is not None else record.scenario
+    whose = "paper's snapshot" if fig_number is not None else "snapshot"
     lo, hi = scene_extent(record, pad=1.0)
     height = max(2.0, width * float(hi[1] - lo[1]) / float(hi[0] - lo[0]) + 0.6)
     fig = Figure(figsize=(width, height), dpi=dpi)
@@ -152,8 +158,8 @@ def frames(
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        mark = f"  [paper's snapshot ({snap[int(k)]})]" if int(k) in snap else ""
-        ax.set_title(f"Fig. {fig_number} animated: t = {record.t[k]:.1f} s{mark}", fontsize=9)
+        mark = f"  [{whose} ({snap[int(k)]})]" if int(k) in snap else ""
+        ax.set_title(f"{head}: t = {record.t[k]:.1f} s{mark}", fontsize=9)
         canvas.draw()
         out.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
     return out

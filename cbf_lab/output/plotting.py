@@ -4,12 +4,17 @@ Every function returns a :class:`matplotlib.figure.Figure` built without pyplot,
 caller decides what to do with it (``fig.savefig(...)``, or leave it as a notebook cell's
 last expression to show it). Nothing here simulates: the record holds everything drawn.
 
+Only a run of the paper's own S1 or S2 is titled with the paper's figure numbers
+(:func:`paper_figures`); any other scenario's figures say what they show instead. Titles name
+the parameters by their label (``"paper (M=4)"``, :attr:`cbf_lab.params.Params.label`).
+
 Conventions (the paper's captions): robot in blue with its trajectory as a blue line,
 obstacles in black with their trajectories as black lines, the goal as a silver circle.
 """
 
 from __future__ import annotations
 
+import functools
 import string
 from typing import Sequence
 
@@ -20,7 +25,10 @@ from matplotlib.patches import Circle as CirclePatch
 from matplotlib.patches import Polygon as PolygonPatch
 
 from cbf_lab.config import MAX_SNAPSHOT_TIMES
+from cbf_lab.params import SCENARIOS_DIR
 from cbf_lab.record import Record
+from cbf_lab.scenario import Scenario, load_scenario
+from cbf_lab.simulation import obstacle_tracks
 
 ROBOT_COLOR = "tab:blue"
 OBSTACLE_COLOR = "black"
@@ -133,6 +141,63 @@ def scene_extent(records: Record | Sequence[Record], pad: float = 1.5) -> tuple[
     return allp.min(axis=0) - pad, allp.max(axis=0) + pad
 
 
+#: The paper's two experiments, by scenario file name: (snapshots figure, CBF and controls figure).
+PAPER_FIGURES = {"single_integrator": (2, 3), "unicycle": (4, 5)}
+#: Metres (m/s for velocities): how far a record's geometry may be from the shipped file's and
+#: still be the paper's experiment (a record saved on another machine differs in the last bits).
+PAPER_GEOMETRY_ATOL = 1e-9
+
+
+@functools.lru_cache(maxsize=len(PAPER_FIGURES))
+def _shipped_scenario(name: str) -> Scenario:
+    return load_scenario(SCENARIOS_DIR / f"{name}.toml")
+
+
+def paper_figures(record: Record) -> tuple[int, int] | None:
+    """The paper's figure numbers of a run of S1 or S2, or None for any other scenario.
+
+    A record is the paper's experiment when its scenario has the name of the shipped file
+    (``data/scenarios/single_integrator.toml``, ``unicycle.toml``), its robot is that file's
+    (not a model of your own), and its geometry is the file's: the robot's outline and start
+    pose, the goal, the obstacles' names, outlines and tracks (reference points and velocities
+    at every recorded time), within :data:`PAPER_GEOMETRY_ATOL`. A scenario of your own, a copy
+    of S1 with one obstacle moved or its speed scaled, is not titled as one of the paper's
+    figures. The parameters may differ (the title names them).
+
+    Returns
+    -------
+    tuple of int or None
+        (2, 3) for S1 (Fig. 2 snapshots, Fig. 3 CBF values and controls), (4, 5) for S2.
+    """
+    numbers = PAPER_FIGURES.get(record.scenario)
+    if numbers is None or record.model:
+        return None
+    paper = _shipped_scenario(record.scenario)
+    if record.dynamics != paper.dynamics or list(record.obstacle_names) != [o.name for o in paper.obstacles]:
+        return None
+    K = record.t.shape[0]
+    positions, velocities = obstacle_tracks(paper, K - 1, record.params.dt)
+    pairs = [(record.robot_vertices, paper.robot_vertices), (record.goal, paper.goal),
+             (record.pose[0], np.array([*paper.start, paper.start_heading])),
+             (record.obstacle_position, positions), (record.obstacle_velocity, velocities),
+             *zip(record.obstacle_outlines, [o.shape.outline() for o in paper.obstacles])]
+    same = all(a.shape == b.shape and np.allclose(a, b, rtol=0.0, atol=PAPER_GEOMETRY_ATOL) for a, b in pairs)
+    return numbers if same else None
+
+
+def figure_title(record: Record, what: str, fig_number: int | None, paper_index: int) -> str:
+    """A figure's title: ``"Fig. 2: <title> [paper (M=4) parameters]"`` for the paper's experiment,
+    ``"<what>: <title> [...]"`` for any other scenario (:func:`paper_figures`), and the verdict.
+
+    ``fig_number`` given: that number, whatever the scenario. ``paper_index``: 0 for the
+    snapshots, 1 for the CBF values and controls.
+    """
+    numbers = paper_figures(record) if fig_number is None else None
+    head = (f"Fig. {fig_number}" if fig_number is not None else
+            f"Fig. {numbers[paper_index]}" if numbers is not None else what)
+    return f"{head}: {record.title} [{record.params.label} parameters]{verdict_note(record)}"
+
+
 def verdict_note(record: Record) -> str:
     """The end of a figure title: ``"\\nCOLLISION with circle at t = 1.4 s (step 14)"`` for a collided run, else "".
 
@@ -156,7 +221,8 @@ def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_numb
         :data:`~cbf_lab.config.MAX_SNAPSHOT_TIMES`. A time after the run ends shows the
         last state, and its panel title says so.
     fig_number : int or None
-        Paper figure number for the title (2 or 4; None: guessed from the dynamics).
+        Figure number for the title; None: the paper's (2 for S1, 4 for S2) when the record is
+        the paper's experiment (:func:`paper_figures`), else no number ("Snapshots: ...").
 
     Returns
     -------
@@ -171,7 +237,6 @@ def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_numb
     if len(times) > MAX_SNAPSHOT_TIMES:
         raise ValueError(f"fig_snapshots: {len(times)} snapshot times, at most {MAX_SNAPSHOT_TIMES} panels "
                          f"((a) to ({PANEL_LETTERS[-1]}); MAX_SNAPSHOT_TIMES in cbf_lab/config.py)")
-    fig_number = fig_number or (2 if record.dynamics == "single_integrator" else 4)
     n = len(times)
     ncols = 2 if n > 1 else 1
     nrows = int(np.ceil(n / ncols))
@@ -192,7 +257,7 @@ def fig_snapshots(record: Record, times: Sequence[float] | None = None, fig_numb
             ax.legend(loc="lower right", fontsize=7)
     for ax in axes[n:]:
         ax.set_visible(False)
-    fig.suptitle(f"Fig. {fig_number}: {record.title} [{record.params.name} parameters]{verdict_note(record)}")
+    fig.suptitle(figure_title(record, "Snapshots", fig_number, 0))
     return fig
 
 
@@ -234,19 +299,19 @@ def fig_cbf_controls(record: Record, fig_number: int | None = None) -> Figure:
     ----------
     record : Record
     fig_number : int or None
-        3 or 5 (None: from the dynamics).
+        Figure number for the title; None: the paper's (3 for S1, 5 for S2) when the record is
+        the paper's experiment (:func:`paper_figures`), else no number ("CBF values and controls: ...").
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    fig_number = fig_number or (3 if record.dynamics == "single_integrator" else 5)
     fig, (ax_h, ax_u) = _figure(1, 2, width=11.0, height=4.0)
     plot_cbf(ax_h, record)
     ax_h.set_title("(a) Changes in CBFs")
     plot_controls(ax_u, record)
     ax_u.set_title("(b) Changes in control variables")
-    fig.suptitle(f"Fig. {fig_number}: {record.title} [{record.params.name} parameters]{verdict_note(record)}")
+    fig.suptitle(figure_title(record, "CBF values and controls", fig_number, 1))
     return fig
 
 

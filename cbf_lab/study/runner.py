@@ -43,8 +43,8 @@ from cbf_lab.study.methods import DEFAULT_METHODS, NAMED_METHODS, Method, method
 from cbf_lab.study.results import PENETRATION_TOL, RunResult, StudyResult
 from cbf_lab.verdict import COLLISION_TOL
 
-__all__ = ["DEFAULT_METHODS", "check_methods", "check_options", "check_runs", "run_on_dask", "run_one",
-           "sampling_study"]
+__all__ = ["DEFAULT_METHODS", "check_methods", "check_options", "check_runs", "pool_start_method", "run_on_dask",
+           "run_one", "run_tasks", "sampling_study"]
 
 
 @functools.lru_cache(maxsize=4)
@@ -254,15 +254,7 @@ def sampling_study(
     def make_bar():
         return _progress_bar(len(tasks) * len(methods), progress)
 
-    if client is not None:
-        backend, workers = run_on_dask(client, _run_task, tasks, results, make_bar)
-    else:
-        workers = min((os.cpu_count() or 1) if n_jobs is None else n_jobs, len(tasks))
-        backend = "serial" if workers == 1 else "process pool"
-        if workers == 1:
-            _run_serial(tasks, results, make_bar)
-        else:
-            _run_pool(workers, tasks, results, make_bar)
+    backend, workers = run_tasks(_run_task, tasks, results, client=client, n_jobs=n_jobs, make_bar=make_bar)
     meta = {
         "study": "sampling",
         "escape": escape,
@@ -416,12 +408,57 @@ def check_runs(scenarios: Sequence[tuple[str, Scenario]], methods: Sequence[str]
     return sets
 
 
-def _run_serial(tasks: list[tuple], results: list, make_bar) -> None:
+def run_tasks(fn: Any, tasks: list[tuple], results: list, *, client: Any = None, n_jobs: int | None = None,
+              make_bar: Any = None, count: Any = len) -> tuple[str, int]:
+    """Run ``fn(task)`` for every task: serially, on a local process pool or on a Dask cluster.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function (sent to the workers by reference).
+    tasks : list of tuple
+        Picklable arguments, one task each.
+    results : list
+        As long as ``tasks``; ``results[i]`` gets task i's result, whatever the completion order.
+    client : distributed.Client or str, optional
+        Run on this Dask cluster (:func:`run_on_dask`).
+    n_jobs : int, optional
+        Local worker processes when no client is given; default ``os.cpu_count()``, at most one
+        per task; 1 runs serially in this process. Checked by :func:`check_options` beforehand.
+    make_bar : callable or None
+        Makes the progress bar (``update(n)``, ``close()``); None: none.
+    count : callable
+        The runs in one result, for the bar (default ``len``).
+
+    Returns
+    -------
+    backend : str
+        ``"serial"``, ``"process pool"`` or ``"dask"``.
+    workers : int
+        Processes used, or the cluster's threads.
+    """
+    make_bar = make_bar or _NoBar
+    if client is not None:
+        return run_on_dask(client, fn, tasks, results, make_bar, count)
+    workers = max(1, min((os.cpu_count() or 1) if n_jobs is None else n_jobs, len(tasks)))
+    if workers == 1:
+        _run_serial(fn, tasks, results, make_bar, count)
+        return "serial", 1
+    _run_pool(fn, workers, tasks, results, make_bar, count)
+    return "process pool", workers
+
+
+def pool_start_method() -> str:
+    """The start method a local pool would use now: "fork" or "spawn" (see :func:`_pool_context`)."""
+    return _pool_context().get_start_method()
+
+
+def _run_serial(fn: Any, tasks: list[tuple], results: list, make_bar: Any, count: Any) -> None:
     bar = make_bar()
     try:
         for i, task in enumerate(tasks):
-            results[i] = _run_task(task)
-            bar.update(len(results[i]))
+            results[i] = fn(task)
+            bar.update(count(results[i]))
     finally:
         bar.close()
 
@@ -441,14 +478,14 @@ def _pool_context():
     return multiprocessing.get_context("spawn")
 
 
-def _run_pool(workers: int, tasks: list[tuple], results: list, make_bar) -> None:
+def _run_pool(fn: Any, workers: int, tasks: list[tuple], results: list, make_bar: Any, count: Any) -> None:
     with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
-        futures = {pool.submit(_run_task, task): i for i, task in enumerate(tasks)}
+        futures = {pool.submit(fn, task): i for i, task in enumerate(tasks)}
         bar = make_bar()  # after the workers exist: the bar may start a monitor thread
         try:
             for fut in as_completed(futures):
                 rows = results[futures[fut]] = fut.result()
-                bar.update(len(rows))
+                bar.update(count(rows))
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)  # do not run the rest after a failure
             raise
