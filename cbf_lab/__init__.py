@@ -13,9 +13,11 @@ Where things live:
   :mod:`~cbf_lab.models` (models beyond the paper's), :mod:`~cbf_lab.controller` (the QP of
   eq. 24), :mod:`~cbf_lab.simulation`, :mod:`~cbf_lab.record`, :mod:`~cbf_lab.config`,
   :mod:`~cbf_lab.params`, :mod:`~cbf_lab.scenario`, :mod:`~cbf_lab.build` (scenarios and
-  obstacles from Python), :mod:`~cbf_lab.cli`;
+  obstacles from Python), :mod:`~cbf_lab.tables` (a run as a flat row or a per-step table, for
+  a DataFrame), :mod:`~cbf_lab.cli`;
 - :mod:`cbf_lab.output`: the paper's figures and the claims report (needs matplotlib);
-- :mod:`cbf_lab.study`: the seeded random scenarios and the sampling study;
+- :mod:`cbf_lab.study`: the seeded random scenarios, the sampling study and
+  :func:`~cbf_lab.study.sweep.sweep` (a grid of scenarios and parameter sets, one row per run);
 - :mod:`cbf_lab.course`: what only the notebooks use (needs the ``notebooks`` extra).
 
 ``import cbf_lab`` imports neither matplotlib nor ipywidgets.
