@@ -26,6 +26,11 @@ liveness              (K-1,)                       detector class per step: 0 mo
 plus the geometry (robot polygon, obstacle outlines and collision points, in their own
 frames), the goal, the parameters and the outcome.
 
+As tables (:mod:`cbf_lab.tables`): :meth:`Record.summary_row` gives the run as one flat row of
+scalars, :meth:`Record.steps_table` as one row per recorded state (column -> (K,) array), both
+ready for ``pandas.DataFrame``; ``repr(record)`` is one line (scenario, dynamics, parameter
+label, verdict, steps, smallest clearance).
+
 Outcomes
 --------
 ``outcome`` is the run's verdict, one of :data:`OUTCOMES`:

@@ -32,6 +32,7 @@ never a failure inside a worker after the work began.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
 import pickle
@@ -113,8 +114,10 @@ def _check_sendable(what: str, obj: Any, dask: bool) -> None:
            "or run with n_jobs=1")
     try:
         if dask:
-            import cloudpickle  # what Dask sends tasks with: it also sends classes of a notebook by value
-
+            try:
+                import cloudpickle  # what Dask sends tasks with: it also sends classes of a notebook by value
+            except ImportError:  # pragma: no cover - no dask extra: run_on_dask says so
+                return
             cloudpickle.dumps(obj)
             return
         pickler = _Pickler(io.BytesIO())
@@ -230,7 +233,10 @@ def sweep(
     if client is not None or workers > 1:
         if dynamics is not None:
             _check_sendable("dynamics", dynamics, client is not None)
+        first = {}  # each scenario object once, under the first run that uses it
         for k, (_, _, s, _p) in enumerate(grid):
+            first.setdefault(id(s), (k, s))
+        for k, s in first.values():
             _check_sendable(f"run {k} scenario {s.name!r}", s, client is not None)
     make_bar = None
     if progress:
@@ -245,7 +251,8 @@ def sweep(
     results: list[dict[str, Any] | None] = [None] * len(tasks)
     run_tasks(_run, tasks, results, client=client, n_jobs=workers if client is None else None, make_bar=make_bar,
               count=lambda row: 1)
-    fields = [f for f in Params.__dataclass_fields__ if any(f in p.changed for p in used)]
+    changed = [p.changed for p in used]
+    fields = [f.name for f in dataclasses.fields(Params) if any(f.name in c for c in changed)]
     rows = []
     for k, ((i, j, _, _), p, row) in enumerate(zip(grid, used, results)):
         assert row is not None
