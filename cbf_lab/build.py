@@ -18,7 +18,7 @@ refused with its message, naming the function and the obstacle (``<circle_obstac
 
 A time-function obstacle's track and velocity are checked when a run starts
 (:func:`cbf_lab.preflight.check_run` over the run's time grid). Give the result to
-:func:`cbf_lab.simulate.simulate`, with ``dynamics=`` for a model of your own
+:func:`cbf_lab.simulation.simulate`, with ``dynamics=`` for a model of your own
 (``docs/own_model.md``).
 """
 

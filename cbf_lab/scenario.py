@@ -119,7 +119,7 @@ class Scenario:
         File the scenario came from ("<Scenario>" for one built in code).
     cbf : {"sampled", "exact"} or None
         The scenario's own CBF method; None (the default) leaves it to the parameters.
-        :func:`cbf_lab.simulate.simulate` takes a per-call ``cbf`` that overrides both.
+        :func:`cbf_lab.simulation.simulate` takes a per-call ``cbf`` that overrides both.
     allow_start_overlap : bool
         Init-only (not kept, not copied by ``dataclasses.replace``): True skips the check that no
         obstacle overlaps the robot at the start, for a study of a run that starts in collision

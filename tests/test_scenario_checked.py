@@ -28,7 +28,7 @@ from cbf_lab.errors import ScenarioError, shown
 from cbf_lab.geometry.shapes import Circle
 from cbf_lab.params import SCENARIOS_DIR, load_params
 from cbf_lab.scenario import FILE_KEYS, Scenario, load_scenario, scenario_from_mapping
-from cbf_lab.simulate import simulate
+from cbf_lab.simulation import simulate
 from test_bad_input_consistency import BAD_PARTS, BAD_PARTS_IDS, GOOD_PARTS, GOOD_PARTS_IDS
 from test_bad_input_numbers import (
     BAD_RECTANGLE_SIZE_IDS, BAD_RECTANGLE_SIZES, CIRCLE_NUMBERS, EXTRA_CIRCLE, EXTRA_RECTANGLE, NON_FINITE,
