@@ -411,11 +411,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--escape", choices=ESCAPES, default=None,
                     help="deadlock escape (default: the parameter set's, 'none' in the shipped sets)")
     sp.add_argument("--no-figures", action="store_true", help="write the record only (no figures, no matplotlib)")
-    st = sub.add_parser("study", help="run a study over the seeded random scenarios (issue 4)", epilog=EXIT_CODES,
+    st = sub.add_parser("study", help="run a study over the seeded random scenarios", epilog=EXIT_CODES,
                         formatter_class=fmt)
     st.add_argument("kind", choices=["sampling", "bakeoff"],
                     help="sampling: sampled CBF at several M vs the exact CBF; "
-                         "bakeoff: every (CBF method, deadlock escape) pair (issue 11)")
+                         "bakeoff: every (CBF method, deadlock escape) pair")
     st.add_argument("--out", type=_folder, required=True, help="output folder for study.md, study.json, study.png")
     st.add_argument("--seeds", type=Path, default=None, help="seed-set file (default: data/study/seeds.toml)")
     st.add_argument("--methods", default=None,

@@ -32,8 +32,8 @@ proxqp     refused (see UNSUPPORTED_BACKENDS)
 
 docs/speed.md keeps the full, current table for every installed backend.
 
-Speed (issue 12)
-----------------
+Speed
+-----
 The QP is packed into arrays allocated once per controller (grown when a step brings more
 rows than any before): the CLF rows are written in place, the CBF rows copied in with one
 call each. With daqp the backend is called directly on those arrays

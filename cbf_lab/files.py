@@ -99,7 +99,7 @@ def safe_name(name: object, source: str, key: str = "name") -> str:
 @contextmanager
 def hold_signals() -> Iterator[None]:
     """Hold SIGINT and SIGTERM off for the duration (they are delivered when it ends)."""
-    import signal  # here, not at the top: `import cbf_lab` writes nothing (start-up, issue 12)
+    import signal  # here, not at the top: `import cbf_lab` stays quick
 
     if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - Windows
         yield

@@ -1,4 +1,4 @@
-"""Modules imported on first use, so that ``import cbf_lab`` stays quick (issue 12).
+"""Modules imported on first use, so that ``import cbf_lab`` stays quick.
 
 :func:`lazy_import` is the recipe of the Python documentation (``importlib.util.LazyLoader``):
 the returned module object stands in for the real one and runs the module's code the first

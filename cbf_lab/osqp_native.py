@@ -1,4 +1,4 @@
-"""OSQP called natively on a rescaled eq. (24) (issue 12, item 5).
+"""OSQP called natively on a rescaled eq. (24).
 
 Why OSQP needs help here
 ------------------------

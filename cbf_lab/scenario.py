@@ -84,7 +84,7 @@ from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, Shape, Union
 from cbf_lab.params import SCENARIOS_DIR, Params, read_toml
 from cbf_lab.lazy import lazy_import
 
-shapely = lazy_import("shapely")  # imported on first use, not by `import cbf_lab` (issue 12)
+shapely = lazy_import("shapely")  # imported on first use, not by `import cbf_lab` (start-up time)
 
 
 @dataclass(frozen=True)

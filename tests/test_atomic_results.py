@@ -1,4 +1,4 @@
-"""Issue 8, class 5: results are written atomically; a failed or killed run leaves the old ones.
+"""Results are written atomically; a failed or killed run leaves the old ones.
 
 The guarantees are checked with real processes and real signals: ``python -m cbf_lab
 reproduce --out DIR`` is interrupted (SIGINT, SIGTERM, SIGKILL) at chosen phases (before the

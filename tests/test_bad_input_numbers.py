@@ -312,7 +312,7 @@ def test_wrong_type_in_scenario(path, value):
     assert_names(info.value, "mine.toml", _dotted(path), value)
 
 
-#: The values of the issue's report (issue 16), by their path in the unicycle file.
+#: The values of a user's report, by their path in the unicycle file.
 REPORTED_SCENARIO_VALUES = [(("obstacles", 0, "acceleration"), [1e300, 1e300]), (("snapshot_times",), [-5, 1e9, NAN])]
 
 
@@ -378,7 +378,7 @@ def test_cli_refuses_a_bad_scenario_file(tmp_path, capsys, old, new, key, shown)
     assert not out.exists()
 
 
-# ---------------------------------------------------------------- a margin that makes the QP infeasible (issue 17)
+# ---------------------------------------------------------------- a margin that makes the QP infeasible
 @pytest.mark.parametrize("key, value", [("margin", 1e20), ("margin", 1e300), ("margin", 100.0),
                                         ("discrete_guard", 1e20)])
 def test_a_huge_margin_is_infeasible_not_a_solver_failure(tmp_path, capsys, key, value):

@@ -1,11 +1,11 @@
-"""Issue 8, class 4: output paths are safe.
+"""Output paths are safe.
 
 A scenario ``name`` names the output files and is never a path; ``--out ""`` and
 ``--solver ""`` (or a backend that is not installed) are refused. Every case checks the exit
 status or the exception type, that the message names the file, key and value, that no
 traceback is printed, and that nothing was written (a hash of the whole temporary tree).
 
-Issue 17: only regular files are read (a FIFO is refused without blocking), and a file that is
+Only regular files are read (a FIFO is refused without blocking), and a file that is
 not UTF-8 (a byte-order mark, UTF-16, a stray byte) is refused with the file and the encoding.
 """
 
@@ -145,7 +145,7 @@ def test_real_process_refuses_a_path_name_with_one_line(tmp_path):
     assert not list(tmp_path.parent.glob("escaped*"))  # where the name would have put escaped.npz
 
 
-# ---------------------------------------------------------------- what a file is, and its encoding (issue 17)
+# ---------------------------------------------------------------- what a file is, and its encoding
 S1_BYTES = (SCENARIOS_DIR / "single_integrator.toml").read_bytes()
 PAPER_BYTES = (SCENARIOS_DIR.parent / "params" / "paper.toml").read_bytes()
 

@@ -5,7 +5,7 @@ horizon and huge polygons are refused with the numbers and the key, by
 :class:`~cbf_lab.params.Params` or :func:`cbf_lab.preflight.check_run`, before :func:`simulate`
 builds a row builder or an obstacle track (both are replaced by a trap here to prove it).
 
-Issue 17: the study's flags (``--t-max``, ``--methods``, ``--n-jobs``) are checked with every run
+The study's flags (``--t-max``, ``--methods``, ``--n-jobs``) are checked with every run
 in the parent before a run starts (runs are a trap here); more snapshot times than the figure's
 panels, deep TOML, long strings and files over the size limit are refused at load; a record's
 declared sizes are checked before an array is allocated (tracemalloc's peak is asserted).
@@ -205,7 +205,7 @@ def test_cli_reproduce_refuses_sizes_before_writing(tmp_path, capsys):
     assert not out.exists() or not any(out.iterdir())
 
 
-# ---------------------------------------------------------------- study flags, checked before any run (issue 17)
+# ---------------------------------------------------------------- study flags, checked before any run
 @pytest.fixture
 def no_study_run(monkeypatch):
     """A study must refuse in this process before it runs anything: a run is a trap."""

@@ -198,7 +198,7 @@ def test_bad_arguments_raise() -> None:
         clearance_many(Circle(1.0), [Circle(1.0, (5, 5)), "box"])  # type: ignore[list-item]
 
 
-# ---------------------------------------------------------------- clearance_track (issue 12)
+# ---------------------------------------------------------------- clearance_track
 L_VERTICES = np.array([[0.0, 0.0], [1.5, 0.0], [1.5, 0.8], [0.8, 0.8], [0.8, 1.5], [0.0, 1.5]])
 
 
@@ -307,7 +307,7 @@ def test_clearance_track_refuses_wrong_shapes():
         clearance_track(Polygon(L_VERTICES), ["circle"], np.zeros((3, 3)), np.zeros((3, 1, 2)))
 
 
-# ------------------------------------------- the depth computes only the samples it needs (issue 12, item 6)
+# ------------------------------------------- the depth computes only the samples it needs
 def _dense_depth(a: Shape, b: Shape) -> float:
     """The definition of the penetration depth, by brute force: every vertex and a sample every
     1 mm along every edge of each region (``ceil(length / 1 mm)`` per edge), the deepest inside the

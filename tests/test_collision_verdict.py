@@ -1,4 +1,4 @@
-"""Issue 18, item 1: one collision verdict, computed in one place (:mod:`cbf_lab.verdict`).
+"""One collision verdict, computed in one place (:mod:`cbf_lab.verdict`).
 
 A run whose exact whole-body clearance goes below ``-COLLISION_TOL`` (1e-6 m) is "collided",
 from Python, through ``Record.load``, in ``summary()``, in the report, in the study rows and

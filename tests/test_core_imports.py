@@ -55,7 +55,7 @@ def test_probe_sees_a_library_that_is_imported(module: str, library: str) -> Non
     assert library in run_probe(sys.executable, code)["loaded"]
 
 
-# --------------------------------------------------------------------------- start-up (issue 12, item 4)
+# --------------------------------------------------------------------------- start-up
 #: Libraries a plain ``import cbf_lab`` must not load: the notebooks' and figures' ones, scipy
 #: (the deadlock detector's NNLS and qpsolvers' sparse matrices), shapely (exact clearance,
 #: outlines, some input checks), qpsolvers (every backend but daqp) and daqp (the first solve).

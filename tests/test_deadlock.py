@@ -157,7 +157,7 @@ def test_the_clf_gradient_may_come_as_a_function_called_only_when_needed():
     with_function = DeadlockDetector().classify(1.0, np.zeros(2), 1.0, lazily, rows, 1.0)
     assert with_array == with_function and with_array[0] == DEADLOCKED and calls == [1]
 def test_the_detector_cone_test_is_nnls_in_closed_form():
-    """The detector's planar cone test (issue 12, item 6) gives in_kkt_cone's verdict on random
+    """The detector's planar cone test gives in_kkt_cone's verdict on random
     normals, and its residual to 1e-12: inside sectors, outside, on rays, near the tolerance; a few rows
     (plain floats) and many (arrays)."""
     from cbf_lab.liveness.detector import _in_cone_2d

@@ -1,4 +1,4 @@
-"""Issue 8, class 6: every failure is one clear line with a non-zero exit status.
+"""Every failure is one clear line with a non-zero exit status.
 
 - Every ``OSError`` (out is a file, out under a file, a read-only folder, a full disk, a folder
   named ``x.toml``) is ``error: PATH: reason`` with status 2, never a traceback.

@@ -1,4 +1,4 @@
-"""Issue 17, item 3: no data of the user's is ever lost or mixed by a command that writes results.
+"""No data of the user's is ever lost or mixed by a command that writes results.
 
 - ``reproduce`` replaces its folder only through paths its own run created: a lock file that is
   a symbolic link, a hard link or someone's file, a staging or set-aside path that is a link or

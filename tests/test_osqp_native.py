@@ -1,4 +1,4 @@
-"""Issue 12, item 5: OSQP called natively on the rescaled eq. (24) (cbf_lab/osqp_native.py).
+"""OSQP called natively on the rescaled eq. (24) (cbf_lab/osqp_native.py).
 
 The rescaled QP is checked to be the same QP (same minimiser, found by daqp, on every recorded
 state of S1 and S2), the closed loop with OSQP against daqp's (constraints to 1e-6, positions to

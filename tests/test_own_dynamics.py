@@ -1,4 +1,4 @@
-"""Issue 18, item 3: your own robot, obstacles and dynamics (the dynamics protocol, cbf_lab.models,
+"""Your own robot, obstacles and dynamics (the dynamics protocol, cbf_lab.models,
 obstacles that follow a function of time, make_scenario, docs/own_model.md)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The re-layout (issue 7) and everything after it keep the numbers the flat package produced.
+"""The re-layout and everything after it keep the numbers the flat package produced.
 
 ``tests/data/pre_relayout_*`` were written by ``tests/data/make_pre_relayout_reference.sh`` from
 commit e18b9ae (the package before the re-layout), running that commit's own code. Here the
@@ -28,12 +28,12 @@ ARRAYS = ("state", "control", "slack", "min_h", "clearance")
 
 
 def same_outcome(new: str, old: str) -> bool:
-    """Equal outcomes; the flat package had no "deadlocked" (issue 11): its stalls were "timed_out"."""
+    """Equal outcomes; the flat package had no "deadlocked": its stalls were "timed_out"."""
     return new == old or (old == "timed_out" and new == "deadlocked")
 
 
 @pytest.mark.parametrize("scenario,pset", CASES)
-def test_trajectories_as_before_the_relayout(scenario, pset):
+def test_trajectories_equal_the_stored_reference(scenario, pset):
     rec = simulate(load_scenario(scenario), load_params(pset, scenario))
     assert same_outcome(rec.loop_outcome, str(REFERENCE[f"{scenario}.{pset}.outcome"]))
     for name in ARRAYS:
@@ -56,7 +56,7 @@ def report(tmp_path_factory):
 
 
 @pytest.mark.parametrize("scenario", ["single_integrator", "unicycle"])
-def test_report_numbers_as_before_the_relayout(report, scenario):
+def test_report_numbers_equal_the_stored_reference(report, scenario):
     old, new = REPORT["scenarios"][scenario], report["scenarios"][scenario]
     assert same_outcome(new["outcome"], old["outcome"])
     for key in NUMBERS:
@@ -64,7 +64,7 @@ def test_report_numbers_as_before_the_relayout(report, scenario):
                                    err_msg=f"{scenario}: {key}")
 
 
-def test_c12_rerun_as_before_the_relayout(report):
+def test_c12_rerun_equals_the_stored_reference(report):
     assert [r["M"] for r in report["c12"]] == [r["M"] for r in REPORT["c12"]]
     for old, new in zip(REPORT["c12"], report["c12"]):
         assert same_outcome(new["loop_outcome"], old["outcome"]), old["M"]  # the loop's: the old file has no verdict

@@ -206,7 +206,7 @@ def test_mapping_round_trip_equals_file():
 
 # ---------------------------------------------------------------- start heading and body geometry
 def test_start_heading_with_parts_matches_the_polygon_model():
-    # Issue 7 item 6: vertices and parts are body-frame geometry, so S2's two-rectangle robot can
+    # Vertices and parts are body-frame geometry, so S2's two-rectangle robot can
     # start at any heading. The run with the union of the parts is checked against the polygon
     # model: the exact clearance of the same trajectory computed with the union shape equals the
     # recorded one (computed with the polygon), and the polygon-model run follows the same path.

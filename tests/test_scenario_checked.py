@@ -1,4 +1,4 @@
-"""A Scenario is checked when it is built (issue 18, item 2): the loader's bad input, through the constructors.
+"""A Scenario is checked when it is built: the loader's bad input, through the constructors.
 
 Every bad scenario mapping of the loader's tests (tests/test_scenario.py, test_bad_input_numbers.py,
 test_bad_input_sizes.py, test_bad_input_consistency.py) is built again in Python: the one

@@ -189,7 +189,7 @@ def test_scenario_without_obstacles_arrives():
 # ---------------------------------------------------------------- failures
 @pytest.mark.parametrize("model", MODELS)
 def test_nan_start_is_refused_when_the_scenario_is_built(model):
-    # Issue 18: a Scenario checks its values when it is built, so a NaN start never reaches
+    # A Scenario checks its values when it is built, so a NaN start never reaches
     # simulate (whose StateError on a non-finite start state stays as a guard).
     scenario = load_scenario(model)
     with pytest.raises(ScenarioError) as info:

@@ -1,4 +1,4 @@
-"""Issue 12: the faster controller, rows and clearance give the trajectories of before.
+"""The faster controller, rows and clearance give the trajectories of before.
 
 The reference is ``tests/data/speed_reference.npz``, written by
 ``tests/data/make_speed_reference.py`` from main before the speed work (the commit is stored
@@ -40,9 +40,9 @@ def test_trajectory_identical_to_before(case):
     name, scenario, params_name, cbf = case
     rec = run(scenario, params_name, cbf)
     want = META["cases"][name]
-    # Recorded before the collision verdict (issue 18): the reference holds how the loop ended.
+    # Recorded before the collision verdict: the reference holds how the loop ended.
     if want["outcome"] == "timed_out" and rec.loop_outcome == "deadlocked":
-        # Recorded before the deadlock detector (issue 11), which names such a stall by the step it
+        # Recorded before the deadlock detector, which names such a stall by the step it
         # began; the run itself still goes on to the horizon, as then.
         assert rec.steps == want["outcome_step"] and 0 < rec.loop_step <= rec.steps
     else:

@@ -290,7 +290,7 @@ def test_a_failing_run_is_named(monkeypatch):
 
 
 def test_bakeoff_runs_on_the_scheduler_it_is_given(tmp_path, capsys):
-    """``study bakeoff --scheduler ADDR`` ran locally and said nothing; it runs on that cluster (issue 17)."""
+    """``study bakeoff --scheduler ADDR`` ran locally and said nothing; it runs on that cluster."""
     distributed = pytest.importorskip("distributed")
     out = tmp_path / "b"
     argv = ["study", "bakeoff", "--out", str(out), "--sets", "paper", "--methods", "M8", "--escape", "none",

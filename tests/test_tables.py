@@ -1,4 +1,4 @@
-"""Results as tables (issue 18, item 4): Params.label/changed, Record.summary_row/steps_table, the
+"""Results as tables: Params.label/changed, Record.summary_row/steps_table, the
 short repr, cbf_lab.study.sweep, the paper's figure numbers for S1/S2 only, and the module name."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 8, class 7: verdicts cannot lie.
+"""Verdicts cannot lie.
 
 C1 and C6 ("reaches the goal while avoiding the obstacles") are "reproduced" only when the run
 arrived without colliding (its outcome is not "collided": the exact clearance never went below

@@ -33,7 +33,7 @@ from cbf_lab.geometry.shapes import shapely_rings as _shapely_rings
 from cbf_lab.geometry.shapes import signed_distance_to_rings as _signed_distance_to_rings
 from cbf_lab.lazy import lazy_import
 
-shapely = lazy_import("shapely")  # imported on first use, not by `import cbf_lab` (issue 12)
+shapely = lazy_import("shapely")  # imported on first use, not by `import cbf_lab` (start-up time)
 
 __all__ = ["clearance", "clearance_many", "clearance_track", "SAMPLE_SPACING", "MIN_DEPTH"]
 
@@ -114,23 +114,15 @@ def _exact_sdf(shape: Shape, points: np.ndarray) -> np.ndarray:
 
 
 def _edge_counts(a: np.ndarray, b: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Edge vectors (..., E, 2) and samples per edge (..., E): ``ceil(length / spacing)``, at least 1."""
+    """Edge vectors (..., E, 2) and samples per edge (..., E): ``ceil(length / spacing)``, at least 1.
+
+    The dense boundary of a polygon is every vertex plus points at most ``spacing`` apart along
+    every edge: sample ``j`` of edge ``i`` (``0 <= j < n_i``) is ``a_i + (j / n_i) (b_i - a_i)``.
+    The penetration depth evaluates only the samples it needs (:func:`_sample_ranges`,
+    :func:`_samples`), always by this formula.
+    """
     e = b - a
     return e, np.maximum(1, np.ceil(np.hypot(e[..., 0], e[..., 1]) / spacing).astype(int))
-
-
-def _dense_boundary(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
-    """Every vertex plus points at most ``spacing`` apart along every edge, shape (K, 2).
-
-    Sample ``j`` of edge ``i`` (``0 <= j < n_i``) is ``a_i + (j / n_i) (b_i - a_i)``; the
-    penetration depth evaluates only the samples it needs (:func:`_sample_ranges`, :func:`_samples`), by this
-    same formula, so they are these points bit for bit.
-    """
-    e, n = _edge_counts(a, b, spacing)
-    edge = np.repeat(np.arange(len(a)), n)
-    start = np.repeat(np.cumsum(n) - n, n)
-    t = (np.arange(int(n.sum())) - start) / n[edge]
-    return a[edge] + t[:, None] * e[edge]
 
 
 def _edge_table(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -243,7 +235,7 @@ def _clip(a: np.ndarray, e: np.ndarray, normals: np.ndarray, bound: np.ndarray) 
 
 def _sample_ranges(a: np.ndarray, b: np.ndarray, spacing: float, planes: tuple[np.ndarray | None, ...],
                    depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Which samples of :func:`_dense_boundary` can lie at least ``depth`` inside the region of ``planes``.
+    """Which samples of the dense boundary (:func:`_edge_counts`) can lie at least ``depth`` inside the region of ``planes``.
 
     A point x of a region at depth d (its distance to the region's boundary) is at least d
     inside every supporting line of the region (the perpendicular from x to the line
@@ -271,7 +263,7 @@ def _sample_ranges(a: np.ndarray, b: np.ndarray, spacing: float, planes: tuple[n
     e : numpy.ndarray
         (K, E, 2) edge vectors.
     n : numpy.ndarray
-        (K, E) samples per edge (as :func:`_dense_boundary`).
+        (K, E) samples per edge (as :func:`_edge_counts` gives them).
     j0, count : numpy.ndarray
         (K, E, P) first kept sample of each edge in each of the P ranges (P = 1, or one per
         triangle) and how many follow it (0: none).
@@ -290,7 +282,7 @@ def _sample_ranges(a: np.ndarray, b: np.ndarray, spacing: float, planes: tuple[n
 
 
 def _samples(a: np.ndarray, ranges: tuple[np.ndarray, ...], stride: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The samples of :func:`_sample_ranges`' ranges, by the formula of :func:`_dense_boundary`.
+    """The samples of :func:`_sample_ranges`' ranges, by the formula of the dense boundary (:func:`_edge_counts`).
 
     Parameters
     ----------
@@ -365,7 +357,7 @@ def _penetration_depths(ea: tuple[np.ndarray, np.ndarray], eb: tuple[np.ndarray,
     """Penetration depth of two polygonal regions at K steps: the deepest 1 mm boundary sample.
 
     At each step, ``max(max_{x in dA} -sdf_B(x), max_{y in dB} -sdf_A(y), 0)`` over the
-    samples of :func:`_dense_boundary` (every vertex, edges every :data:`SAMPLE_SPACING`),
+    samples of the dense boundary of :func:`_edge_counts` (every vertex, edges every :data:`SAMPLE_SPACING`),
     found without computing most of them: a coarse pass (about :data:`_COARSE_PER_EDGE`
     samples of each edge where it can be inside the other region) gives a depth that some
     sample reaches; then only the samples that can be at least that deep are evaluated

@@ -54,7 +54,7 @@ from cbf_lab.lazy import lazy_import
 if TYPE_CHECKING:  # annotations only (numpy.typing costs ~1 ms of start-up)
     from numpy.typing import ArrayLike
 
-shapely = lazy_import("shapely")  # imported on first use, not by `import cbf_lab` (issue 12)
+shapely = lazy_import("shapely")  # imported on first use, not by `import cbf_lab` (start-up time)
 
 __all__ = [
     "Shape",

@@ -1,4 +1,4 @@
-"""Liveness of the CLF-CBF-QP: deadlock detection and escape methods (issue 11, beyond the paper).
+"""Liveness of the CLF-CBF-QP: deadlock detection and escape methods (beyond the paper).
 
 =============  ===========================================  ==================================
 ``escape``     class                                        what the CLF sees after a deadlock

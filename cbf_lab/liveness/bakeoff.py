@@ -1,4 +1,4 @@
-"""The liveness bake-off: every (CBF method, escape) pair on three scenario sets (issue 11).
+"""The liveness bake-off: every (CBF method, escape) pair on three scenario sets.
 
 Sets
 ----

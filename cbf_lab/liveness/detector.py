@@ -24,8 +24,9 @@ The detector
   ``progress_tol`` over the last ``window`` steps: a robot pinned to a moving obstacle and
   dragged along is stalled too), and minus the CLF gradient lies in the cone of the active
   CBF rows' normals (:func:`in_kkt_cone`, a non-negative least-squares fit);
-* ``"infeasible"``: the QP had no solution (:meth:`DeadlockDetector.mark_infeasible`; the
-  closed loop of :func:`cbf_lab.simulation.simulate` stops there and says so in the Record's outcome);
+* ``"infeasible"`` (code 2, kept in :data:`STATUSES` for the record's integer codes): the QP
+  had no solution. The detector never classifies such a step: the closed loop of
+  :func:`cbf_lab.simulation.simulate` stops there and says so in the Record's outcome;
 * ``"moving"``: anything else.
 
 A run that times out while deadlocked ends as ``"deadlocked at step k"``, k the first step of
@@ -269,11 +270,6 @@ class DeadlockDetector:
         self.status.append(status)
         self.cone_residual.append(residual)
         return status
-
-    def mark_infeasible(self) -> None:
-        """Record that the QP of this step had no solution."""
-        self.status.append(INFEASIBLE)
-        self.cone_residual.append(float("nan"))
 
     @property
     def deadlocked(self) -> bool:

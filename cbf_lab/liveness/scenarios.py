@@ -1,4 +1,4 @@
-"""Seeded scenarios built to deadlock a CLF-CBF-QP (the bake-off's deadlock set, issue 11).
+"""Seeded scenarios built to deadlock a CLF-CBF-QP (the bake-off's deadlock set).
 
 Three families, by ``seed % 3``, each on the straight line from the paper's start to its goal
 (12, 10) that the distance CLF pulls the robot along, all obstacles static:

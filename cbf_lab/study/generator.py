@@ -1,4 +1,4 @@
-"""Random scenarios like the paper's, for studies at scale (issue 4, beyond the paper).
+"""Random scenarios like the paper's, for studies at scale (beyond the paper).
 
 :func:`random_scenario` draws one scenario from a seed: the paper's L-shaped robot at the
 paper's start pose (heading 0, reference point (0.7667, 0.7667)), the paper's goal

@@ -1,4 +1,4 @@
-"""Write tests/data/speed_reference.npz: trajectories of the controller before issue 12's speed work.
+"""Write tests/data/speed_reference.npz: trajectories of the controller before the speed work.
 
 Run once, from a checkout of the commit named in the file (the main branch before the speed
 work), with that checkout's own package::

@@ -37,7 +37,7 @@ def library_qp(controller: CLFCBFQP, x: np.ndarray, goal: np.ndarray, rows: CBFR
     tuple of numpy.ndarray
         P (m+k, m+k), q (m+k,), G (k+N, m+k), h (k+N,), lb (m+k,), ub (m+k,).
     """
-    # The controller calls daqp directly (issue 12), so its QP is read from CLFCBFQP.qp, the
+    # The controller calls daqp directly, so its QP is read from CLFCBFQP.qp, the
     # packing solve() itself uses, rather than recorded at qpsolvers.
     return tuple(infinite_bounds(a) for a in controller.qp(x, goal, rows))
 
