@@ -82,8 +82,23 @@ class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C so that the same clean-up runs."""
 
 
-def _on_sigterm(signum: int, frame: object) -> NoReturn:
-    raise _Terminated()
+#: The signals main()'s handlers have seen during this command. A handler's exception can be
+#: lost: C code that checks for signals in a loop (a plotting or solver library) may clear the
+#: error it gets back and go on. So the command also checks this list right before it commits
+#: its results (:func:`_stop_if_signalled`), and a Ctrl-C or SIGTERM is never answered with a
+#: complete new set of results and exit 0.
+_signalled: list[int] = []
+
+
+def _on_signal(signum: int, frame: object) -> NoReturn:
+    _signalled.append(signum)
+    raise _Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def _stop_if_signalled() -> None:
+    """Raise the interruption of a signal seen earlier, whatever swallowed its exception."""
+    if _signalled:
+        raise _Terminated() if _signalled[0] == signal.SIGTERM else KeyboardInterrupt()
 
 
 def _png(fig):
@@ -205,6 +220,7 @@ def reproduce(out: Path, params_name: str = "paper", solver: str | None = None) 
             c12.append({"M": M, "min_h": float(run.min_h.min()), "min_clearance": float(run.clearance.min()),
                         "outcome": run.outcome, "loop_outcome": run.loop_outcome, "invalid": run.first_non_finite()})
         write_report(staging, records, {"c11_points": len(rect.sample_boundary(p1.M, mode=p1.sampling)), "c12": c12})
+        _stop_if_signalled()  # before the swap: a Ctrl-C whose exception was lost still keeps the old results
     print(f"wrote {', '.join(REPRODUCE_FILES)} to {out}")
     return records
 
@@ -233,7 +249,7 @@ def simulate_file(path: Path, out: Path, params_name: str = "paper", solver: str
         from cbf_lab.output.plotting import fig_cbf_controls, fig_snapshots
 
         writers += [_png(fig_snapshots(rec)), _png(fig_cbf_controls(rec))]
-    write_files(dict(zip(targets, writers)))
+    write_files(dict(zip(targets, writers)), before_commit=_stop_if_signalled)
     _progress(name, rec)
     return rec
 
@@ -452,7 +468,8 @@ def main(argv: list[str] | None = None) -> int:
         return course_main(argv[1:])
     args = build_parser().parse_args(argv)
     in_main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _on_sigterm) if in_main_thread else None
+    _signalled.clear()
+    previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)} if in_main_thread else {}
     try:
         if args.command == "reproduce":
             reproduce(args.out, args.params, args.solver)
@@ -481,6 +498,6 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 143 if term else 130
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return EXIT_OK

@@ -288,7 +288,8 @@ def _commit(pairs: list[tuple[Path, Path]]) -> None:
         _fsync_dir(parent)
 
 
-def write_files(items: Mapping[str | Path, Callable[[BinaryIO], object]]) -> list[Path]:
+def write_files(items: Mapping[str | Path, Callable[[BinaryIO], object]],
+                before_commit: Callable[[], object] | None = None) -> list[Path]:
     """Write several files as one unit: afterwards all are new, or (on any failure) all are old.
 
     Every file is written completely under a temporary name first; then, with SIGINT and
@@ -301,6 +302,10 @@ def write_files(items: Mapping[str | Path, Callable[[BinaryIO], object]]) -> lis
     ----------
     items : mapping
         ``{path: write}``, where ``write(fh)`` writes the content to a binary file object.
+    before_commit : callable or None
+        Called once every file is written under its temporary name, before the first old file
+        is replaced; an exception from it leaves every old file (the CLI checks there whether a
+        Ctrl-C came whose exception a library swallowed).
 
     Returns
     -------
@@ -323,6 +328,8 @@ def write_files(items: Mapping[str | Path, Callable[[BinaryIO], object]]) -> lis
     try:
         for path, write in zip(targets, items.values()):
             written.append((_write_temporary(path, write), path))
+        if before_commit is not None:
+            before_commit()
         _commit(written)
     except BaseException:
         for tmp, _ in written:

@@ -293,7 +293,10 @@ def test_signals_at_every_phase_leave_old_or_new(tmp_path):
             if proc.returncode:  # handled, or (new results already in) Python's default exit
                 assert leftovers(out) == [], (label, leftovers(out))
         outcomes.append((label, reached, state))
-    assert all(reached for _, reached, _ in outcomes[:5]), outcomes  # every targeted phase was hit
+    assert all(reached for _, reached, _ in outcomes[:4]), outcomes  # every targeted phase was hit
+    # report.json is staged a few milliseconds before the swap: on a loaded machine the poller may
+    # see it only once the run is over. Then the run completed, and its folder must be the new one.
+    assert outcomes[4][1] or outcomes[4][2] == "new", outcomes
     # Up to the figures the run could only keep the old folder (the report.json phase is a few
     # milliseconds before the swap, so either is right there).
     assert [state for _, _, state in outcomes[:4]] == ["old"] * 4, outcomes

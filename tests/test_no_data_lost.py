@@ -16,6 +16,7 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -477,3 +478,46 @@ def test_a_fault_at_any_step_of_reproduce_leaves_the_old_or_the_new_folder(tmp_p
             "write callback (figure)", "write callback (record)"} <= hits, hits
     if exchange == "two renames":
         assert sum(1 for hit, _ in statuses if hit == "rename") >= 2, statuses
+
+
+# ------------------------------------------------- a Ctrl-C whose exception a library swallowed
+def _swallowed(signum: int):
+    """What a C loop that checks signals and clears the error leaves: the handler ran, no exception."""
+    def mark(*args, **kwargs):
+        cli._signalled.append(signum)
+    return mark
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_swallowed_interrupt_still_keeps_the_old_simulate_files(tmp_path, monkeypatch, capsys, signum, code):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "single_integrator.npz").write_bytes(b"old record")
+    before = tree_hash(out)
+    real = cli._png
+
+    def png(fig):  # the figure is drawn, and during it a signal's exception is lost
+        _swallowed(signum)()
+        return real(fig)
+
+    monkeypatch.setattr(cli, "_png", png)
+    assert main(["simulate", str(SCENARIOS_DIR / "single_integrator.toml"), "--out", str(out)]) == code
+    assert tree_hash(out) == before
+    assert "interrupted by" in capsys.readouterr().err
+
+
+def test_a_swallowed_interrupt_still_keeps_the_old_results_folder(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "res"
+    old = old_folder(out)
+    import cbf_lab.output.report as report
+
+    real = report.write_report
+
+    def write_report(*args, **kwargs):
+        real(*args, **kwargs)
+        _swallowed(signal.SIGTERM)()  # the report is written, the swap is next
+
+    monkeypatch.setattr(report, "write_report", write_report)
+    assert main(["reproduce", "--out", str(out)]) == 143
+    assert tree_hash(out) == old and leftovers(out) == []
+    assert "interrupted by SIGTERM" in capsys.readouterr().err
