@@ -31,6 +31,45 @@ from cbf_lab.dynamics import RobotModel
 from cbf_lab.geometry.frames import cos_sin
 
 
+def _distance_terms(px: float, py: float, gx: float, gy: float) -> tuple[float, float, float]:
+    """V_d of eq. (12) and dV_d/dp from the position p = (px, py) and the goal's (gx, gy).
+
+    The one definition of the distance CLF's math: :func:`V_d` and the controller's fused
+    rows (:meth:`cbf_lab.controller.CLFCBFQP._make_clf`) both call it, on Python floats, so
+    the two paths round alike.
+
+    Returns
+    -------
+    tuple of float
+        (V_d, dV_d/dx, dV_d/dy) = (dx^2 + dy^2, 2 dx, 2 dy) with (dx, dy) = p - p_d.
+    """
+    dx, dy = px - gx, py - gy
+    return dx * dx + dy * dy, 2.0 * dx, 2.0 * dy
+
+
+def _heading_terms(c: float, s: float, ex: float, ey: float) -> tuple[float, float, float, float]:
+    """V_theta of eq. (13) and dV_theta/d(p, theta), corrected (errata 2-3).
+
+    The one definition of the heading CLF's math, called by :func:`V_theta` and by the
+    controller's fused rows (:meth:`cbf_lab.controller.CLFCBFQP._make_clf`).
+
+    Parameters
+    ----------
+    c, s : float
+        cos(theta), sin(theta) of the heading.
+    ex, ey : float
+        The goal relative to the robot: x_d - x, y_d - y, metres.
+
+    Returns
+    -------
+    tuple of float
+        (V_theta, dV/dx, dV/dy, dV/dtheta) = (e^2, 2 e s, -2 e c, 2 e (-s ey - c ex)) with
+        e = c ey - s ex.
+    """
+    e = c * ey - s * ex
+    return e * e, 2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * ey - c * ex)
+
+
 def V_d(model: RobotModel, x: np.ndarray, goal: np.ndarray) -> tuple[float, float, np.ndarray]:
     """Distance CLF of eq. (12) and its Lie derivatives.
 
@@ -52,16 +91,15 @@ def V_d(model: RobotModel, x: np.ndarray, goal: np.ndarray) -> tuple[float, floa
     LgV : numpy.ndarray
         (m,) L_g V_d. Single integrator: 2 (p - p_d); unicycle: [2 (p - p_d) . (cos, sin), 0].
     """
+    p = model.pose(x)[0] if not model.state_is_pose else x
+    V, dVdx, dVdy = _distance_terms(float(p[0]), float(p[1]), float(goal[0]), float(goal[1]))
     if not model.state_is_pose:
-        p = model.pose(x)[0]
-        dx, dy = float(p[0] - goal[0]), float(p[1] - goal[1])
-        dV = np.array((2.0 * dx, 2.0 * dy)) @ model.pose_jacobian(x)[:2]
+        dV = np.array((dVdx, dVdy)) @ model.pose_jacobian(x)[:2]
     else:
-        dx, dy = float(x[0] - goal[0]), float(x[1] - goal[1])
         dV = np.zeros(model.n)
-        dV[0], dV[1] = 2.0 * dx, 2.0 * dy
+        dV[0], dV[1] = dVdx, dVdy
     LfV = 0.0 if model.drift_free else float(dV @ model.f(x))
-    return dx * dx + dy * dy, LfV, dV @ model.g(x)
+    return V, LfV, dV @ model.g(x)
 
 
 def heading_error(x: np.ndarray, goal: np.ndarray) -> float:
@@ -96,17 +134,14 @@ def V_theta(model: RobotModel, x: np.ndarray, goal: np.ndarray) -> tuple[float, 
     """
     if not model.state_is_pose:
         p, theta = model.pose(x)
-        c, s = cos_sin(theta)
-        dx, dy = float(goal[0] - p[0]), float(goal[1] - p[1])
-        e = c * dy - s * dx
-        dV = np.array((2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * dy - c * dx))) @ model.pose_jacobian(x)
-        LfV = 0.0 if model.drift_free else float(dV @ model.f(x))
-        return e * e, LfV, dV @ model.g(x)
-    if model.n != 3:
+    elif model.n != 3:
         raise ValueError(f"V_theta needs a state with a heading (n = 3); {model.name} has n = {model.n}")
-    c, s = cos_sin(x[2])
-    dx, dy = float(goal[0] - x[0]), float(goal[1] - x[1])
-    e = c * dy - s * dx
-    dV = np.array((2.0 * e * s, -2.0 * e * c, 2.0 * e * (-s * dy - c * dx)))
+    else:
+        p, theta = x, x[2]
+    c, s = cos_sin(theta)
+    V, *grad = _heading_terms(c, s, float(goal[0] - p[0]), float(goal[1] - p[1]))
+    dV = np.array(grad)
+    if not model.state_is_pose:
+        dV = dV @ model.pose_jacobian(x)
     LfV = 0.0 if model.drift_free else float(dV @ model.f(x))
-    return e * e, LfV, dV @ model.g(x)
+    return V, LfV, dV @ model.g(x)
