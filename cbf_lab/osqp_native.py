@@ -276,7 +276,6 @@ class NativeOSQP:
         self._cap = cap
         self._rows = m + k + cap + 1
         stride = 1 + k + cap  # entries of one u column: its box row, every CLF row, every CBF row
-        self._stride = stride
         col = np.concatenate(([0], np.arange(m, m + k + cap)))
         self._A_indices = np.concatenate([np.where(col == 0, j, col) for j in range(m)] + [np.arange(m, m + k)])
         self._A_indptr = np.concatenate((np.arange(m + 1) * stride, m * stride + np.arange(1, k + 1)))
@@ -380,10 +379,24 @@ class NativeOSQP:
         -------
         OSQPAnswer
         """
-        m, k = self.m, self.k
         n_cbf = G.shape[0] - nc
         if n_cbf > self._cap:
             self._layout(2 * n_cbf)
+        sigma, ys = self._fill(G, h, nc, n_cbf)
+        self._update_workspace(sigma, ys)
+        return self._attempts(G, h, nc, n_cbf, sigma, ys)
+
+    def _fill(self, G: np.ndarray, h: np.ndarray, nc: int, n_cbf: int) -> tuple[list[float], np.ndarray]:
+        """Write the rescaled P, A and upper bounds of these rows into the workspace's arrays.
+
+        Returns
+        -------
+        sigma : list of float
+            (k,) the slack scales (|h| of each CLF row, at least ``sigma_min``; 1 for a dropped row).
+        ys : numpy.ndarray
+            The multipliers' scale per workspace row: y = lam * ys.
+        """
+        m, k = self.m, self.k
         hl = h[:nc].tolist()
         floor = self.sigma_min
         sigma = [max(abs(v), floor) for v in hl] + [1.0] * (k - nc)
@@ -411,13 +424,18 @@ class NativeOSQP:
         ys = self._y_scale
         ys.fill(1.0 / c)
         ys[m:m + k] = [s / c for s in sigma]
+        return sigma, ys
+
+    def _update_workspace(self, sigma: list[float], ys: np.ndarray) -> None:
+        """Hand the filled arrays to OSQP (set up on first use) and warm start it from the last answer."""
+        m, k = self.m, self.k
         if self._solver is None:
             self._setup()
         elif self._ext is not None:
-            self._ext.update_data_mat(P_x=Px, P_i=None, A_x=self._Ax, A_i=None)
-            self._ext.update_data_vec(q=None, l=None, u=up)
+            self._ext.update_data_mat(P_x=self._Px, P_i=None, A_x=self._Ax, A_i=None)
+            self._ext.update_data_vec(q=None, l=None, u=self._upper)
         else:
-            self._solver.update(Px=Px, Ax=self._Ax, u=up)
+            self._solver.update(Px=self._Px, Ax=self._Ax, u=self._upper)
         if self._cold and self._solver is not None:
             self._solver.warm_start(x=np.zeros(m + k), y=np.zeros(self._rows))
         self._cold = False
@@ -426,6 +444,16 @@ class NativeOSQP:
             x0 = z0.copy()
             x0[m:] /= sigma
             self._solver.warm_start(x=x0, y=y0 * ys)
+
+    def _attempts(self, G: np.ndarray, h: np.ndarray, nc: int, n_cbf: int, sigma: list[float],
+                  ys: np.ndarray) -> OSQPAnswer:
+        """Solve at the set tolerances, then at each of :data:`RETRY_EPS` until the KKT check passes.
+
+        Each answer is unscaled (z = x with the slacks times sigma, lam = y / ys) and checked
+        with :func:`kkt_errors`; the last one is returned, and the tolerances are set back
+        when a retry changed them.
+        """
+        m, k = self.m, self.k
         attempts, iterations = 0, 0
         for eps in (None, *RETRY_EPS):
             if eps is not None:
