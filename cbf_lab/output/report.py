@@ -115,52 +115,80 @@ def claims(records: dict[str, Record], extra: dict[str, Any] | None = None) -> l
     rows: list[dict[str, str]] = []
     for prefix, key in ((("C1", "C2", "C3", "C4", "C5"), "single_integrator"), (("C6", "C7", "C8", "C9", "C10"), "unicycle")):
         rec = records.get(key)
-        if rec is None:
-            continue
-        s = rec.summary()
-        r = ref[key]
-        invalid = rec.first_non_finite()
-        rows.append({"id": prefix[0], "paper": r["reaches_goal"], "measured": _arrival_text(rec, s),
-                     "verdict": _reach_verdict(rec, s, invalid)})
-        hs = ", ".join(f"{n} {v:.3f} m" for n, v in zip(rec.obstacle_names, s["min_h"]))
-        cl = ", ".join(f"{v:.3f} m" for v in s["min_clearance"])
-        positive = s["min_h_overall"] is not None and s["min_h_overall"] > 0
-        rows.append({"id": prefix[1], "paper": "CBF value > 0 for every obstacle at all times",
-                     "measured": f"min h: {hs}; exact clearance: {cl}",
-                     "verdict": _unless(invalid, "reproduced" if positive else "NOT reproduced")})
-        peaks = ", ".join(f"|{n}| <= {max(abs(lo), abs(hi)):.3f}" for n, lo, hi in zip(rec.control_names, s["u_min"], s["u_max"]))
-        rows.append({"id": prefix[2], "paper": r["bounds"], "measured": peaks,
-                     "verdict": _unless(invalid, "reproduced" if s["bounds_respected"] else "NOT reproduced")})
-        st = s["step_time_ms"]
-        rows.append({"id": prefix[3], "paper": f"mean {r['step_time_ms']} ms per step (qpOASES, i9-13900HX)",
-                     "measured": f"mean {_fmt(st['mean'])} ms, median {_fmt(st['median'])} ms ({rec.solver}, this machine)",
-                     "verdict": _unless(invalid, "faster here" if st["mean"] is not None and st["mean"] < r["step_time_ms"]
-                                        else "slower here")})
-        snaps = ", ".join(f"{t:.1f}" for t in rec.snapshot_times)
-        last = r["snapshot_times"][-1]
-        rows.append({"id": prefix[4], "paper": f"snapshots at t = {', '.join(str(t) for t in r['snapshot_times'])} s (last: at the goal)",
-                     "measured": f"drawn at t = {snaps} s; arrival at {_fmt(s['arrival_time_s'], ' s')}",
-                     "verdict": _unless(invalid, "drawn; arrival within 1 s of the last snapshot"
-                                        if s["arrived"] and abs(s["arrival_time_s"] - last) <= 1.0
-                                        else "drawn; arrival time differs from the last snapshot by more than 1 s")})
+        if rec is not None:
+            rows.extend(_scenario_claims(prefix, rec, ref[key]))
     if "c11_points" in extra:
-        rows.append({"id": "C11", "paper": f"obstacle as M = {ref['fig1']['M']} collision points",
-                     "measured": f"fig1.png with {extra['c11_points']} points on the boundary",
-                     "verdict": "reproduced" if extra["c11_points"] == ref["fig1"]["M"] else "differs"})
+        rows.append(_c11_claim(extra["c11_points"], ref["fig1"]["M"]))
     if "c12" in extra:
-        runs = extra["c12"]
-        broken = [f"{c.get('invalid') or 'NaN or inf in its minima'} at M = {c['M']}" for c in runs
-                  if c.get("invalid") or not (math.isfinite(c["min_h"]) and math.isfinite(c["min_clearance"]))]
-        between = [c for c in runs if c["min_h"] >= 0 and c["outcome"] == "collided"]
-        measured = "; ".join(f"M = {c['M']}: min h {c['min_h']:.3f} m, clearance {c['min_clearance']:.3f} m ({c['outcome']})"
-                             for c in runs)
-        rows.append({"id": "C12", "paper": "sparse sampling can let the robot pass through a large obstacle",
-                     "measured": f"S1 rerun: {measured}",
-                     "verdict": (f"invalid run: {'; '.join(broken)}" if broken else
-                                 f"shown: at M = {', '.join(str(c['M']) for c in between)} every sampled h >= 0 "
-                                 "while the robot's body overlaps the obstacle" if between else
-                                 "not shown at these M")})
+        rows.append(_c12_claim(extra["c12"]))
     return rows
+
+
+def _scenario_claims(prefix: tuple[str, ...], rec: Record, r: dict[str, Any]) -> list[dict[str, str]]:
+    """The five rows of one scenario's claims (arrival, h > 0, bounds, step time, snapshots).
+
+    Parameters
+    ----------
+    prefix : tuple of str
+        The five claim ids, e.g. ("C1", ..., "C5") for S1.
+    rec : Record
+        The scenario's run.
+    r : dict
+        The paper's numbers for this scenario (:func:`paper_reference`).
+
+    Returns
+    -------
+    list of dict
+    """
+    rows: list[dict[str, str]] = []
+    s = rec.summary()
+    invalid = rec.first_non_finite()
+    rows.append({"id": prefix[0], "paper": r["reaches_goal"], "measured": _arrival_text(rec, s),
+                 "verdict": _reach_verdict(rec, s, invalid)})
+    hs = ", ".join(f"{n} {v:.3f} m" for n, v in zip(rec.obstacle_names, s["min_h"]))
+    cl = ", ".join(f"{v:.3f} m" for v in s["min_clearance"])
+    positive = s["min_h_overall"] is not None and s["min_h_overall"] > 0
+    rows.append({"id": prefix[1], "paper": "CBF value > 0 for every obstacle at all times",
+                 "measured": f"min h: {hs}; exact clearance: {cl}",
+                 "verdict": _unless(invalid, "reproduced" if positive else "NOT reproduced")})
+    peaks = ", ".join(f"|{n}| <= {max(abs(lo), abs(hi)):.3f}" for n, lo, hi in zip(rec.control_names, s["u_min"], s["u_max"]))
+    rows.append({"id": prefix[2], "paper": r["bounds"], "measured": peaks,
+                 "verdict": _unless(invalid, "reproduced" if s["bounds_respected"] else "NOT reproduced")})
+    st = s["step_time_ms"]
+    rows.append({"id": prefix[3], "paper": f"mean {r['step_time_ms']} ms per step (qpOASES, i9-13900HX)",
+                 "measured": f"mean {_fmt(st['mean'])} ms, median {_fmt(st['median'])} ms ({rec.solver}, this machine)",
+                 "verdict": _unless(invalid, "faster here" if st["mean"] is not None and st["mean"] < r["step_time_ms"]
+                                    else "slower here")})
+    snaps = ", ".join(f"{t:.1f}" for t in rec.snapshot_times)
+    last = r["snapshot_times"][-1]
+    rows.append({"id": prefix[4], "paper": f"snapshots at t = {', '.join(str(t) for t in r['snapshot_times'])} s (last: at the goal)",
+                 "measured": f"drawn at t = {snaps} s; arrival at {_fmt(s['arrival_time_s'], ' s')}",
+                 "verdict": _unless(invalid, "drawn; arrival within 1 s of the last snapshot"
+                                    if s["arrived"] and abs(s["arrival_time_s"] - last) <= 1.0
+                                    else "drawn; arrival time differs from the last snapshot by more than 1 s")})
+    return rows
+
+
+def _c11_claim(points: int, M: int) -> dict[str, str]:
+    """Claim C11: fig. 1 draws the obstacle as the paper's M collision points (``points`` drawn here)."""
+    return {"id": "C11", "paper": f"obstacle as M = {M} collision points",
+            "measured": f"fig1.png with {points} points on the boundary",
+            "verdict": "reproduced" if points == M else "differs"}
+
+
+def _c12_claim(runs: list[dict[str, Any]]) -> dict[str, str]:
+    """Claim C12: sparse sampling lets the body pass through an obstacle (``extra["c12"]`` of :func:`claims`)."""
+    broken = [f"{c.get('invalid') or 'NaN or inf in its minima'} at M = {c['M']}" for c in runs
+              if c.get("invalid") or not (math.isfinite(c["min_h"]) and math.isfinite(c["min_clearance"]))]
+    between = [c for c in runs if c["min_h"] >= 0 and c["outcome"] == "collided"]
+    measured = "; ".join(f"M = {c['M']}: min h {c['min_h']:.3f} m, clearance {c['min_clearance']:.3f} m ({c['outcome']})"
+                         for c in runs)
+    return {"id": "C12", "paper": "sparse sampling can let the robot pass through a large obstacle",
+            "measured": f"S1 rerun: {measured}",
+            "verdict": (f"invalid run: {'; '.join(broken)}" if broken else
+                        f"shown: at M = {', '.join(str(c['M']) for c in between)} every sampled h >= 0 "
+                        "while the robot's body overlaps the obstacle" if between else
+                        "not shown at these M")}
 
 
 def write_report(out: Path, records: dict[str, Record], extra: dict[str, Any] | None = None) -> list[Path]:
