@@ -432,6 +432,19 @@ class Record:
         RecordError
             Naming the array, its shape and the shape expected.
         """
+        K, n_obs, m, N = self._check_shapes(source)
+        self._check_geometry(source, n_obs, m, N)
+        self._check_steps_and_outcome(source, K)
+        self._check_texts(source)
+
+    def _check_shapes(self, source: str) -> tuple[int, int, int, int]:
+        """The arrays' shapes and dtypes against the run's length, state size and name lists.
+
+        Returns
+        -------
+        tuple of int
+            (K recorded states, obstacles, controls, N collision points).
+        """
         K = int(np.shape(self.t)[0]) if np.ndim(self.t) == 1 else -1
         if K < 1:
             raise RecordError(source, f"array 't' has shape {np.shape(self.t)}; expected (K,) with K >= 1")
@@ -452,6 +465,10 @@ class Record:
                 got = arr.shape if isinstance(arr, np.ndarray) else type(arr).__name__
                 raise RecordError(source, f"array {key!r} has shape {got}; expected {shape} "
                                           f"for {K} recorded states, {n_obs} obstacles and {m} controls")
+        return K, n_obs, m, N
+
+    def _check_geometry(self, source: str, n_obs: int, m: int, N: int) -> None:
+        """The robot's vertices, the obstacles' outlines, the control units and the collision points' owners."""
         if (self.robot_vertices.ndim != 2 or self.robot_vertices.shape[0] < 3 or self.robot_vertices.shape[1] != 2
                 or not np.issubdtype(self.robot_vertices.dtype, np.number)):
             raise RecordError(source, f"array 'robot_vertices' has shape {self.robot_vertices.shape} "
@@ -465,6 +482,9 @@ class Record:
             raise RecordError(source, f"{len(self.control_units)} control units for {m} control names")
         if N and (np.any(self.collision_owner < 0) or np.any(self.collision_owner >= max(n_obs, 1))):
             raise RecordError(source, f"array 'collision_owner' names obstacles outside 0..{n_obs - 1}")
+
+    def _check_steps_and_outcome(self, source: str, K: int) -> None:
+        """The liveness column, the outcomes and their steps, and the parameters' horizon."""
         if self.liveness.shape not in ((K - 1,), (0,)) or not np.issubdtype(self.liveness.dtype, np.number):
             raise RecordError(source, f"array 'liveness' has shape {self.liveness.shape} ({self.liveness.dtype}); "
                                       f"expected ({K - 1},) or (0,) numbers")
@@ -479,6 +499,9 @@ class Record:
         if K - 1 > self.params.n_steps:
             raise RecordError(source, f"{K - 1} steps, more than the horizon of its parameters allows "
                                       f"(t_max / dt = {self.params.n_steps} steps)")
+
+    def _check_texts(self, source: str) -> None:
+        """The strings' lengths and the snapshot times (at most so many, finite numbers)."""
         texts = {"scenario": [self.scenario], "title": [self.title], "solver": [self.solver],
                  "obstacle_names": self.obstacle_names, "control_names": self.control_names,
                  "control_units": self.control_units}
