@@ -165,6 +165,14 @@ def check_run(scenario: Scenario, params: Params, *, feasibility_tol: float = 1e
     ScenarioWarning
         When a moving obstacle covers the goal at t = 0 (it leaves it later).
     """
+    _check_call(scenario, params, feasibility_tol, solver)
+    size = _check_size(scenario, params)
+    _check_obstacle_paths(scenario, params, size)
+    return size
+
+
+def _check_call(scenario: Scenario, params: Params, feasibility_tol: float, solver: str | None) -> None:
+    """The arguments of the call: parameters read for this dynamics, the tolerance, the backend's name, the sampling."""
     file = scenario.source
     if params.dynamics is not None and params.dynamics != scenario.dynamics:
         raise ScenarioError(f"parameter set {params.name!r}", "dynamics", params.dynamics,
@@ -184,6 +192,10 @@ def check_run(scenario: Scenario, params: Params, *, feasibility_tol: float = 1e
             raise ScenarioError(f"parameter set {params.name!r}", "sampling", params.sampling,
                                 f"scenario {scenario.name!r} has a circle (obstacles[{circles[0]}]), which has no edges "
                                 f"to sample per edge; use sampling = 'arc_length' or exact_circles = true")
+
+
+def _check_size(scenario: Scenario, params: Params) -> RunSize:
+    """The run's estimate against MAX_ROWS_PER_STEP and MAX_MEMORY_BYTES; returns the estimate."""
     size = estimate_run(scenario, params)
     if size.rows_per_step > MAX_ROWS_PER_STEP:
         key, value = ("spacing", params.spacing) if params.spacing > 0 and params.cbf == "sampled" else ("M", params.M)
@@ -196,8 +208,16 @@ def check_run(scenario: Scenario, params: Params, *, feasibility_tol: float = 1e
                             f"{size.steps} steps x {len(scenario.obstacles)} obstacles need about "
                             f"{size.memory_bytes / 2**30:.3g} GiB, over the limit of {MAX_MEMORY_BYTES / 2**30:g} GiB "
                             f"(MAX_MEMORY_BYTES in cbf_lab/config.py); use a larger dt or a smaller t_max")
+    return size
 
-    goal = np.asarray(scenario.goal[:2], dtype=float)
+
+def _check_obstacle_paths(scenario: Scenario, params: Params, size: RunSize) -> None:
+    """Each obstacle's path over the horizon: finite and within MAX_COORDINATE, off the goal at the end.
+
+    Warns (:class:`ScenarioWarning`) when a moving obstacle covers the goal at t = 0, attributed
+    to the frame two above :func:`check_run` as before the split (``simulate``, via ``_prepared``).
+    """
+    file, goal = scenario.source, np.asarray(scenario.goal[:2], dtype=float)
     for i, obs in enumerate(scenario.obstacles):
         track = obstacle_track(obs, size.steps, params.dt)
         reach = float(np.max(np.abs(track))) if np.all(np.isfinite(track)) else math.inf
@@ -215,8 +235,7 @@ def check_run(scenario: Scenario, params: Params, *, feasibility_tol: float = 1e
                                 f"the obstacle's path")
         if not obs.is_static and _covers(obs, track[0], goal):
             warnings.warn(f"{file}: goal {goal.tolist()} is inside obstacle obstacles[{i}] ({obs.name!r}) at t = 0; "
-                          f"the robot can arrive only once it has moved away", ScenarioWarning, stacklevel=3)
-    return size
+                          f"the robot can arrive only once it has moved away", ScenarioWarning, stacklevel=4)
 
 
 def _covers(obs: MovingObstacle, position: np.ndarray, goal: np.ndarray) -> bool:
