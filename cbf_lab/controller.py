@@ -66,7 +66,7 @@ from typing import NoReturn
 import numpy as np
 
 from cbf_lab.barriers.cbf import CBFRows
-from cbf_lab.barriers.clf import V_d, V_theta, _distance_terms, _heading_terms
+from cbf_lab.barriers.clf import V_d, V_theta, distance_terms, heading_terms
 from cbf_lab.dynamics import RobotModel, SingleIntegrator, Unicycle, uses_heading_clf
 from cbf_lab.errors import InfeasibleQPError, SolverError
 from cbf_lab.geometry.frames import cos_sin
@@ -327,7 +327,7 @@ class CLFCBFQP:
         bought off with slack.
 
         For the paper's two robots V and dV/dx come straight from the scalar kernels
-        :func:`~cbf_lab.barriers.clf._distance_terms` and ``_heading_terms`` (eqs. 12-14), the
+        :func:`~cbf_lab.barriers.clf.distance_terms` and ``heading_terms`` (eqs. 12-14), the
         one definition of the CLFs' math that :func:`~cbf_lab.barriers.clf.V_d` and ``V_theta``
         use too, without their arrays of dV/dx and g(x) per call; the unicycle's
         L_g V of both CLFs is one (2, 3) @ (3, 2) product with g(x), rounded as
@@ -339,7 +339,7 @@ class CLFCBFQP:
         m, kind, gamma_d, gamma_theta = self.model.m, self._clf_kind, self.gamma_d, self.gamma_theta
         heading, drop = self.heading_clf, self.drop_degenerate_heading_row
         gx, dV, LgV_buf, slack_eye, matmul, array = self._gx, self._dV, self._LgV, self._slack_eye, np.matmul, np.array
-        distance_terms, heading_terms = _distance_terms, _heading_terms
+        d_terms, h_terms = distance_terms, heading_terms  # the CLFs' math (cbf_lab.barriers.clf)
 
         def layout(G: np.ndarray, nc: int) -> None:
             """The slack columns of the first rows for nc CLF rows (rows after them hold CBF rows: 0)."""
@@ -367,7 +367,7 @@ class CLFCBFQP:
             else:
                 x0, x1 = x.tolist()
             g0, g1 = goal[:2].tolist()
-            Vd, dVd_dx, dVd_dy = distance_terms(x0, x1, g0, g1)  # eq. (12)
+            Vd, dVd_dx, dVd_dy = d_terms(x0, x1, g0, g1)  # eq. (12)
             b[0] = -gamma_d * Vd
             if kind == "single_integrator":
                 layout(G, 1)
@@ -382,8 +382,9 @@ class CLFCBFQP:
                 row = G[0]
                 row[0], row[1] = matmul(dV[0], gx).tolist()  # (3,) @ (3, 2), as clf_rows
                 return 1, array((Vd,))
-            # eq. (13) corrected (errata 2-3)
-            Vt, dV[1, 0], dV[1, 1], dV[1, 2] = heading_terms(c, s, -(x0 - g0), -(x1 - g1))  # -(x - x_d): as before, to the sign of a zero
+            # eq. (13) corrected (errata 2-3); x_d - x passed as -(x - x_d), as the rows were
+            # written before the kernels: the same bits, to the sign of a zero
+            Vt, dV[1, 0], dV[1, 1], dV[1, 2] = h_terms(c, s, -(x0 - g0), -(x1 - g1))
             # L_g V = dV/dx g(x) for both CLFs in one product, rounded as clf_rows rounds it.
             LgV = np.dot(dV, gx, out=LgV_buf)  # BLAS gemm, as matmul (np.dot is the cheaper call)
             if drop:

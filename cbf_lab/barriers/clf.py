@@ -17,6 +17,12 @@ against finite differences of V along the dynamics.
 
 Each function returns (V, L_f V, L_g V) with L_f V = dV/dx f(x) and L_g V = dV/dx g(x).
 
+The formulas themselves live once, in the scalar kernels :func:`distance_terms` and
+:func:`heading_terms` (V and dV/d(p, theta) from Python floats): :func:`V_d` and
+:func:`V_theta` call them, and so do the controller's fused rows for the paper's robots
+(:meth:`cbf_lab.controller.CLFCBFQP._make_clf`), which skip the arrays of dV/dx and g(x)
+these functions build per call.
+
 Both CLFs are functions of the pose (p, theta) (:meth:`cbf_lab.dynamics.RobotModel.pose`). For
 a state that starts with the pose (``model.state_is_pose``: the paper's robots) dV/dx is
 written out as above; for any other model dV/dx = dV/d(p, theta) J(x), with J the model's
@@ -31,7 +37,7 @@ from cbf_lab.dynamics import RobotModel
 from cbf_lab.geometry.frames import cos_sin
 
 
-def _distance_terms(px: float, py: float, gx: float, gy: float) -> tuple[float, float, float]:
+def distance_terms(px: float, py: float, gx: float, gy: float) -> tuple[float, float, float]:
     """V_d of eq. (12) and dV_d/dp from the position p = (px, py) and the goal's (gx, gy).
 
     The one definition of the distance CLF's math: :func:`V_d` and the controller's fused
@@ -47,7 +53,7 @@ def _distance_terms(px: float, py: float, gx: float, gy: float) -> tuple[float, 
     return dx * dx + dy * dy, 2.0 * dx, 2.0 * dy
 
 
-def _heading_terms(c: float, s: float, ex: float, ey: float) -> tuple[float, float, float, float]:
+def heading_terms(c: float, s: float, ex: float, ey: float) -> tuple[float, float, float, float]:
     """V_theta of eq. (13) and dV_theta/d(p, theta), corrected (errata 2-3).
 
     The one definition of the heading CLF's math, called by :func:`V_theta` and by the
@@ -92,7 +98,7 @@ def V_d(model: RobotModel, x: np.ndarray, goal: np.ndarray) -> tuple[float, floa
         (m,) L_g V_d. Single integrator: 2 (p - p_d); unicycle: [2 (p - p_d) . (cos, sin), 0].
     """
     p = model.pose(x)[0] if not model.state_is_pose else x
-    V, dVdx, dVdy = _distance_terms(float(p[0]), float(p[1]), float(goal[0]), float(goal[1]))
+    V, dVdx, dVdy = distance_terms(float(p[0]), float(p[1]), float(goal[0]), float(goal[1]))
     if not model.state_is_pose:
         dV = np.array((dVdx, dVdy)) @ model.pose_jacobian(x)[:2]
     else:
@@ -139,7 +145,7 @@ def V_theta(model: RobotModel, x: np.ndarray, goal: np.ndarray) -> tuple[float, 
     else:
         p, theta = x, x[2]
     c, s = cos_sin(theta)
-    V, *grad = _heading_terms(c, s, float(goal[0] - p[0]), float(goal[1] - p[1]))
+    V, *grad = heading_terms(c, s, float(goal[0] - p[0]), float(goal[1] - p[1]))
     dV = np.array(grad)
     if not model.state_is_pose:
         dV = dV @ model.pose_jacobian(x)
