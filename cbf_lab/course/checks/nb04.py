@@ -19,6 +19,8 @@ CLFS = (
     "cbf_lab.barriers.clf:V_d",
     "cbf_lab.barriers.clf:V_theta",
     "cbf_lab.barriers.clf:heading_error",
+    "cbf_lab.barriers.clf:distance_terms",
+    "cbf_lab.barriers.clf:heading_terms",
     "cbf_lab.errata:V_theta_gradient_as_printed",
     "cbf_lab.errata:LgV_theta_as_printed",
     "cbf_lab.controller:CLFCBFQP.clf_rows",

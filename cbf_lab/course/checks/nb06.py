@@ -20,7 +20,7 @@ DYNAMICS = (
     "cbf_lab.dynamics:Unicycle.step",
     "cbf_lab.dynamics:Unicycle.lie_g_h",
 )
-HEADING = ("cbf_lab.barriers.clf:heading_error", "cbf_lab.barriers.clf:V_theta")
+HEADING = ("cbf_lab.barriers.clf:heading_error", "cbf_lab.barriers.clf:heading_terms", "cbf_lab.barriers.clf:V_theta")
 
 
 @exercise("06.1", "the unicycle's drift f(x) and input matrix g(x) (eq. 2)", hide=DYNAMICS)
