@@ -381,3 +381,17 @@ def test_non_finite_run_is_unsafe_whatever_its_outcome():
     status, reason = run_outcome(dataclasses.replace(rec, clearance=clearance, outcome="timed_out"))
     assert status == 6 and reason.startswith("collided with circle at step 3 (t = 0.3 s): exact clearance < -1e-06 m; "
                                              "deepest -0.200 m")
+
+
+def test_a_closed_scheduler_port_is_one_line_naming_the_address(tmp_path, capsys):
+    """Nothing listens there: distributed's own message, said as the scheduler address's error."""
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    address = f"tcp://127.0.0.1:{probe.getsockname()[1]}"
+    probe.close()  # the port is now closed
+    status = status_of(["study", "bakeoff", "--out", str(tmp_path / "o"), "--scheduler", address,
+                        "--methods", "M8", "--escape", "none", "--sets", "paper", "--no-progress"])
+    assert status == 2
+    line = one_line(capsys)
+    assert line.startswith(f"error: {address}: no Dask scheduler could be reached there (") and "check the" in line
+    assert not (tmp_path / "o").exists()

@@ -514,6 +514,9 @@ def _probe_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> None
             pool.submit(asyncio.run, probe()).result()
         except TimeoutError:
             raise OSError(f"{address}: the Dask scheduler did not answer within {timeout:g} s") from None
+        except OSError as exc:  # refused, unreachable, or a name that does not resolve
+            raise OSError(f"{address}: no Dask scheduler could be reached there ({exc}); start one, "
+                          "or check the scheduler address") from None
 
 
 class _NoBar:
