@@ -393,5 +393,9 @@ def test_a_closed_scheduler_port_is_one_line_naming_the_address(tmp_path, capsys
                         "--methods", "M8", "--escape", "none", "--sets", "paper", "--no-progress"])
     assert status == 2
     line = one_line(capsys)
-    assert line.startswith(f"error: {address}: no Dask scheduler could be reached there (") and "check the" in line
+    # distributed retries a refused connection until its timeout: which of the two ends first
+    # depends on the machine's load, and both say what is wrong with that address
+    assert line.startswith(f"error: {address}: "), line
+    assert ("no Dask scheduler could be reached there (" in line and "check the" in line) or \
+        line.endswith("the Dask scheduler did not answer within 5 s"), line
     assert not (tmp_path / "o").exists()
