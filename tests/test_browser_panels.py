@@ -242,6 +242,7 @@ def _run_all(page: Page) -> list[str]:
     page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
     page.locator(".lm-Menu-itemLabel", has_text="Run All Cells").first.click()
     deadline = time.monotonic() + RUN_TIMEOUT
+    last = None
     while time.monotonic() < deadline:
         time.sleep(1.0)
         errors = page.evaluate(JS_ERRORS)
@@ -249,8 +250,15 @@ def _run_all(page: Page) -> list[str]:
         if any(not e.strip() for e in errors):
             continue  # an error output that is still being rendered (its text comes a moment later)
         finished = errors or (state["cells"] and state["done"] == state["cells"])
-        if finished and not state["queued"] and page.evaluate(JS_KERNEL) == "idle":
+        if not (finished and not state["queued"] and page.evaluate(JS_KERNEL) == "idle"):
+            last = None
+            continue
+        # Finished, and the same at two polls a second apart: on a loaded machine the last cell's
+        # error output can reach the page after its execution count and the kernel's idle.
+        seen = (tuple(errors), state["done"], state["cells"])
+        if seen == last:
             return errors
+        last = seen
     raise AssertionError(f"cells did not finish within {RUN_TIMEOUT:.0f} s: {state}")
 
 
