@@ -46,7 +46,7 @@ from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulation import simulate
 from cbf_lab.study.generator import load_seed_set, random_scenario
-from cbf_lab.study.results import REPLAY_ATOL, identities_agree
+from cbf_lab.study.results import PENETRATION_TOL, REPLAY_ATOL, identities_agree  # the study's depth statistic
 from cbf_lab.study.runner import check_methods, check_options, check_runs, method_params, run_on_dask
 from cbf_lab.verdict import COLLISION_TOL, row_outcome
 
@@ -56,9 +56,6 @@ __all__ = ["SETS", "DEFAULT_METHODS", "DEFAULT_ESCAPES", "PENETRATION_TOL", "Bak
 SETS = ("study", "paper", "deadlock")
 DEFAULT_METHODS = ("M24", "exact_guard")
 DEFAULT_ESCAPES = tuple(ESCAPES)
-#: Depth statistic, m: the tables count the runs below minus this ("below -1 mm"). Not the verdict
-#: (a run collided below ``-COLLISION_TOL``, :mod:`cbf_lab.verdict`).
-PENETRATION_TOL = 1e-3
 _PAPER = (("single_integrator", "single_integrator"), ("unicycle", "unicycle"))
 
 
