@@ -29,7 +29,6 @@ import json
 import math
 import multiprocessing
 import os
-import tempfile
 import threading
 import time
 from collections.abc import Mapping, Sequence
@@ -40,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from cbf_lab.errors import ArgumentError
+from cbf_lab.files import write_files
 from cbf_lab.liveness import ESCAPES
 from cbf_lab.liveness.scenarios import deadlock_scenario, deadlock_seeds
 from cbf_lab.params import load_params
@@ -319,24 +319,16 @@ class BakeoffResult:
         return fig
 
     def save(self, out: str | Path) -> dict[str, Path]:
-        """Write ``bakeoff.md``, ``bakeoff.json`` and ``bakeoff.png`` into ``out``, each atomically."""
+        """Write ``bakeoff.md``, ``bakeoff.json`` and ``bakeoff.png`` into ``out`` as one unit
+        (:func:`cbf_lab.files.write_files`: all three new, or on any failure all three old)."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         paths = {"md": out / "bakeoff.md", "json": out / "bakeoff.json", "png": out / "bakeoff.png"}
-
-        def atomic(path: Path, write) -> None:
-            fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{path.name}.", suffix=path.suffix)
-            os.close(fd)
-            try:
-                write(Path(tmp))
-                os.replace(tmp, path)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
-
-        atomic(paths["md"], lambda p: p.write_text(self.markdown()))
-        atomic(paths["json"], lambda p: p.write_text(json.dumps(self.to_json(), indent=1) + "\n"))
-        atomic(paths["png"], lambda p: self.figure().savefig(p, dpi=110, format="png"))
+        write_files({
+            paths["md"]: lambda f: f.write(self.markdown().encode()),
+            paths["json"]: lambda f: f.write((json.dumps(self.to_json(), indent=1) + "\n").encode()),
+            paths["png"]: lambda f: self.figure().savefig(f, dpi=110, format="png"),
+        })
         return paths
 
 
