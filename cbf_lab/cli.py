@@ -50,7 +50,7 @@ FIGURES = tuple(f"fig{i}.png" for i in range(1, 6))
 REPRODUCE_FILES = (*FIGURES, *(f"{key}.npz" for key, _ in PAPER_SCENARIOS), "report.md", "report.json")
 
 #: How a refusal of ``study`` names the arguments of :func:`cbf_lab.study.runner.sampling_study`
-#: and :func:`cbf_lab.liveness.bakeoff.bakeoff`: by the flags that set them.
+#: and :func:`cbf_lab.study.bakeoff.bakeoff`: by the flags that set them.
 STUDY_FLAGS = {"methods": "--methods", "t_max": "--t-max", "n_jobs": "--n-jobs", "client": "--scheduler",
                "escape": "--escape", "escapes": "--escape", "sets": "--sets", "seeds": "--seeds", "params": "--params"}
 
@@ -290,7 +290,7 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
               params_name: str = "paper", progress: bool = True, escape: str | None = None,
               sets: str | None = None):
     """``study sampling``: the sampling study (study.md, .json, .png); ``study bakeoff``: the liveness
-    bake-off of :mod:`cbf_lab.liveness.bakeoff` (bakeoff.md, .json, .png).
+    bake-off of :mod:`cbf_lab.study.bakeoff` (bakeoff.md, .json, .png).
 
     Parameters
     ----------
@@ -320,7 +320,7 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
 
     Returns
     -------
-    cbf_lab.study.results.StudyResult or cbf_lab.liveness.bakeoff.BakeoffResult
+    cbf_lab.study.results.StudyResult or cbf_lab.study.bakeoff.BakeoffResult
     """
     from cbf_lab.study.runner import DEFAULT_METHODS, sampling_study
 
@@ -362,7 +362,7 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
 
 def _run_bakeoff(out: Path, methods, escapes, sets, seeds, n_jobs, t_max, params_name, scheduler, names):
     """``study bakeoff``: every (method, escape) pair on the chosen sets; writes bakeoff.md/.json/.png."""
-    from cbf_lab.liveness.bakeoff import DEFAULT_ESCAPES, DEFAULT_METHODS, SETS, bakeoff
+    from cbf_lab.study.bakeoff import DEFAULT_ESCAPES, DEFAULT_METHODS, SETS, bakeoff
 
     result = bakeoff(DEFAULT_METHODS if methods is None else methods, DEFAULT_ESCAPES if escapes is None else escapes,
                      SETS if sets is None else sets, n_jobs, params=params_name, t_max=t_max, seeds=seeds,

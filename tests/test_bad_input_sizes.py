@@ -213,7 +213,7 @@ def no_study_run(monkeypatch):
         raise AssertionError("a study run started before the flags were checked")
 
     monkeypatch.setattr(importlib.import_module("cbf_lab.study.runner"), "run_one", trap)
-    monkeypatch.setattr(importlib.import_module("cbf_lab.liveness.bakeoff"), "run_pair", trap)
+    monkeypatch.setattr(importlib.import_module("cbf_lab.study.bakeoff"), "run_pair", trap)
 
 
 STUDY_FLAG_CASES = [

@@ -22,7 +22,7 @@ from cbf_lab import Record, load_params, load_scenario, simulate
 from cbf_lab.cli import EXIT_CODES, main, run_outcome
 from cbf_lab.course.widgets import outcome_text
 from cbf_lab.errors import RecordError
-from cbf_lab.liveness.bakeoff import BakeoffResult
+from cbf_lab.study.bakeoff import BakeoffResult
 from cbf_lab.output.plotting import verdict_note
 from cbf_lab.output.report import claims
 from cbf_lab.params import PARAMS_DIR

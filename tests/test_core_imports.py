@@ -65,7 +65,7 @@ NOT_AT_IMPORT = (*NOT_IN_CORE, "scipy", "shapely", "qpsolvers", "daqp")
 NOT_ON_SIMULATE_PATH = (
     "cbf_lab.cli", "cbf_lab.course", "cbf_lab.output", "cbf_lab.study", "cbf_lab.errata",
     "cbf_lab.barriers.exact_cbf", "cbf_lab.liveness.tangent", "cbf_lab.liveness.perturb",
-    "cbf_lab.liveness.planner", "cbf_lab.liveness.bakeoff", "cbf_lab.liveness.scenarios",
+    "cbf_lab.liveness.planner", "cbf_lab.study.bakeoff", "cbf_lab.study.deadlock_scenarios",
 )
 
 #: Modules (standard library and numpy's own) that `import cbf_lab` must not add to what

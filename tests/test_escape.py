@@ -13,8 +13,8 @@ from cbf_lab.cli import main
 from cbf_lab.controller import CLFCBFQP
 from cbf_lab.errors import ScenarioError
 from cbf_lab.liveness import ESCAPE_CLASSES, ESCAPES, Escape, escape_class, make_escape
-from cbf_lab.liveness.bakeoff import BakeoffResult, bakeoff, run_pair
-from cbf_lab.liveness.scenarios import FAMILIES, deadlock_mapping, deadlock_scenario, deadlock_seeds
+from cbf_lab.study.bakeoff import BakeoffResult, bakeoff, run_pair
+from cbf_lab.study.deadlock_scenarios import FAMILIES, deadlock_mapping, deadlock_scenario, deadlock_seeds
 from cbf_lab.params import SCENARIOS_DIR, load_params, params_from_mapping
 from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cbf_lab.course import deadlock_view as view
-from cbf_lab.liveness.scenarios import deadlock_scenario
+from cbf_lab.study.deadlock_scenarios import deadlock_scenario
 from cbf_lab.params import load_params
 from cbf_lab.simulation import simulate
 from cbf_lab.study.runner import method_params

@@ -47,7 +47,7 @@ def identities_agree(a: Sequence[Any], b: Sequence[Any], atol: float = REPLAY_AT
     Parameters
     ----------
     a, b : sequence
-        :meth:`RunResult.identity` or :meth:`cbf_lab.liveness.bakeoff.BakeoffRun.identity` of two runs.
+        :meth:`RunResult.identity` or :meth:`cbf_lab.study.bakeoff.BakeoffRun.identity` of two runs.
     atol : float
         Largest difference of two finite floats, in their own units (default :data:`REPLAY_ATOL`).
 

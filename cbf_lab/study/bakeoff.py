@@ -5,7 +5,7 @@ Sets
 * ``study``: the 60 seeds of the sampling study (``data/study/seeds.toml``,
   :func:`cbf_lab.study.generator.random_scenario`);
 * ``paper``: the paper's S1 and S2 (``data/scenarios/single_integrator.toml``, ``unicycle.toml``);
-* ``deadlock``: the 20 seeded deadlock scenarios of :mod:`cbf_lab.liveness.scenarios`.
+* ``deadlock``: the 20 seeded deadlock scenarios of :mod:`cbf_lab.study.deadlock_scenarios`.
 
 A pair is a CBF method of the sampling study (``"M24"``, ``"exact_guard"``, ...; see
 :func:`cbf_lab.study.runner.method_params`) and an escape (:data:`cbf_lab.liveness.ESCAPES`),
@@ -41,10 +41,10 @@ import numpy as np
 from cbf_lab.errors import ArgumentError
 from cbf_lab.files import write_files
 from cbf_lab.liveness import ESCAPES
-from cbf_lab.liveness.scenarios import deadlock_scenario, deadlock_seeds
 from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulation import simulate
+from cbf_lab.study.deadlock_scenarios import deadlock_scenario, deadlock_seeds
 from cbf_lab.study.generator import load_seed_set, random_scenario
 from cbf_lab.study.results import PENETRATION_TOL, REPLAY_ATOL, identities_agree  # the study's depth statistic
 from cbf_lab.study.runner import check_methods, check_options, check_runs, method_params, run_on_dask
