@@ -5,6 +5,9 @@
    derivatives); they all come from :mod:`cbf_lab.geometry.frames`.
 2. No private imports: no module imports a ``_name`` from another cbf_lab module, nor reads
    ``module._name`` of one.
+3. Imports run downward only: geometry/, barriers/, the core modules, liveness/, output/,
+   study/, course/ and the CLI, bottom to top; no module imports a layer above its own
+   (:data:`FORBIDDEN`).
 """
 
 from __future__ import annotations
@@ -136,3 +139,50 @@ def test_the_import_check_sees_private_imports(snippet):
 def test_the_import_check_allows_public_names_and_aliases():
     assert not private_imports("from cbf_lab.geometry.shapes import ring_edges as _ring_edges\n"
                                "from cbf_lab import __version__\nself._fast = True\n")
+
+#: Which packages a folder's modules must not import.
+FORBIDDEN = {
+    "geometry": ("cbf_lab.barriers", "cbf_lab.liveness", "cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
+    "barriers": ("cbf_lab.liveness", "cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
+    "liveness": ("cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
+    "study": ("cbf_lab.course",),
+}
+
+
+def imported_modules(path: Path, root: Path = PACKAGE) -> list[str]:
+    """Every module named by an import statement of the file (relative imports resolved)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    package = ".".join(path.relative_to(root.parent).with_suffix("").parts[:-1])
+    names = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(parts + ([base] if base else []))
+            names.append(base)
+    return names
+
+
+def upward_imports(folder: str, root: Path = PACKAGE) -> list[str]:
+    """The imports of ``root/folder``'s modules that :data:`FORBIDDEN` forbids, one line each."""
+    return [f"{path.relative_to(root.parent)} imports {name}"
+            for path in sorted((root / folder).rglob("*.py"))
+            for name in imported_modules(path, root)
+            if any(name == f or name.startswith(f + ".") for f in FORBIDDEN[folder])]
+
+
+@pytest.mark.parametrize("folder", sorted(FORBIDDEN))
+def test_no_import_runs_back_up_the_layers(folder):
+    assert upward_imports(folder) == []
+
+
+def test_the_check_sees_an_upward_import(tmp_path):
+    root = tmp_path / "cbf_lab"
+    (root / "liveness").mkdir(parents=True)
+    (root / "liveness" / "probe.py").write_text("from cbf_lab.study.runner import sampling_study\n"
+                                                "from ..course import panel\nfrom . import escape\n", encoding="utf-8")
+    assert upward_imports("liveness", root) == ["cbf_lab/liveness/probe.py imports cbf_lab.study.runner",
+                                                "cbf_lab/liveness/probe.py imports cbf_lab.course"]
