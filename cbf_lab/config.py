@@ -62,6 +62,9 @@ SAMPLING: tuple[str, ...] = tuple(SAMPLE_MODES)
 CBF_METHODS = ("sampled", "exact")
 #: Deadlock escape methods (:mod:`cbf_lab.liveness`); "none" is the paper's controller.
 ESCAPES = ("none", "tangent", "perturb", "planner")
+#: Fallback when the QP of a step is infeasible (:mod:`cbf_lab.backup`); "none" ends the run
+#: "infeasible" (the paper's controller).
+BACKUPS = ("none", "brake_turn")
 #: The robot's RC-ESDF: the union of its rectangle parts (the paper) or its exact polygon.
 BODY_MODELS = ("union", "polygon")
 #: Integration of the robot's motion over a step (re-exported from :mod:`cbf_lab.dynamics`).

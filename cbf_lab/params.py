@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from cbf_lab.config import (
-    BODY_MODELS, CBF_METHODS, DYNAMICS, ESCAPES, INTEGRATORS, MAX_ROWS_PER_STEP, MAX_STEPS, SAMPLING, Table, check_boolean,
+    BACKUPS, BODY_MODELS, CBF_METHODS, DYNAMICS, ESCAPES, INTEGRATORS, MAX_ROWS_PER_STEP, MAX_STEPS, SAMPLING, Table, check_boolean,
     check_choice, check_finite_float, check_integer, check_string, check_vector, read_toml_file,
 )
 from cbf_lab.errors import ScenarioError
@@ -101,6 +101,12 @@ class Params:
     escape : {"none", "tangent", "perturb", "planner"}
         Deadlock escape (:mod:`cbf_lab.liveness`): which goal the CLF rows see after a detected
         deadlock; no escape changes a CBF row (optional, default "none": the paper's).
+    backup : {"none", "brake_turn"}
+        What a step whose QP is infeasible does (:mod:`cbf_lab.backup`): "none" ends the run
+        "infeasible" (the paper's; the default of both shipped sets, so ``reproduce`` is
+        unchanged); "brake_turn" applies the first step of a backup policy (brake, turn on the
+        spot, drive at full input) whose rollout the exact clearance verifies, recorded per step
+        in ``Record.backup``. No CBF row is ever relaxed (optional, default "none").
     dynamics : {"single_integrator", "unicycle"} or None
         The robot model the set was read for (:func:`load_params` sets it);
         :func:`cbf_lab.simulation.simulate` refuses a set made for the other robot. None: a set
@@ -138,6 +144,7 @@ class Params:
     heading_clf: bool = True
     spacing: float = 0.0
     escape: str = "none"
+    backup: str = "none"
     dynamics: str | None = None
     name: str = "custom"
 
@@ -284,6 +291,7 @@ _CHECKS: dict[str, Callable[[Any, str, str], Any]] = {
     "heading_clf": check_boolean,
     "spacing": partial(check_finite_float, min=0.0, unit="metres; 0: use M points per obstacle"),
     "escape": partial(check_choice, choices=ESCAPES),
+    "backup": partial(check_choice, choices=BACKUPS),
     "dynamics": _optional_dynamics,
     "name": partial(check_string, nonempty=False),
 }

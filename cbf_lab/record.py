@@ -21,6 +21,8 @@ step_time             (K-1,)                       controller time per step (row
 n_rows                (K-1,)                       CBF rows in the QP
 max_violation         (K-1,)                       largest constraint violation of the QP solution
 liveness              (K-1,)                       detector class per step: 0 moving, 1 deadlocked
+backup                (K-1,)                       input per step: 0 the QP's, 1 a verified backup,
+                                                   2 the committed backup (:mod:`cbf_lab.backup`)
 ====================  ===========================  =====================================
 
 plus the geometry (robot polygon, obstacle outlines and collision points, in their own
@@ -112,10 +114,11 @@ LOOP_OUTCOMES = tuple(o for o in OUTCOMES if o != "collided")
 _ARRAYS = (
     "t", "state", "pose", "control", "slack", "V_d", "V_theta", "min_h", "clearance",
     "obstacle_position", "obstacle_velocity", "step_time", "n_rows", "max_violation",
-    "goal", "robot_vertices", "u_max", "collision_points", "collision_owner", "liveness",
+    "goal", "robot_vertices", "u_max", "collision_points", "collision_owner", "liveness", "backup",
 )
-#: Arrays a record saved before they existed may lack (loaded as empty).
-_OPTIONAL = ("liveness",)
+#: Arrays a record saved before they existed may lack (liveness: loaded as empty; backup: as all
+#: zeros, every step the QP's input, which is what every run before the backup existed did).
+_OPTIONAL = ("liveness", "backup")
 _META = {
     "scenario": str, "title": str, "dynamics": str, "params": dict, "solver": str, "obstacle_names": list,
     "control_names": list, "control_units": list, "outcome": str, "outcome_step": int, "message": str,
@@ -227,6 +230,7 @@ class Record:
     message: str = ""
     snapshot_times: list[float] = field(default_factory=list)
     liveness: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
+    backup: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
     loop_outcome: str = ""
     loop_step: int = -1
     model: dict = field(default_factory=dict)
@@ -289,6 +293,11 @@ class Record:
     def arrival_time(self) -> float | None:
         """Time of arrival in s, or None."""
         return float(self.t[self.outcome_step]) if self.arrived else None
+
+    @property
+    def backup_steps(self) -> int:
+        """Steps whose QP was infeasible and whose input came from a verified backup (:mod:`cbf_lab.backup`)."""
+        return int(np.count_nonzero(self.backup))
 
     @property
     def steps(self) -> int:
@@ -358,6 +367,7 @@ class Record:
             "u_bound": [float(v) for v in self.u_max],
             "bounds_respected": bounds_ok,
             "max_qp_violation": float(np.max(self.max_violation, initial=0.0)),
+            "backup_steps": self.backup_steps,
             "step_time_ms": {
                 "mean": float(np.mean(ms)) if ms.size else None,
                 "median": float(np.median(ms)) if ms.size else None,
@@ -488,6 +498,12 @@ class Record:
         if self.liveness.shape not in ((K - 1,), (0,)) or not np.issubdtype(self.liveness.dtype, np.number):
             raise RecordError(source, f"array 'liveness' has shape {self.liveness.shape} ({self.liveness.dtype}); "
                                       f"expected ({K - 1},) or (0,) numbers")
+        b = self.backup
+        if (not isinstance(b, np.ndarray) or b.shape not in ((K - 1,), (0,)) or not np.issubdtype(b.dtype, np.integer)
+                or (b.size and (b.min() < 0 or b.max() > 2))):
+            got = f"shape {b.shape} ({b.dtype})" if isinstance(b, np.ndarray) else type(b).__name__
+            raise RecordError(source, f"array 'backup' has {got}; expected ({K - 1},) or (0,) integers in 0..2 "
+                                      "(cbf_lab.backup.BACKUP_CODES)")
         if self.outcome not in OUTCOMES or self.loop_outcome not in LOOP_OUTCOMES:
             raise RecordError(source, f"outcome {self.outcome!r} (loop outcome {self.loop_outcome!r}) is not one "
                                       f"of {', '.join(OUTCOMES)}")
@@ -651,6 +667,8 @@ class Record:
                 raise
             raise RecordError(file, exc.problem) from None
         arrays = {key: data[key] for key in present}
+        if "backup" not in arrays:  # saved before the backup existed: every step was the QP's input
+            arrays["backup"] = np.zeros(max(arrays["t"].shape[0] - 1, 0), dtype=np.int8)
         return meta, arrays, [data[key] for key in outline_keys]
 
     @classmethod

@@ -7,6 +7,8 @@ Per step k (t_k = k dt):
    (:class:`cbf_lab.barriers.cbf.SampledCBF`, ``params.cbf = "sampled"``) or the exact whole-body
    rows (:class:`cbf_lab.barriers.exact_cbf.ExactCBF`, ``params.cbf = "exact"``);
 3. solve the CLF-CBF-QP of eq. (24) (:class:`cbf_lab.controller.CLFCBFQP`);
+   (when it is infeasible and ``params.backup`` is not "none", the input of a backup policy whose
+   rollout the exact clearance verifies, :mod:`cbf_lab.backup`; else the run ends "infeasible");
 4. advance the robot with u held over the step (forward Euler by default, see
    :mod:`cbf_lab.dynamics`) and stop when the reference point is within the arrival
    tolerance of the goal.
@@ -35,6 +37,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from cbf_lab.backup import Backup, make_backup
 from cbf_lab.barriers.cbf import CBFRows, SampledCBF, min_per_obstacle_steps, smallest_per_obstacle, track_rows
 from cbf_lab.barriers.clf import V_d
 from cbf_lab.controller import CLFCBFQP
@@ -160,6 +163,9 @@ class Trajectory:
         Per step: CBF rows given to the QP.
     liveness : list of int
         Per step: the deadlock detector's class (0 moving, 1 deadlocked; :mod:`cbf_lab.liveness`).
+    backup : list of int
+        Per step: 0 the QP's input, 1 a newly verified backup input, 2 the committed backup
+        followed (the QP was infeasible; :mod:`cbf_lab.backup`).
     outcome : str
         How the loop ended: "arrived", "timed_out" (while moving), "deadlocked", "infeasible" or
         "solver_failure" (the :class:`Record` built from it turns it into "collided" when the
@@ -179,6 +185,7 @@ class Trajectory:
     n_rows: list = dataclasses.field(default_factory=list)
     max_violation: list = dataclasses.field(default_factory=list)
     liveness: list = dataclasses.field(default_factory=list)
+    backup: list = dataclasses.field(default_factory=list)
     outcome: str = "timed_out"
     outcome_step: int = 0
     message: str = ""
@@ -195,6 +202,7 @@ def run_loop(
     params: Params,
     raise_on_failure: bool = False,
     escape: Escape | None = None,
+    backup: Backup | None = None,
 ) -> Trajectory:
     """The closed loop: rows, QP (eq. 24) and one integration step per dt, until arrival or the horizon.
 
@@ -217,6 +225,10 @@ def run_loop(
     escape : Escape or None
         Picks the goal the CLF rows see each step (:mod:`cbf_lab.liveness`); the CBF rows go to
         the QP unchanged. None: the true goal.
+    backup : Backup or None
+        Picks the input of a step whose QP is infeasible from verified backup rollouts
+        (:mod:`cbf_lab.backup`); the QP and its rows are unchanged. None: such a step ends the run
+        "infeasible".
 
     Returns
     -------
@@ -246,19 +258,27 @@ def run_loop(
         t0 = time.perf_counter()
         rows: CBFRows = rows_at(k, x)
         qp_rows = smallest_per_obstacle(rows, params.rows_per_obstacle)
+        clf_goal, used = goal, 0
         try:
             clf_goal = goal if escape is None else escape.goal(k, x, qp_rows, detector.deadlocked)
             sol = controller.solve(x, clf_goal, qp_rows, step=k)
+            if backup is not None:
+                backup.solved()
         except SolverError as exc:
-            if raise_on_failure:
-                raise
-            run.outcome = "infeasible" if isinstance(exc, InfeasibleQPError) else "solver_failure"
-            run.outcome_step, run.message = k, str(exc)
-            break
+            # Only an infeasible QP may be replaced, by a verified backup input (cbf_lab.backup).
+            choice = backup.choose(k, x, qp_rows) if backup is not None and isinstance(exc, InfeasibleQPError) else None
+            if choice is None:
+                if raise_on_failure:
+                    raise
+                run.outcome = "infeasible" if isinstance(exc, InfeasibleQPError) else "solver_failure"
+                run.outcome_step, run.message = k, str(exc)
+                break
+            sol, used = backup.solution(choice, controller, x, clf_goal), choice.code
         status = detector.update(float(np.hypot(px - gx, py - gy)), sol.u, float(sol.delta[0]),
                                  lambda: V_d(model, x, clf_goal)[2], qp_rows, params.alpha)
         run.step_time.append(time.perf_counter() - t0)
         run.liveness.append(STATUSES.index(status))
+        run.backup.append(used)
         min_h_rows.append((rows.h, rows.obstacle))
         run.controls.append(sol.u)
         run.slacks.append(sol.delta)
@@ -363,7 +383,10 @@ def simulate(
     escaper = make_escape(params.escape, EscapeContext(model, outline,
                                                        [o.shape for o in scenario.obstacles], obs_pos, scenario.goal,
                                                        scenario.start_heading, params.dt))
-    run = run_loop(model, controller, rows, x0, scenario.goal, obs_pos, obs_vel, params, raise_on_failure, escaper)
+    backup = make_backup(params.backup, model, outline, [o.shape for o in scenario.obstacles], obs_pos, obs_vel,
+                         params.dt, params.integrator, params.alpha)
+    run = run_loop(model, controller, rows, x0, scenario.goal, obs_pos, obs_vel, params, raise_on_failure, escaper,
+                   backup)
     K = len(run.states)
     state = np.array(run.states)
     pose = model.poses(state)  # (K, 3); the paper's robots: state[:, :2] and theta (or the fixed heading)
@@ -467,6 +490,7 @@ def _record(scenario: Scenario, params: Params, solver: str, model: RobotModel, 
         control_names=list(model.control_names), control_units=list(model.control_units),
         outcome=run.outcome, outcome_step=run.outcome_step, message=run.message,
         snapshot_times=list(scenario.snapshot_times), liveness=np.array(run.liveness, dtype=np.int8),
+        backup=np.array(run.backup, dtype=np.int8),
         model=model_info(model, controller.P.diagonal()[:model.m]) if own_model else {},
     )
 

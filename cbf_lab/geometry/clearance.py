@@ -607,7 +607,7 @@ def _track_depths(robot: Rectangle | Polygon, obs: Rectangle | Polygon, pose: np
 
 
 def clearance_track(robot: Shape, obstacles: Sequence[Shape], pose: np.ndarray,
-                    obstacle_position: np.ndarray) -> np.ndarray:
+                    obstacle_position: np.ndarray, *, measure_overlap: bool = True) -> np.ndarray:
     """:func:`clearance` of a moving robot to translating obstacles at every step, in closed form.
 
     The same numbers as calling :func:`clearance` on the placed shapes step by step (to
@@ -639,6 +639,11 @@ def clearance_track(robot: Shape, obstacles: Sequence[Shape], pose: np.ndarray,
         (K, 3) robot poses (x, y, theta), metres and radians.
     obstacle_position : numpy.ndarray
         (K, n_obs, 2) obstacle reference points, metres.
+    measure_overlap : bool
+        False: a step where a polygonal robot and a polygonal obstacle touch, cross or contain
+        one another gets ``-inf`` instead of its exact clearance (no penetration depth, which is
+        the costly part), and the smallest clearance is not recomputed step by step. For a
+        yes/no "clear at every step" with the gap of the clear steps (:mod:`cbf_lab.backup`).
 
     Returns
     -------
@@ -698,6 +703,9 @@ def clearance_track(robot: Shape, obstacles: Sequence[Shape], pose: np.ndarray,
             exact = np.ones(K, dtype=bool)
             out[:, i] = 0.0
         steps = np.flatnonzero(exact)
+        if not measure_overlap and polygonal and isinstance(obs, (Rectangle, Polygon)):
+            out[steps, i] = -np.inf  # touching or overlapping: at most 0, not measured
+            continue
         if polygonal and isinstance(obs, (Rectangle, Polygon)) and len(steps):
             # overlapping polygons: the depth of all these steps in one pass; where it is clearly
             # positive, clearance() would return exactly -depth (the interiors meet), else ask it
