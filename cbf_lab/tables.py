@@ -98,7 +98,8 @@ def summary_row(record: Record) -> dict[str, Any]:
         ``collision_depth_m`` (deepest overlap, m, > 0), ``collision_deepest_step``,
         ``collision_deepest_obstacle``; ``u_min_<control>``, ``u_max_<control>`` for each
         control (its unit is ``record.control_units``), ``bounds_respected``,
-        ``max_qp_violation``, ``n_rows_max``, ``deadlocked_steps``; the controller time per
+        ``max_qp_violation``, ``n_rows_max``, ``deadlocked_steps``, ``backup_steps`` (steps whose
+        QP was infeasible and whose input was a verified backup, :mod:`cbf_lab.backup`); the controller time per
         step ``step_ms_mean``, ``step_ms_median``, ``step_ms_p95``, ``step_ms_max`` (ms, wall
         clock); ``solver``, ``cbf``, ``escape``, ``n_obstacles``, ``message``, ``non_finite``;
         then ``param_<field>`` for each changed parameter (:func:`param_columns`).
@@ -141,6 +142,7 @@ def summary_row(record: Record) -> dict[str, Any]:
         "max_qp_violation": float(np.max(record.max_violation, initial=0.0)),
         "n_rows_max": int(np.max(record.n_rows, initial=0)),
         "deadlocked_steps": int(np.count_nonzero(record.liveness == 1)),
+        "backup_steps": record.backup_steps,
         "step_ms_mean": float(np.mean(ms)) if ms.size else math.nan,
         "step_ms_median": float(np.median(ms)) if ms.size else math.nan,
         "step_ms_p95": float(np.percentile(ms, 95)) if ms.size else math.nan,

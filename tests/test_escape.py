@@ -178,7 +178,7 @@ def test_run_pair_scores_the_exact_clearance_and_path():
     r = run_pair("paper", 1, "single_integrator", "exact_guard", "tangent")
     assert r.outcome == "arrived" and r.arrival_time is not None
     assert r.path_length > np.hypot(12 - 0.7667, 10 - 0.7667)  # no shorter than the straight line
-    assert r.min_clearance >= 0.0 and r.median_step_ms <= r.p95_step_ms <= r.max_step_ms
+    assert r.min_clearance >= 0.0 and r.median_step_ms <= r.p99_step_ms <= r.max_step_ms
     with pytest.raises(ValueError, match="unknown escape"):
         run_pair("paper", 1, "single_integrator", "exact_guard", "bogus")
     with pytest.raises(ValueError, match="unknown set"):

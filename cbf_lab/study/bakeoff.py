@@ -18,8 +18,14 @@ clearance below ``-COLLISION_TOL`` = 1e-6 m at some state, :func:`cbf_lab.verdic
 unsafe and takes precedence over how the loop ended (kept in ``loop_outcome``). The runs below
 -1 mm exact clearance are a depth count beside it, not a verdict. The table gives the median
 time to goal and path length over the arrived runs, and the step time: the median of the
-runs' median step times, the median of their 95th percentiles and the largest step of all.
+runs' median step times, the median of their 99th percentiles and the largest step of all.
 Step times are wall-clock on a shared machine; everything else is deterministic.
+
+Every run uses the backup of :mod:`cbf_lab.backup` (``backup="brake_turn"``, the bake-off's
+default; the shipped parameter sets keep "none"): a step whose QP is infeasible applies a backup
+input whose rollout the exact clearance verifies, and the run ends "infeasible" only when none
+is verified. "backup steps" counts those steps (their sum over the pair's runs); a run that
+never meets an infeasible QP is the same with or without it.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from cbf_lab.config import BACKUPS
 from cbf_lab.errors import ArgumentError
 from cbf_lab.files import write_files
 from cbf_lab.liveness import ESCAPES
@@ -85,8 +92,10 @@ class BakeoffRun:
         s, for an arrived run.
     path_length : float
         Length of the reference point's path, m.
-    median_step_ms, p95_step_ms, max_step_ms : float
-        Controller time per step (rows, escape, QP, detector), ms.
+    median_step_ms, p99_step_ms, max_step_ms : float
+        Controller time per step (rows, escape, QP, backup, detector), ms.
+    backup_steps : int
+        Steps whose QP was infeasible and whose input was a verified backup (``Record.backup``).
     loop_outcome : str
         How the control loop ended (``Record.loop_outcome``): ``outcome`` unless the run collided.
         A run read from a file written before the verdict is judged again from ``min_clearance``
@@ -104,9 +113,10 @@ class BakeoffRun:
     arrival_time: float | None
     path_length: float
     median_step_ms: float
-    p95_step_ms: float
+    p99_step_ms: float
     max_step_ms: float
     loop_outcome: str = ""
+    backup_steps: int = 0
 
     @property
     def pair(self) -> str:
@@ -134,7 +144,7 @@ def _scenario(set_name: str, seed: int, dynamics: str):
 
 
 def run_pair(set_name: str, seed: int, dynamics: str, method: str, escape: str, params: str = "paper",
-             t_max: float | None = None) -> BakeoffRun:
+             t_max: float | None = None, backup: str = "brake_turn") -> BakeoffRun:
     """Simulate one scenario of a set under one (CBF method, escape) pair and score it.
 
     Raises
@@ -148,6 +158,8 @@ def run_pair(set_name: str, seed: int, dynamics: str, method: str, escape: str, 
     p = method_params(scenario, load_params(params, dynamics), method)
     if t_max is not None:
         p = dataclasses.replace(p, t_max=float(t_max))
+    if backup != p.backup:
+        p = dataclasses.replace(p, backup=backup)  # validates the name
     rec = simulate(scenario, p, escape=escape)
     ms = rec.step_time * 1e3
     path = float(np.sum(np.hypot(*np.diff(rec.state[:, :2], axis=0).T)))
@@ -156,8 +168,9 @@ def run_pair(set_name: str, seed: int, dynamics: str, method: str, escape: str, 
         outcome_step=int(rec.outcome_step), min_clearance=float(rec.clearance.min()),
         arrival_time=rec.arrival_time, path_length=path,
         median_step_ms=float(np.median(ms)) if ms.size else math.nan,
-        p95_step_ms=float(np.percentile(ms, 95)) if ms.size else math.nan,
+        p99_step_ms=float(np.percentile(ms, 99)) if ms.size else math.nan,
         max_step_ms=float(ms.max()) if ms.size else math.nan, loop_outcome=rec.loop_outcome,
+        backup_steps=rec.backup_steps,
     )
 
 
@@ -188,8 +201,10 @@ def _aggregate(runs: Sequence[BakeoffRun]) -> dict[str, Any]:
         "time_to_goal_s": _median([r.arrival_time for r in arrived]),
         "path_length_m": _median([r.path_length for r in arrived]),
         "median_step_ms": _median([r.median_step_ms for r in runs]),
-        "p95_step_ms": _median([r.p95_step_ms for r in runs]),
+        "p99_step_ms": _median([r.p99_step_ms for r in runs]),
         "max_step_ms": max((r.max_step_ms for r in runs), default=math.nan),
+        "backup_steps": sum(r.backup_steps for r in runs),
+        "runs_with_backup": sum(r.backup_steps > 0 for r in runs),
     }
 
 
@@ -217,16 +232,18 @@ class BakeoffResult:
         return [{"pair": p, **_aggregate(self.of(p, set_name))} for p in self.pairs if self.of(p, set_name)]
 
     def table_markdown(self, set_name: str) -> str:
-        head = ("| pair | runs | arrived | collided | deadlocked | timed out moving | infeasible | below -1 mm "
-                "| worst clearance (m) | time to goal (s) | path (m) | median step (ms) | p95 step (ms) | max step (ms) |")
-        lines = [head, "|" + "---|" * 14]
+        head = ("| pair | runs | arrived | collided | deadlocked | timed out moving | infeasible | backup steps (runs) "
+                "| below -1 mm | worst clearance (m) | time to goal (s) | path (m) | median step (ms) | p99 step (ms) "
+                "| max step (ms) |")
+        lines = [head, "|" + "---|" * 15]
         for row in self.table(set_name):
             lines.append(
                 f"| {row['pair']} | {row['runs']} | {row['arrived']} | {row['collided']} | {row['deadlocked']} "
                 f"| {row['timed_out_moving']} "
-                f"| {row['infeasible']} | {row['below_1mm']} | {_cell(row['worst_clearance'], '.4f')} "
+                f"| {row['infeasible']} | {row['backup_steps']} ({row['runs_with_backup']}) "
+                f"| {row['below_1mm']} | {_cell(row['worst_clearance'], '.4f')} "
                 f"| {_cell(row['time_to_goal_s'], '.1f')} | {_cell(row['path_length_m'], '.1f')} "
-                f"| {_cell(row['median_step_ms'], '.3f')} | {_cell(row['p95_step_ms'], '.3f')} "
+                f"| {_cell(row['median_step_ms'], '.3f')} | {_cell(row['p99_step_ms'], '.3f')} "
                 f"| {_cell(row['max_step_ms'], '.1f')} |")
         return "\n".join(lines)
 
@@ -252,9 +269,11 @@ class BakeoffResult:
             f"{m['workers']} worker(s), {m['wall_time_s']:.0f} s wall. Outcomes: arrived; collided (exact clearance "
             f"below -{COLLISION_TOL:g} m at some state: unsafe, whatever the loop did); deadlocked (timed out in a "
             "deadlock the detector confirmed: CLF slack active, stalled, -grad V in the cone of the active CBF rows); "
-            "timed out while moving; infeasible (QP without solution). Time to goal and path length: median over the "
-            "arrived runs. Step time: median of the runs' medians, median of their p95, largest step of all "
-            "(wall clock on a shared 2-core machine).",
+            f"timed out while moving; infeasible (QP without solution and no verified backup rollout). Backup "
+            f"{m.get('backup', 'none')!r}: backup steps = steps whose QP was infeasible and whose input was a verified "
+            "backup policy (cbf_lab.backup), summed over the runs (runs with any in brackets). Time to goal and path "
+            "length: median over the arrived runs. Step time: median of the runs' medians, median of their p99, largest "
+            "step of all (wall clock on a shared 2-core machine).",
         ]
         titles = {"study": "The 60 study seeds", "deadlock": "The 20 deadlock scenarios (pocket, gap, parked)",
                   "paper": "The paper's S1 and S2"}
@@ -271,8 +290,11 @@ class BakeoffResult:
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> BakeoffResult:
         """Inverse of :meth:`to_json`; a run written before the verdict (no ``loop_outcome``) is judged
-        again from its ``min_clearance`` (:func:`cbf_lab.verdict.row_outcome`)."""
+        again from its ``min_clearance`` (:func:`cbf_lab.verdict.row_outcome`). A run written before the
+        p99 column (``p95_step_ms``) reads with ``p99_step_ms`` NaN, one before the backup with 0 backup steps."""
         def run(r: dict[str, Any]) -> BakeoffRun:
+            if "p99_step_ms" not in r:  # written before the p99 column: its p95 is not a p99
+                r = {k: v for k, v in r.items() if k != "p95_step_ms"} | {"p99_step_ms": math.nan}
             if "loop_outcome" in r:
                 return BakeoffRun(**r)
             outcome = row_outcome(r["outcome"], r["min_clearance"])
@@ -333,7 +355,7 @@ class BakeoffResult:
 
 
 def _tasks(sets: Sequence[str], methods: Sequence[str], escapes: Sequence[str], params: str,
-           t_max: float | None, seeds: Any, n_deadlock: int) -> list[tuple]:
+           t_max: float | None, seeds: Any, n_deadlock: int, backup: str = "brake_turn") -> list[tuple]:
     tasks = []
     for s in sets:
         if s == "study":
@@ -344,14 +366,14 @@ def _tasks(sets: Sequence[str], methods: Sequence[str], escapes: Sequence[str], 
             scen = [(1, "single_integrator"), (2, "unicycle")]
         else:
             raise ValueError(f"unknown bake-off set {s!r}; use one of {', '.join(SETS)}")
-        tasks += [(s, seed, dyn, m, e, params, t_max) for seed, dyn in scen for m in methods for e in escapes]
+        tasks += [(s, seed, dyn, m, e, params, t_max, backup) for seed, dyn in scen for m in methods for e in escapes]
     return tasks
 
 
 def bakeoff(methods: Sequence[str] = DEFAULT_METHODS, escapes: Sequence[str] = DEFAULT_ESCAPES,
             sets: Sequence[str] = SETS, n_jobs: int | None = None, *, params: str = "paper",
             t_max: float | None = None, seeds: str | Path | None = None,
-            n_deadlock: int = 20, client: Any = None,
+            n_deadlock: int = 20, client: Any = None, backup: str = "brake_turn",
             argument_names: Mapping[str, str] | None = None) -> BakeoffResult:
     """Run every (method, escape) pair on every scenario of the chosen sets.
 
@@ -376,6 +398,9 @@ def bakeoff(methods: Sequence[str] = DEFAULT_METHODS, escapes: Sequence[str] = D
     client : distributed.Client or str, optional
         Run on this Dask cluster (a Client or a scheduler address), as
         :func:`cbf_lab.study.runner.sampling_study` does, instead of local processes.
+    backup : {"brake_turn", "none"}
+        ``Params.backup`` of every run (:mod:`cbf_lab.backup`); default "brake_turn": a step
+        whose QP is infeasible applies a verified backup input instead of ending the run.
     argument_names : mapping or None
         How a refusal names the arguments (the CLI gives its flags and ``"source"``).
 
@@ -422,7 +447,10 @@ def bakeoff(methods: Sequence[str] = DEFAULT_METHODS, escapes: Sequence[str] = D
         else:
             scenarios += [(f"paper set {dyn}", load_scenario(dyn)) for _, dyn in _PAPER]
     param_sets = check_runs(scenarios, methods, params, t_max, source=source, names=names)  # before any run
-    tasks = _tasks(sets, methods, escapes, params, t_max, seeds, n_deadlock)
+    if backup not in BACKUPS:
+        raise ArgumentError(source, names.get("backup", "backup"), str(backup),
+                            f"unknown backup {backup!r}; use one of {', '.join(BACKUPS)}")
+    tasks = _tasks(sets, methods, escapes, params, t_max, seeds, n_deadlock, backup)
     t0 = time.perf_counter()
     if client is not None:
         results: list[BakeoffRun | None] = [None] * len(tasks)
@@ -440,7 +468,7 @@ def bakeoff(methods: Sequence[str] = DEFAULT_METHODS, escapes: Sequence[str] = D
                 runs = pool.map(_task, tasks, chunksize=4)
     p0 = param_sets.get("single_integrator") or next(iter(param_sets.values()))
     meta = {"study": "bakeoff", "params": params, "t_max": float(t_max) if t_max is not None else p0.t_max,
-            "dt": p0.dt, "sets": list(sets), "backend": backend,
+            "dt": p0.dt, "sets": list(sets), "backend": backend, "backup": backup,
             "workers": workers, "wall_time_s": round(time.perf_counter() - t0, 3),
             "penetration_tol_m": PENETRATION_TOL, "collision_tolerance_m": COLLISION_TOL}
     pairs = [pair_label(m, e) for m in methods for e in escapes]
