@@ -39,8 +39,9 @@ What it guarantees
 ------------------
 * Static obstacles: a verified rollout keeps the exact clearance >= 0 at every sample of the
   next :data:`HORIZON` seconds if the policy is followed; braking keeps the body where it is, so
-  a robot that is clear at t_k always has a verified policy (braking, for the unicycle and the
-  single integrator), and the run never ends "infeasible" while it is clear.
+  a robot that is clear at t_k (clearance > 0; a touch counts as not verified) always has a
+  verified policy (braking, for the unicycle and the single integrator), so with static
+  obstacles only the run never ends "infeasible" while it is clear.
 * Obstacles moving in straight lines at known constant velocity (eq. 3): clearance >= 0 at the
   samples of the rollout horizon only, and only if the prediction holds (an obstacle that turns,
   speeds up or stops is not foreseen). Clearance at the recorded states of a committed rollout is
