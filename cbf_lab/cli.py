@@ -32,7 +32,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from cbf_lab.config import ESCAPES
+from cbf_lab.config import CBF_METHODS, ESCAPES
 from cbf_lab.errors import ArgumentError, CbfLabError, ScenarioError
 from cbf_lab.files import atomic_write, check_out_dir, check_targets, results_folder, safe_name, write_files
 from cbf_lab.params import Params, load_params
@@ -422,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--params", type=_nonempty("--params"), default="paper",
                     help="parameter set: paper (default), authors, or a .toml path")
     sp.add_argument("--solver", type=_nonempty("--solver"), default=None, help="qpsolvers backend")
-    sp.add_argument("--cbf", choices=("sampled", "exact"), default=None,
+    sp.add_argument("--cbf", choices=CBF_METHODS, default=None,
                     help="CBF method (default: the scenario file's, else the parameter set's)")
     sp.add_argument("--escape", choices=ESCAPES, default=None,
                     help="deadlock escape (default: the parameter set's, 'none' in the shipped sets)")

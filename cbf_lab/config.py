@@ -58,8 +58,11 @@ DYNAMICS: tuple[str, ...] = tuple(ROBOT_MODELS)
 #: How the M collision points are placed on an obstacle's boundary (the modes of
 #: :meth:`cbf_lab.geometry.shapes.Shape.sample_boundary`).
 SAMPLING: tuple[str, ...] = tuple(SAMPLE_MODES)
-#: The paper's sampled collision points, or the exact whole-body CBF.
-CBF_METHODS = ("sampled", "exact")
+#: The paper's sampled collision points, the exact whole-body CBF, or the scale-optimisation
+#: baseline (:mod:`cbf_lab.barriers.scale_opt`).
+CBF_METHODS = ("sampled", "exact", "scale_opt")
+#: The robot polygon(s) the scale-optimisation baseline is given (:class:`cbf_lab.barriers.scale_opt.ScaleOptCBF`).
+SCALE_OPT_SHAPES = ("naive", "hull", "parts")
 #: Deadlock escape methods (:mod:`cbf_lab.liveness`); "none" is the paper's controller.
 ESCAPES = ("none", "tangent", "perturb", "planner")
 #: The robot's RC-ESDF: the union of its rectangle parts (the paper) or its exact polygon.

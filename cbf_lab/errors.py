@@ -32,6 +32,12 @@ def shown(value: object) -> str:
     return f"{text[:MAX_SHOWN_CHARS - 60]}... ({len(text)} characters)"
 
 
+class ScaleOptError(CbfLabError, ValueError):
+    """Polygons the scale-optimisation baseline (:mod:`cbf_lab.barriers.scale_opt`) cannot use:
+    not an (N, 2) array of finite numbers, not counter-clockwise and strictly convex, or a
+    scaling centre that is not strictly inside the robot polygon."""
+
+
 class ScenarioError(CbfLabError, ValueError):
     """A scenario or parameter file that is wrong: missing or unknown key, wrong type,
     impossible value, or an obstacle that starts overlapping the robot.

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from cbf_lab.config import (
-    BODY_MODELS, CBF_METHODS, DYNAMICS, ESCAPES, INTEGRATORS, MAX_ROWS_PER_STEP, MAX_STEPS, SAMPLING, Table, check_boolean,
+    BODY_MODELS, CBF_METHODS, DYNAMICS, ESCAPES, INTEGRATORS, MAX_ROWS_PER_STEP, MAX_STEPS, SAMPLING, SCALE_OPT_SHAPES, Table, check_boolean,
     check_choice, check_finite_float, check_integer, check_string, check_vector, read_toml_file,
 )
 from cbf_lab.errors import ScenarioError
@@ -62,8 +62,10 @@ class Params:
         reading of the paper) or M / edges per edge, corners once (the authors').
     exact_circles : bool
         Circles as one row, h = RC-ESDF(centre) - radius (the authors'), instead of sampled.
-    cbf : {"sampled", "exact"}
-        The paper's sampled collision points, or the exact whole-body CBF (when available).
+    cbf : {"sampled", "exact", "scale_opt"}
+        The paper's sampled collision points, the exact whole-body CBF, or the
+        scale-optimisation baseline (:mod:`cbf_lab.barriers.scale_opt`; h = beta - beta_min,
+        dimensionless).
     margin : float
         Safety margin subtracted from every h, metres.
     rows_per_obstacle : int
@@ -101,6 +103,13 @@ class Params:
     escape : {"none", "tangent", "perturb", "planner"}
         Deadlock escape (:mod:`cbf_lab.liveness`): which goal the CLF rows see after a detected
         deadlock; no escape changes a CBF row (optional, default "none": the paper's).
+    scale_opt_shape : {"naive", "hull", "parts"}
+        Scale-optimisation baseline only: the L's edge half-planes as if it were convex
+        ("naive"), its convex hull ("hull") or its convex parts, one row per part and obstacle
+        ("parts"; optional, default).
+    beta_min : float
+        Scale-optimisation baseline only: the safe set is beta >= beta_min (> 1); 0 (optional,
+        default): the authors' value, 1.2 for the single integrator, 1.5 for the unicycle.
     dynamics : {"single_integrator", "unicycle"} or None
         The robot model the set was read for (:func:`load_params` sets it);
         :func:`cbf_lab.simulation.simulate` refuses a set made for the other robot. None: a set
@@ -138,6 +147,8 @@ class Params:
     heading_clf: bool = True
     spacing: float = 0.0
     escape: str = "none"
+    scale_opt_shape: str = "parts"
+    beta_min: float = 0.0
     dynamics: str | None = None
     name: str = "custom"
 
@@ -254,6 +265,14 @@ def _pair(unit: str) -> Callable[[Any, str, str], tuple[float, ...]]:
     return lambda v, f, k: tuple(check_vector(v, f, k, 2, positive=True, unit=unit, max_abs=None).tolist())
 
 
+def _beta_min(value: Any, file: str, key: str) -> float:
+    x = check_finite_float(value, file, key, min=0.0)
+    if 0.0 < x <= 1.0:
+        raise ScenarioError(file, key, value, "must be 0 (the authors' value per robot) or a finite number > 1 "
+                            "(beta <= 1 is contact)")
+    return x
+
+
 def _optional_dynamics(value: Any, file: str, key: str) -> str | None:
     return None if value is None else check_choice(value, file, key, DYNAMICS)
 
@@ -284,6 +303,8 @@ _CHECKS: dict[str, Callable[[Any, str, str], Any]] = {
     "heading_clf": check_boolean,
     "spacing": partial(check_finite_float, min=0.0, unit="metres; 0: use M points per obstacle"),
     "escape": partial(check_choice, choices=ESCAPES),
+    "scale_opt_shape": partial(check_choice, choices=SCALE_OPT_SHAPES),
+    "beta_min": _beta_min,
     "dynamics": _optional_dynamics,
     "name": partial(check_string, nonempty=False),
 }

@@ -68,8 +68,12 @@ def rows_per_obstacle(scenario: Scenario, params: Params) -> tuple[int, ...]:
 
     Sampled: 1 for a circle with ``exact_circles``; else ``M``, or, when ``spacing`` > 0,
     ``max(3, ceil(perimeter / spacing))`` (rounded up to a multiple of the edges for
-    ``"per_edge"``). Exact: two rows per robot part (an upper bound).
+    ``"per_edge"``). Exact: two rows per robot part (an upper bound). Scale optimisation: four
+    per robot polygon (one per active piece; four at a corner-on-corner kink).
     """
+    if params.cbf == "scale_opt":  # one row per active piece: 1 apart from kinks, up to 4 at corner on corner
+        n_parts = max(1, len(scenario.robot_parts)) if params.scale_opt_shape == "parts" else 1
+        return tuple(4 * n_parts for _ in scenario.obstacles)
     if params.cbf == "exact":
         n_parts = len(scenario.robot_parts) if params.body_model == "union" else 1
         return tuple(2 * max(1, n_parts) for _ in scenario.obstacles)

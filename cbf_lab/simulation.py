@@ -49,12 +49,15 @@ from cbf_lab.preflight import check_run
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
 
-if TYPE_CHECKING:  # imported by make_cbf when params.cbf = "exact" (the parameter sets' default is "sampled")
+if TYPE_CHECKING:  # imported by make_cbf when params.cbf asks (the parameter sets' default is "sampled")
     from cbf_lab.barriers.exact_cbf import ExactCBF
+    from cbf_lab.barriers.scale_opt import ScaleOptCBF
 
 
-def make_cbf(scenario: Scenario, params: Params, model: RobotModel, robot: Shape) -> SampledCBF | ExactCBF:
-    """The row builder that ``params.cbf`` selects ("sampled": the paper's; "exact": whole-body).
+def make_cbf(scenario: Scenario, params: Params, model: RobotModel,
+             robot: Shape) -> SampledCBF | ExactCBF | ScaleOptCBF:
+    """The row builder that ``params.cbf`` selects ("sampled": the paper's; "exact": whole-body;
+    "scale_opt": the scale-optimisation baseline on ``params.scale_opt_shape``, h = beta - beta_min).
 
     Parameters
     ----------
@@ -66,10 +69,15 @@ def make_cbf(scenario: Scenario, params: Params, model: RobotModel, robot: Shape
 
     Returns
     -------
-    SampledCBF or ExactCBF
-        Either has ``rows(x, positions, velocities) -> CBFRows``, ``local`` and ``owner``.
+    SampledCBF, ExactCBF or ScaleOptCBF
+        Each has ``rows(x, positions, velocities) -> CBFRows``, ``local`` and ``owner``.
     """
     shapes = [obs.shape for obs in scenario.obstacles]
+    if params.cbf == "scale_opt":
+        from cbf_lab.barriers.scale_opt import ScaleOptCBF
+
+        return ScaleOptCBF(model, scenario.robot_vertices, tuple(scenario.robot_parts), shapes,
+                           shape=params.scale_opt_shape, beta_min=params.beta_min, include_dh_dt=params.dh_dt)
     if params.cbf == "exact":
         from cbf_lab.barriers.exact_cbf import ExactCBF
 
