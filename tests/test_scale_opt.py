@@ -291,3 +291,19 @@ def test_simulate_runs_the_baseline():
     params = dataclasses.replace(cbf_lab.load_params("paper", sc.dynamics), scale_opt_shape="hull", beta_min=1.3)
     rec = cbf_lab.simulate(sc, params, cbf="scale_opt")
     assert rec.params.cbf == "scale_opt" and rec.params.beta_min == 1.3 and len(rec.t) > 10
+
+
+def test_study_methods_name_the_baseline():
+    from cbf_lab.study.methods import Method, method_params
+
+    for shape in SCALE_OPT_SHAPES:
+        method = Method.parse(f"scale_opt_{shape}")
+        assert method == Method("scale_opt", shape=shape) and method.label == f"scale_opt_{shape}"
+        sc = cbf_lab.load_scenario("unicycle")
+        p = method_params(sc, cbf_lab.load_params("paper", "unicycle"), method)
+        assert (p.cbf, p.scale_opt_shape) == ("scale_opt", shape)
+    for bad in (dict(cbf="scale_opt"), dict(cbf="scale_opt", shape="hull", M=24), dict(cbf="exact", shape="hull")):
+        with pytest.raises(ValueError):
+            Method(**bad)
+    with pytest.raises(ValueError, match="scale_opt_<naive|hull|parts>"):
+        Method.parse("scale_opt_star")

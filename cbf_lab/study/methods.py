@@ -8,6 +8,8 @@
 ``Method("exact")``             ``exact``            the exact whole-body CBF (:mod:`cbf_lab.barriers.exact_cbf`)
 ``Method("exact", guard=True)`` ``exact_guard``      exact, with the discrete-time guard sized per scenario
 ``Method("exact", guard=0.02)`` ``exact_guard0.02``  exact, with a fixed 0.02 m guard
+``Method("scale_opt", shape=S)`` ``scale_opt_S``     the scale-optimisation baseline on the L's S
+                                                     ("naive", "hull", "parts"; :mod:`cbf_lab.barriers.scale_opt`)
 ==============================  ===================  ==================================================
 
 :meth:`Method.parse` reads a label back (the CLI's ``--methods``, the saved study's method
@@ -25,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from cbf_lab.barriers.exact_cbf import discrete_guard_margin
-from cbf_lab.config import CBF_METHODS
+from cbf_lab.config import CBF_METHODS, SCALE_OPT_SHAPES
 from cbf_lab.params import Params
 from cbf_lab.scenario import Scenario
 
@@ -58,6 +60,9 @@ class Method:
     guard : bool or float
         Exact: the discrete-time guard in metres (> 0), True for the guard sized per
         scenario by :func:`~cbf_lab.barriers.exact_cbf.discrete_guard_margin`, False for none.
+    shape : str or None
+        Scale optimisation: the robot polygon(s), one of ``SCALE_OPT_SHAPES`` (``Params.scale_opt_shape``);
+        None for the other methods.
 
     Raises
     ------
@@ -71,10 +76,21 @@ class Method:
     M: int | None = None
     spacing: float | None = None
     guard: bool | float = False
+    shape: str | None = None
 
     def __post_init__(self) -> None:
         if self.cbf not in CBF_METHODS:
             raise ValueError(f"method cbf must be one of {', '.join(CBF_METHODS)}, got {self.cbf!r}")
+        if self.cbf == "scale_opt":
+            if self.shape not in SCALE_OPT_SHAPES:
+                raise ValueError(f"a scale_opt method needs shape one of {', '.join(SCALE_OPT_SHAPES)}, "
+                                 f"got {self.shape!r}")
+            if self.M is not None or self.spacing is not None or self.guard is not False:
+                raise ValueError(f"the scale_opt method takes no M, spacing or guard, got M={self.M!r}, "
+                                 f"spacing={self.spacing!r}, guard={self.guard!r}")
+            return
+        if self.shape is not None:
+            raise ValueError(f"a shape is for the scale_opt method only, got shape={self.shape!r} with cbf={self.cbf!r}")
         if self.cbf == "sampled":
             if (self.M is None) == (self.spacing is None):
                 raise ValueError(f"a sampled method needs exactly one of M and spacing, got M={self.M!r}, "
@@ -96,6 +112,8 @@ class Method:
     @property
     def label(self) -> str:
         """The method's name in tables, files and on the command line ("M24", "exact_guard", ...)."""
+        if self.cbf == "scale_opt":
+            return f"scale_opt_{self.shape}"
         if self.cbf == "sampled":
             return f"M{self.M}" if self.M is not None else f"spacing{_number_text(float(self.spacing))}"
         if self.guard is True:
@@ -120,6 +138,8 @@ class Method:
         if not isinstance(text, str):
             raise ValueError(f"method must be a string, got {text!r}")
         value = None
+        if text.startswith("scale_opt_") and text[len("scale_opt_"):] in SCALE_OPT_SHAPES:
+            return cls("scale_opt", shape=text[len("scale_opt_"):])
         if text in ("exact", "exact_guard"):
             return cls("exact", guard=text == "exact_guard")
         if text.startswith("exact_guard"):
@@ -133,11 +153,14 @@ class Method:
         elif text.startswith("M") and text[1:].isascii() and text[1:].isdecimal() and int(text[1:]) >= 3:
             return cls(M=int(text[1:]))
         raise ValueError(f"unknown method {text!r}; use one of {', '.join(NAMED_METHODS)}, 'M<int>' (M >= 3), "
-                         "'spacing<metres>' (> 0) or 'exact_guard<metres>' (> 0)")
+                         "'spacing<metres>' (> 0), 'exact_guard<metres>' (> 0) or "
+                         f"'scale_opt_<{'|'.join(SCALE_OPT_SHAPES)}>'")
 
     def overrides(self) -> dict[str, Any]:
         """The :class:`~cbf_lab.params.Params` fields this method sets (a sized guard is left out: it
         depends on the scenario, see :func:`method_params`)."""
+        if self.cbf == "scale_opt":
+            return {"cbf": "scale_opt", "scale_opt_shape": self.shape}
         if self.cbf == "sampled":
             return {"cbf": "sampled", "M": self.M} if self.M is not None else {"cbf": "sampled", "spacing": self.spacing}
         if self.guard is False or self.guard is True:
