@@ -110,6 +110,11 @@ class Params:
     beta_min : float
         Scale-optimisation baseline only: the safe set is beta >= beta_min (> 1); 0 (optional,
         default): the authors' value, 1.2 for the single integrator, 1.5 for the unicycle.
+    scale_opt_band : float
+        Scale-optimisation baseline only: besides the active pieces, every piece whose beta is
+        within this band of the minimum gets its own row (dimensionless, >= 0; optional,
+        default 0.02; 0: the active pieces only, which chatters between two pieces and lets
+        the hull collide on S2: ``benchmarks/results/scale_opt_claim.md``).
     dynamics : {"single_integrator", "unicycle"} or None
         The robot model the set was read for (:func:`load_params` sets it);
         :func:`cbf_lab.simulation.simulate` refuses a set made for the other robot. None: a set
@@ -149,6 +154,7 @@ class Params:
     escape: str = "none"
     scale_opt_shape: str = "parts"
     beta_min: float = 0.0
+    scale_opt_band: float = 0.02
     dynamics: str | None = None
     name: str = "custom"
 
@@ -305,6 +311,7 @@ _CHECKS: dict[str, Callable[[Any, str, str], Any]] = {
     "escape": partial(check_choice, choices=ESCAPES),
     "scale_opt_shape": partial(check_choice, choices=SCALE_OPT_SHAPES),
     "beta_min": _beta_min,
+    "scale_opt_band": partial(check_finite_float, min=0.0),
     "dynamics": _optional_dynamics,
     "name": partial(check_string, nonempty=False),
 }

@@ -68,12 +68,22 @@ def rows_per_obstacle(scenario: Scenario, params: Params) -> tuple[int, ...]:
 
     Sampled: 1 for a circle with ``exact_circles``; else ``M``, or, when ``spacing`` > 0,
     ``max(3, ceil(perimeter / spacing))`` (rounded up to a multiple of the edges for
-    ``"per_edge"``). Exact: two rows per robot part (an upper bound). Scale optimisation: four
-    per robot polygon (one per active piece; four at a corner-on-corner kink).
+    ``"per_edge"``). Exact: two rows per robot part (an upper bound). Scale optimisation: per
+    robot polygon, four (one per active piece; four at a corner-on-corner kink) with
+    ``scale_opt_band`` 0, else two per candidate piece, 2 (K + V) for an obstacle of K
+    vertices (a circle: its 16-gon) and a robot polygon of V (an upper bound).
     """
-    if params.cbf == "scale_opt":  # one row per active piece: 1 apart from kinks, up to 4 at corner on corner
-        n_parts = max(1, len(scenario.robot_parts)) if params.scale_opt_shape == "parts" else 1
-        return tuple(4 * n_parts for _ in scenario.obstacles)
+    if params.cbf == "scale_opt":
+        from cbf_lab.barriers.scale_opt import CIRCLE_SIDES, robot_pieces
+
+        polygons = robot_pieces(scenario.robot_vertices, tuple(scenario.robot_parts), params.scale_opt_shape)
+        if params.scale_opt_band == 0:
+            return tuple(4 * len(polygons) for _ in scenario.obstacles)
+        out = []
+        for obs in scenario.obstacles:
+            k = CIRCLE_SIDES if isinstance(obs.shape, Circle) else len(obs.shape.vertices)
+            out.append(sum(2 * (k + len(v)) for v, _ in polygons))
+        return tuple(out)
     if params.cbf == "exact":
         n_parts = len(scenario.robot_parts) if params.body_model == "union" else 1
         return tuple(2 * max(1, n_parts) for _ in scenario.obstacles)

@@ -77,7 +77,8 @@ def make_cbf(scenario: Scenario, params: Params, model: RobotModel,
         from cbf_lab.barriers.scale_opt import ScaleOptCBF
 
         return ScaleOptCBF(model, scenario.robot_vertices, tuple(scenario.robot_parts), shapes,
-                           shape=params.scale_opt_shape, beta_min=params.beta_min, include_dh_dt=params.dh_dt)
+                           shape=params.scale_opt_shape, beta_min=params.beta_min, include_dh_dt=params.dh_dt,
+                           band=params.scale_opt_band)
     if params.cbf == "exact":
         from cbf_lab.barriers.exact_cbf import ExactCBF
 

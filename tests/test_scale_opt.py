@@ -307,3 +307,24 @@ def test_study_methods_name_the_baseline():
             Method(**bad)
     with pytest.raises(ValueError, match="scale_opt_<naive|hull|parts>"):
         Method.parse("scale_opt_star")
+
+
+def test_band_adds_near_active_pieces_above_beta():
+    """band > 0: every candidate within the band of beta, each value >= beta; band 0: the active pieces only."""
+    robot = np.array([[-1.0, -0.5], [1.0, -0.5], [1.0, 0.5], [-1.0, 0.5]])
+    obstacle = np.array([[2.0, 0.3], [3.0, 0.25], [3.0, 1.2], [2.0, 1.2]])
+    active = scale_factor(robot, np.zeros(2), obstacle)
+    near = scale_factor(robot, np.zeros(2), obstacle, band=0.5)
+    assert near.beta == active.beta and len(near) > len(active)
+    assert (near.value >= near.beta - 1e-12).all() and (near.value <= near.beta + 0.5 + 1e-12).all()
+    assert np.isclose(np.sort(near.value)[0], active.beta)
+
+
+def test_band_removes_the_s2_hull_collision():
+    """S2 hull: the active pieces only collide (chattering); the default band keeps the L clear."""
+    sc = cbf_lab.load_scenario("unicycle")
+    base = dataclasses.replace(cbf_lab.load_params("paper", sc.dynamics), cbf="scale_opt", scale_opt_shape="hull")
+    assert base.scale_opt_band == 0.02
+    assert cbf_lab.simulate(sc, dataclasses.replace(base, scale_opt_band=0.0)).collided
+    rec = cbf_lab.simulate(sc, base)
+    assert not rec.collided and float(np.asarray(rec.clearance).min()) > 0.25

@@ -52,6 +52,23 @@ its own row h_j = beta_j - beta_min: at a min-kink that is exactly the condition
 max-kink (corner on corner, or a vertex of O on a ray through a robot vertex) it is
 conservative.
 
+Near-active pieces (``band``, ``Params.scale_opt_band``)
+--------------------------------------------------------
+With the active pieces only, the rows switch as soon as another piece becomes the minimum,
+and the QP sees one smooth piece at a time. On S2 the hull then chatters: from t = 2.5 s the
+pieces of rectangle A alternate (the hull's two robot vertices on the face of A it runs
+along, and a vertex of A), their beta less than 0.01 apart; each step's row sees only its own
+piece and the heading input flips between +1 and -1 rad/s (22 flips); beta falls below 1 at
+t = 3.3 s and the L ends 0.086 m into A. With ``band`` > 0 every candidate (obstacle vertex,
+robot-vertex ray) whose value is within ``band`` of beta gets its own row h_j = beta_j -
+beta_min too. Each is the CBF row of a smooth function >= the true beta (beta is their
+minimum), so the extra rows are conservative, never wrong, and the QP sees the next piece
+coming. S2 hull, band swept (``benchmarks/scale_opt_claim.py``, its second table): 0.005 to
+0.03 gives no flip, min beta 1.50 and min signed distance +0.290 m; 0.04 and 0.05 leave two
+flips (beta dips to 1.31, still > 1, +0.175 m); none arrives (the hull times out on S2). On
+S1 band 0.02 changes nothing (hull arrives, +0.157 m) and 0.1 deadlocks the hull, so the
+default is 0.02.
+
 Erratum of the baseline (the authors' ``scaled_optimization/derive_cbf_cons.py``)
 ---------------------------------------------------------------------------------
 Their code solves the LP, reads the active constraints at the solution point with a 1e-4
@@ -106,7 +123,7 @@ from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, Shape, ring_edge
 __all__ = [
     "SCALE_OPT_SHAPES", "OBSTACLE_VERTEX", "ROBOT_VERTEX", "CENTRE_INSIDE", "ScaleResult",
     "convex_hull", "kernel_polygon", "check_convex", "faces", "scale_factor", "pose_gradients",
-    "ScaleOptCBF", "default_beta_min",
+    "ScaleOptCBF", "default_beta_min", "NEAR_ACTIVE_BAND",
 ]
 
 #: Robot polygons the baseline can be given for a non-convex robot (see :class:`ScaleOptCBF`).
@@ -118,6 +135,8 @@ OBSTACLE_VERTEX, ROBOT_VERTEX, CENTRE_INSIDE = 0, 1, 2
 ACTIVE_TOL = 1e-9
 #: The authors' beta_min: single integrator (integral_setting.yaml), unicycle (unicycle_setting.yaml).
 AUTHORS_BETA_MIN = {"single_integrator": 1.2, "unicycle": 1.5}
+#: The default near-active band (``Params.scale_opt_band``): pieces within it of beta get rows too.
+NEAR_ACTIVE_BAND = 0.02
 #: Sides of the polygon that stands for a circular obstacle (circumscribed, so conservative).
 CIRCLE_SIDES = 16
 
@@ -323,7 +342,7 @@ class ScaleResult:
 
 
 def scale_factor(robot_vertices: object, center: object, obstacle_vertices: object,
-                 tol: float = ACTIVE_TOL, check: bool = True) -> ScaleResult:
+                 tol: float = ACTIVE_TOL, check: bool = True, band: float = 0.0) -> ScaleResult:
     """beta of a convex robot polygon scaled about ``center`` against a convex obstacle, in closed form.
 
     Parameters
@@ -340,6 +359,10 @@ def scale_factor(robot_vertices: object, center: object, obstacle_vertices: obje
         maximum) are active.
     check : bool
         Validate the polygons (False: the caller has, e.g. rigid motions of checked ones).
+    band : float
+        Also return the *near-active* pieces: every candidate (obstacle vertex, robot-vertex
+        ray) whose value is within ``band`` (dimensionless, >= 0) of ``beta``, each on its own
+        active face(s) (``tol``). 0: the active pieces only.
 
     Returns
     -------
@@ -384,9 +407,10 @@ def scale_factor(robot_vertices: object, center: object, obstacle_vertices: obje
     misses = ((D == 0) & (num < 0)).any(axis=1) | (s_in > s_out + tol * np.maximum(1.0, s_in))
     s_in = np.where(misses, np.inf, s_in)
     beta = float(min(gauge.min(), s_in.min()))
-    band = tol * max(1.0, beta)
-    k0, i0 = np.nonzero((gauge[:, None] <= beta + band) & (ratios >= gauge[:, None] - band))
-    v1, j1 = np.nonzero((s_in[:, None] <= beta + band) & entering & (s >= s_in[:, None] - band))
+    eps = tol * max(1.0, beta)
+    near = beta + max(eps, float(band))
+    k0, i0 = np.nonzero((gauge[:, None] <= near) & (ratios >= gauge[:, None] - eps))
+    v1, j1 = np.nonzero((s_in[:, None] <= near) & entering & (s >= s_in[:, None] - eps))
     m0 = A[i0] / b[i0, None]
     m1 = N[j1] / D[v1, j1][:, None]
     val0 = ratios[k0, i0]
@@ -505,6 +529,10 @@ class ScaleOptCBF:
         The safe set is beta >= beta_min (> 1); 0: the authors' value (:func:`default_beta_min`).
     include_dh_dt : bool
         Include the time-varying term.
+    band : float
+        Near-active band (``Params.scale_opt_band``, dimensionless >= 0): every piece within it
+        of the pair's beta gets its own row too (see "Near-active pieces" in the module
+        docstring); 0: the active pieces only.
 
     Attributes
     ----------
@@ -524,10 +552,13 @@ class ScaleOptCBF:
     shape: str = "parts"
     beta_min: float = 0.0
     include_dh_dt: bool = True
+    band: float = NEAR_ACTIVE_BAND
 
     def __post_init__(self) -> None:
         if self.beta_min == 0.0:
             self.beta_min = default_beta_min(self.model)
+        if not (np.isfinite(self.band) and self.band >= 0.0):
+            raise ScaleOptError(f"band must be a finite number >= 0, got {self.band!r}")
         if not (np.isfinite(self.beta_min) and self.beta_min > 1.0):
             raise ScaleOptError(f"beta_min must be a finite number > 1 (beta <= 1 is contact), got {self.beta_min!r}")
         self.pieces = robot_pieces(self.robot_vertices, self.robot_parts, self.shape)
@@ -558,7 +589,7 @@ class ScaleOptCBF:
         for i, poly in enumerate(self._polygons):
             q = poly + positions[i]
             for verts, centre in world:
-                res = scale_factor(verts, centre, q, check=False)
+                res = scale_factor(verts, centre, q, check=False, band=self.band)
                 g_p, g_th, g_o = pose_gradients(res, p)
                 h.append(res.value)
                 dp.append(g_p)
