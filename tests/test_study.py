@@ -309,3 +309,17 @@ def test_bakeoff_runs_on_the_scheduler_it_is_given(tmp_path, capsys):
 
     assert identity(on_dask) == identity(local) and len(local["runs"]) == 2
     capsys.readouterr()
+
+
+def test_scale_opt_methods_run_on_two_study_seeds(tmp_path, capsys):
+    """``--methods scale_opt_hull,scale_opt_parts`` parses and runs on two study seeds (one per robot)."""
+    seeds = tmp_path / "seeds.toml"
+    seeds.write_text("single_integrator = [0]\nunicycle = [1]\n")
+    out = tmp_path / "study"
+    status = main(["study", "sampling", "--out", str(out), "--seeds", str(seeds), "--methods",
+                   "scale_opt_hull,scale_opt_parts", "--t-max", str(T_MAX), "--n-jobs", "1", "--no-progress"])
+    assert status == 0
+    result = StudyResult.load(out / "study.json")
+    assert list(result.methods) == ["scale_opt_hull", "scale_opt_parts"]
+    assert len(result.runs) == 4 and {r.method for r in result.runs} == {"scale_opt_hull", "scale_opt_parts"}
+    assert "scale_opt_hull" in capsys.readouterr().out
