@@ -34,7 +34,7 @@ FLOAT_KEYS = [k for k, f in FIELDS.items() if f.type == "float"]
 INT_KEYS = [k for k, f in FIELDS.items() if f.type == "int"]
 BOOL_KEYS = [k for k, f in FIELDS.items() if f.type == "bool"]
 PAIR_KEYS = [k for k, f in FIELDS.items() if f.type.startswith("tuple")]
-CHOICE_KEYS = ["sampling", "cbf", "body_model", "integrator", "escape", "scale_opt_shape"]
+CHOICE_KEYS = ["sampling", "cbf", "body_model", "integrator", "escape", "backup", "scale_opt_shape"]
 
 
 def paper_mapping() -> dict:
