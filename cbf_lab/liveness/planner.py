@@ -1,270 +1,774 @@
-"""Planner escape: A* over (x, y, heading) with the exact robot polygon as the collision test.
+"""Planner escape: an anytime lattice A* over robot motion primitives, its path as the CLF's goal.
 
-Literature: a global planner layered over a CBF safety filter, the planner's waypoints as
-the CLF's goal (e.g. the A* / hybrid-A* front ends of Dolgov et al. 2010 and the
-"planner + CBF-QP" layering of Singletary et al. 2021); replanned when a deadlock is detected.
+Literature: a global planner layered over a CBF safety filter, the planner's path as the
+CLF's goal: hybrid A* / state lattices over motion primitives (Dolgov et al. 2010; Pivtoraiko
+and Kelly 2009), the "planner + CBF-QP" layering of Singletary et al. 2021, pure-pursuit
+tracking of the path (Coulter 1992).
 
 How it works
 ------------
-At the first step, every ``period`` seconds, and whenever the detector reports a deadlock
-(at most once per ``replan_every`` seconds), A* searches an 8-connected grid of ``resolution`` metres over
-the scene, each node a cell and one of 8 headings (the direction of the move into it; for
-the single integrator the heading is the robot's fixed one, so the nodes are the cells).
-A node is free when the robot's exact polygon placed there keeps more than ``margin``
-metres from the region every obstacle sweeps from the planning step over the next
-``predict`` seconds (its straight-line motion, eq. 3) (GEOS distance of the
-exact polygons, vectorised over all nodes with :func:`shapely.distance`; a circle is its
-shapely polygon). A move costs its length plus ``turn_cost`` per 45 degrees of turning. The
-CLF then sees a virtual goal in the direction of the path point ``lookahead`` metres ahead
-of the path point nearest the robot, as far away as the true goal
-(:meth:`~cbf_lab.liveness.escape.EscapeContext.carrot`), and the true goal once the path's
-end is within ``lookahead`` or while the straight way to the goal is clear (the robot swept
-all the way to it keeps ``margin`` from every obstacle as it is now). With no path, the
-CLF keeps the true goal.
+**Edges.** Every edge of the search is an exact trajectory of the robot's model with a
+constant input held for a duration (:func:`unicycle_primitives`, :func:`holonomic_primitives`):
+
+* unicycle: forward arcs of ``step`` metres at speed ``speed`` (m/s, at most u_max[0]) with
+  omega in {-w, -w/2, 0, w/2, w}, w = u_max[1] (rad/s), and two turns in place (v = 0,
+  omega = +-w, 45 degrees). Poses along an edge come from the closed-form solution of
+  eq. (2) with (v, omega) constant, so every edge is a motion the unicycle can make within
+  |v| <= u_max[0], |omega| <= u_max[1];
+* single integrator: the 8 grid moves of one ``resolution`` cell at ``speed`` (m/s per axis
+  at most u_max), at the fixed heading (a holonomic grid search).
+
+**Collision check.** An expansion checks all its edges at once: each edge is sampled at
+poses close enough that the robot's farthest vertex and the fastest obstacle together move
+less than ``margin`` between two samples; at each sample the robot's exact polygon must keep
+the required gap to every obstacle at its *predicted* position at the time the robot would
+be there (the tracks of eq. 3, ``EscapeContext.obstacle_position``, interpolated linearly
+between steps; time along the plan = path length / ``speed``). A bounding-circle test in numpy
+clears most samples; the rest go to one vectorised :func:`shapely.distance` call per obstacle.
+The required gap is ``margin``, ramped from half the start pose's clearance over the first
+metre of path (the robot may start closer than ``margin``, e.g. in a deadlock).
+
+**Search.** A* over continuous poses with a closed set of (x, y) cells of ``resolution``
+metres and ``headings`` heading bins (hybrid A*), cost = length + ``turn_cost`` per radian
+of heading change, f = g + ``weight`` h. The heuristic h is the 8-connected Dijkstra
+distance from the goal (:func:`scipy.sparse.csgraph.dijkstra`) over the cells that keep the
+robot's inner disc (the reference point's distance to the robot's boundary) plus ``margin``
+off the obstacles that do not move from the planning step on (Euclidean where no grid cell
+applies); moving obstacles enter only through the edge check. The goal is reached when a
+sample comes within ``goal_tolerance`` of the goal position.
+
+**Bounded step time.** The search is anytime across steps (:class:`LatticeSearch`): each step
+it expands at most ``expansions`` nodes and stops earlier once ``budget`` seconds of the
+injected ``clock`` have passed in this step; the frontier is kept and the search resumes at
+the next step (meanwhile the CLF follows the old path, or the true goal). Expansion order
+does not depend on where the search was cut, so the path equals the one-shot search's.
+A search that has expanded ``max_expansions`` nodes fails. A found path is kept (cached) while
+it stays valid: every ``check_every`` seconds its remaining samples, re-timed from now, are
+checked against the predicted obstacles; a plan starts again when that fails, when the
+robot is ``max_deviation`` from the path, or on a detected deadlock (at most once per
+``replan_every`` seconds).
+
+**Tracking goal.** The CLF sees a point ``reach`` metres from the robot in the direction of the
+path point ``lookahead`` metres ahead of the path point nearest the robot (pure pursuit): the
+heading CLF V_theta turns the unicycle toward it and V_d drives it at about
+gamma_d reach / 2 m/s (the default reach 2 ``speed`` matches the plan's speed for the paper's
+gamma_d = 1). Once that point is the path's end, and whenever there is no path, the CLF sees
+the true goal.
 
 Guarantees and limits
 ---------------------
-Only the goal the CLF rows see changes; the CBF rows are untouched, so safety is the
-CBF's. The path is collision-free only at the grid's nodes, and only against the obstacles'
-sweep over ``predict`` seconds (not over the time the robot takes to get there); it is resolution-complete at best: a gap narrower than a
-cell plus the margin is not found. The unicycle may cut corners of the path; the CBF, not
-the planner, keeps it safe. A plan costs tens to hundreds of milliseconds (one step's
-time spikes; see the bake-off's p95 and max).
+Only the goal the CLF rows see changes; the CBF rows are untouched, so safety is the CBF's.
+The path is collision-free (with the required gap) at its samples against the obstacles'
+predicted positions at the plan's own timing; the closed loop tracks it only approximately
+(the CLF's speed and turning differ from the plan's, and the CBF may deflect it), so the
+robot may meet obstacles the plan avoided: the CBF, not the planner, keeps it safe, and a
+stale path is re-checked and replanned. The search is resolution-complete at best (no waiting
+and no reversing primitives; the closed set ignores time) and is cut at ``max_expansions``.
+Step time: at most ``expansions`` node expansions and about ``budget`` seconds of search plus
+one expansion's overrun per step. The ``expansions`` limit keeps runs deterministic (the same
+record every time); only when the ``budget`` clock cuts a step earlier (a much slower or loaded
+machine; counted in :attr:`PlannerEscape.clock_cuts`) can two runs differ.
 """
 
 from __future__ import annotations
 
 import heapq
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from cbf_lab.barriers.cbf import CBFRows
-from cbf_lab.geometry.frames import body_to_world
 from cbf_lab.liveness.escape import Escape, EscapeContext
-from cbf_lab.liveness.tangent import line_clear
 from cbf_lab.lazy import lazy_import
 
 shapely = lazy_import("shapely")  # on first use: `import cbf_lab` stays light
 
-__all__ = ["PlannerEscape", "free_nodes", "astar"]
-
-#: The 8 moves of the grid, index d <-> heading d * 45 degrees.
-MOVES = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)])
-HEADINGS = np.arange(8) * (np.pi / 4)
+__all__ = ["PlannerEscape", "Primitives", "LatticeSearch", "Scene", "unicycle_primitives", "holonomic_primitives",
+           "unicycle_poses"]
 
 
-def free_nodes(robot_vertices: np.ndarray, blocked: shapely.Geometry | None, xs: np.ndarray, ys: np.ndarray,
-               headings: np.ndarray, margin: float) -> np.ndarray:
-    """Which placements of the robot polygon keep more than ``margin`` from every obstacle.
+def _finite(name: str, value: object, positive: bool = True, allow_inf: bool = False) -> float:
+    """``value`` as a float; ValueError naming ``name`` if it is NaN, infinite (unless allowed) or not > 0."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"PlannerEscape: {name} must be a number, got {value!r}") from None
+    if math.isnan(v) or (math.isinf(v) and not allow_inf):
+        raise ValueError(f"PlannerEscape: {name} must be finite, got {value!r}")
+    if positive and not v > 0:
+        raise ValueError(f"PlannerEscape: {name} must be > 0, got {value!r}")
+    return v
+
+
+def unicycle_poses(v: np.ndarray, omega: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Exact solution of eq. (2) from the pose (0, 0, 0) with (v, omega) held constant.
 
     Parameters
     ----------
-    robot_vertices : numpy.ndarray
-        (V, 2) robot polygon in its body frame, m.
-    blocked : shapely.Geometry or None
-        The region the obstacles cover (world frame); None: nothing.
-    xs, ys : numpy.ndarray
-        (nx,), (ny,) grid coordinates of the reference point, m.
-    headings : numpy.ndarray
-        (nh,) headings, rad.
-    margin : float
-        Required gap, m.
+    v, omega : numpy.ndarray
+        Broadcastable speeds, m/s and rad/s.
+    t : numpy.ndarray
+        Times, s.
 
     Returns
     -------
     numpy.ndarray
-        (nh, nx, ny) bool, True where free.
+        (..., 3) poses (x, y, theta) at t, m and rad.
     """
-    nh, nx, ny = len(headings), len(xs), len(ys)
-    if blocked is None:
-        return np.ones((nh, nx, ny), dtype=bool)
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    out = np.empty((nh, nx, ny), dtype=bool)
-    for j, theta in enumerate(headings):
-        ring = body_to_world(robot_vertices, np.zeros(2), float(theta))  # (V, 2)
-        coords = ring[None, :, :] + np.stack((gx.ravel(), gy.ravel()), axis=1)[:, None, :]
-        robots = shapely.polygons(coords)
-        out[j] = (shapely.distance(robots, blocked) > margin).reshape(nx, ny)
-    return out
+    v, omega, t = np.broadcast_arrays(np.asarray(v, float), np.asarray(omega, float), np.asarray(t, float))
+    th = omega * t
+    small = np.abs(omega) < 1e-12
+    w = np.where(small, 1.0, omega)
+    x = np.where(small, v * t, v * np.sin(th) / w)
+    y = np.where(small, 0.0, v * (1.0 - np.cos(th)) / w)
+    return np.stack((x, y, th), axis=-1)
 
 
-def astar(free: np.ndarray, start: tuple[int, int], start_dir: int, goal: tuple[int, int],
-          resolution: float, turn_cost: float) -> list[tuple[int, int]] | None:
-    """A* over (cell, heading) on an 8-connected grid; the cells of the cheapest path, or None.
+@dataclass(frozen=True)
+class Primitives:
+    """A set of motion primitives, each a constant input held for a duration.
+
+    Attributes
+    ----------
+    u : numpy.ndarray
+        (P, 2) the input of each primitive ((v, omega) for the unicycle, (v_x, v_y) in the body
+        frame at the fixed heading for the single integrator).
+    duration : numpy.ndarray
+        (P,) s.
+    tau : numpy.ndarray
+        (P, S) sample times along each primitive, s (the last one is its duration).
+    local : numpy.ndarray
+        (P, S, 3) the robot's pose at those times from the pose (0, 0, 0), m and rad.
+    length : numpy.ndarray
+        (P,) path length of the reference point, m.
+    cost : numpy.ndarray
+        (P,) search cost, m.
+    holonomic : bool
+        True: the heading never changes (single integrator).
+    """
+
+    u: np.ndarray
+    duration: np.ndarray
+    tau: np.ndarray
+    local: np.ndarray
+    length: np.ndarray
+    cost: np.ndarray
+    holonomic: bool
+
+
+def _n_samples(travel: float, margin: float) -> int:
+    return max(2, int(math.ceil(travel / margin)))
+
+
+def unicycle_primitives(speed: float, omega_max: float, step: float, turn_cost: float, margin: float,
+                        reach: float, obstacle_speed: float = 0.0, in_place: bool = True) -> Primitives:
+    """Forward arcs of ``step`` metres at ``speed`` with omega in {-w, -w/2, 0, w/2, w}, and turns in place.
 
     Parameters
     ----------
-    free : numpy.ndarray
-        (nh, nx, ny) bool from :func:`free_nodes`; nh = 8 (heading = direction of the move
-        into the cell) or 1 (a fixed heading).
-    start, goal : tuple of int
-        Cells (i, j).
-    start_dir : int
-        Heading index at the start (0 when nh = 1).
-    resolution : float
-        Cell size, m.
+    speed : float
+        v of the arcs, m/s (within the unicycle's |v| <= u_max[0]).
+    omega_max : float
+        w, rad/s (the unicycle's u_max[1]).
+    step : float
+        Arc length, m.
     turn_cost : float
-        Extra cost per 45 degrees of turning, m (nh = 8 only).
+        Cost per radian of heading change, m/rad.
+    margin : float
+        Samples are spaced so that the robot's farthest point (``reach`` m from the reference
+        point) and an obstacle at ``obstacle_speed`` move together at most ``margin`` between two.
+    reach : float
+        The robot's largest vertex distance from its reference point, m.
+    obstacle_speed : float
+        Fastest obstacle, m/s.
+    in_place : bool
+        Add the turns in place (v = 0, omega = +-w for 45 degrees).
 
     Returns
     -------
-    list of (int, int) or None
-        Cells from start to goal.
+    Primitives
     """
-    nh, nx, ny = free.shape
-    step = np.hypot(MOVES[:, 0], MOVES[:, 1]) * resolution
+    T = step / speed
+    u = [(speed, f * omega_max) for f in (-1.0, -0.5, 0.0, 0.5, 1.0)]
+    dur = [T] * 5
+    if in_place:
+        Ti = (math.pi / 4) / omega_max
+        u += [(0.0, -omega_max), (0.0, omega_max)]
+        dur += [Ti, Ti]
+    u, dur = np.array(u), np.array(dur)
+    travel = (np.abs(u[:, 0]) + reach * np.abs(u[:, 1]) + obstacle_speed) * dur
+    S = _n_samples(float(travel.max()), margin)
+    tau = dur[:, None] * (np.arange(1, S + 1) / S)[None, :]
+    local = unicycle_poses(u[:, :1], u[:, 1:], tau)
+    length = np.abs(u[:, 0]) * dur
+    cost = length + turn_cost * np.abs(u[:, 1]) * dur + np.where(u[:, 0] == 0.0, step, 0.0)
+    return Primitives(u, dur, tau, local, length, cost, False)
 
-    def h(c):
-        return resolution * float(np.hypot(c[0] - goal[0], c[1] - goal[1]))
 
-    s0 = (start[0], start[1], start_dir if nh == 8 else 0)
-    best = {s0: 0.0}
-    parent: dict = {s0: None}
-    frontier = [(h(start), 0.0, s0)]
-    while frontier:
-        _, g, node = heapq.heappop(frontier)
-        if g > best.get(node, np.inf):
-            continue
-        if node[:2] == goal:
-            path = []
-            while node is not None:
-                path.append(node[:2])
-                node = parent[node]
-            return path[::-1]
-        i, j, d = node
-        for m, (di, dj) in enumerate(MOVES):
-            a, b = i + int(di), j + int(dj)
-            if not (0 <= a < nx and 0 <= b < ny):
+def holonomic_primitives(speed: float, cell: float, margin: float, obstacle_speed: float = 0.0) -> Primitives:
+    """The 8 moves of one grid cell (diagonals sqrt(2) cells) at ``speed`` m/s, heading fixed.
+
+    Returns
+    -------
+    Primitives
+        u = the world-frame velocity (v_x, v_y) of each move (|v_x|, |v_y| <= speed).
+    """
+    d = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)], dtype=float)
+    length = np.hypot(d[:, 0], d[:, 1]) * cell
+    dur = length / speed
+    u = d * cell / dur[:, None]
+    S = _n_samples(float(((speed * math.sqrt(2) + obstacle_speed) * dur).max()), margin)
+    tau = dur[:, None] * (np.arange(1, S + 1) / S)[None, :]
+    local = np.concatenate((u[:, None, :] * tau[:, :, None], np.zeros(tau.shape + (1,))), axis=2)
+    return Primitives(u, dur, tau, local, length, length.copy(), True)
+
+
+class Scene:
+    """The robot polygon against the obstacles' predicted positions, vectorised over poses.
+
+    Parameters
+    ----------
+    context : EscapeContext
+    k0 : int
+        The step that time 0 of :meth:`clearance_ok` refers to.
+    """
+
+    def __init__(self, context: EscapeContext, k0: int) -> None:
+        self.ctx = context
+        self.k0 = int(k0)
+        self.body = np.asarray(context.robot.vertices, dtype=float)  # (V, 2) body frame, m
+        self.r_robot = float(np.max(np.hypot(self.body[:, 0], self.body[:, 1])))
+        self.geoms = [o.to_shapely() for o in context.obstacles]
+        self.centers, self.radii = [], []
+        for o in context.obstacles:
+            ring = np.asarray(o.outline(), dtype=float)
+            c = 0.5 * (ring.min(axis=0) + ring.max(axis=0))
+            self.centers.append(c)
+            self.radii.append(float(np.max(np.hypot(*(ring - c).T))))
+        self.centers = np.array(self.centers).reshape(-1, 2)
+        self.radii = np.array(self.radii)
+        self.track = np.asarray(context.obstacle_position, dtype=float)  # (K + 1, n_obs, 2)
+
+    def positions(self, t: np.ndarray) -> np.ndarray:
+        """(N, n_obs, 2) obstacle reference points at times t (s after step k0), linear between steps."""
+        s = self.k0 + np.asarray(t, dtype=float) / self.ctx.dt
+        last = self.track.shape[0] - 1
+        s = np.clip(s, 0.0, float(last))
+        i0 = np.floor(s).astype(int)
+        i1 = np.minimum(i0 + 1, last)
+        f = (s - i0)[:, None, None]
+        return self.track[i0] * (1.0 - f) + self.track[i1] * f
+
+    def clearance_ok(self, poses: np.ndarray, t: np.ndarray, gap: np.ndarray | float) -> np.ndarray:
+        """Whether the robot at each pose keeps more than ``gap`` from every obstacle at time t.
+
+        Parameters
+        ----------
+        poses : numpy.ndarray
+            (N, 3) robot poses, m and rad.
+        t : numpy.ndarray
+            (N,) times after step k0, s.
+        gap : float or numpy.ndarray
+            (N,) required gap, m.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N,) bool.
+        """
+        N = poses.shape[0]
+        ok = np.ones(N, dtype=bool)
+        if N == 0 or not self.geoms:
+            return ok
+        gap = np.broadcast_to(np.asarray(gap, dtype=float), (N,))
+        pos = self.positions(t)  # (N, n_obs, 2)
+        d = np.hypot(*(poses[:, None, :2] - pos - self.centers[None]).transpose(2, 0, 1))  # (N, n_obs)
+        near = d <= self.r_robot + self.radii[None, :] + gap[:, None]
+        if not near.any():
+            return ok
+        rows = np.flatnonzero(near.any(axis=1))
+        c, s = np.cos(poses[rows, 2]), np.sin(poses[rows, 2])
+        bx, by = self.body[:, 0], self.body[:, 1]
+        wx = poses[rows, 0:1] + c[:, None] * bx - s[:, None] * by  # (R, V)
+        wy = poses[rows, 1:2] + s[:, None] * bx + c[:, None] * by
+        for j, geom in enumerate(self.geoms):
+            sel = np.flatnonzero(near[rows, j])
+            if sel.size == 0:
                 continue
-            dn = m if nh == 8 else 0
-            if not free[dn, a, b]:
+            r = rows[sel]
+            coords = np.stack((wx[sel] - pos[r, j, 0:1], wy[sel] - pos[r, j, 1:2]), axis=2)  # obstacle frame
+            dist = shapely.distance(shapely.polygons(coords), geom)
+            ok[r] &= dist > gap[r]
+        return ok
+
+    def clearance(self, pose: np.ndarray) -> float:
+        """Exact clearance of the robot at ``pose`` to the obstacles at time 0 (step k0), m."""
+        if not self.geoms:
+            return math.inf
+        pos = self.positions(np.zeros(1))[0]
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        ring = np.column_stack((pose[0] + c * self.body[:, 0] - s * self.body[:, 1],
+                                pose[1] + s * self.body[:, 0] + c * self.body[:, 1]))
+        polys = shapely.polygons(ring[None] - pos[:, None, :])
+        return float(np.min(shapely.distance(polys, np.array(self.geoms, dtype=object))))
+
+
+def cost_to_go(scene: Scene, goal: np.ndarray, lo: np.ndarray, shape: tuple[int, int], cell: float,
+               radius: float, unblock: list[np.ndarray]) -> np.ndarray:
+    """8-connected Dijkstra distance to ``goal`` over the grid cells free for a disc of ``radius``.
+
+    Blocked: within ``radius`` of an obstacle that does not move from step ``scene.k0`` on.
+    Cells of ``unblock`` (points, m) are free regardless. Returns (nx, ny), inf where unreachable.
+    """
+    nx, ny = shape
+    gx, gy = np.meshgrid(lo[0] + cell * np.arange(nx), lo[1] + cell * np.arange(ny), indexing="ij")
+    pts = np.column_stack((gx.ravel(), gy.ravel()))
+    free = np.ones(nx * ny, dtype=bool)
+    track = scene.track[min(scene.k0, scene.track.shape[0] - 1):]
+    for j, o in enumerate(scene.ctx.obstacles):
+        if np.ptp(track[:, j, :], axis=0).max() > 1e-9:
+            continue  # moving: only the edge check sees it
+        h, _ = o.sdf(pts - track[0, j])
+        free &= h > radius
+    for q in unblock:
+        i, k = _cell_of(q, lo, cell, shape)
+        if i >= 0:
+            free[i * ny + k] = True
+    gi = int(np.clip(round((goal[0] - lo[0]) / cell), 0, nx - 1))
+    gk = int(np.clip(round((goal[1] - lo[1]) / cell), 0, ny - 1))
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    fr = free.reshape(nx, ny)
+    src, dst, w = [], [], []
+    for di, dk in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        a = idx[0:nx - di, max(0, -dk):ny - max(0, dk)]
+        b = idx[di:nx, max(0, dk):ny - max(0, -dk)]
+        m = fr.ravel()[a.ravel()] & fr.ravel()[b.ravel()]
+        src.append(a.ravel()[m])
+        dst.append(b.ravel()[m])
+        w.append(np.full(int(m.sum()), cell * math.hypot(di, dk)))
+    try:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+    except ImportError:  # no scipy: Euclidean distance
+        return np.hypot(gx - goal[0], gy - goal[1])
+    n = nx * ny
+    graph = coo_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
+    dist = dijkstra(graph, directed=False, indices=gi * ny + gk)
+    return np.asarray(dist).reshape(nx, ny)
+
+
+def _cell_of(q: np.ndarray, lo: np.ndarray, cell: float, shape: tuple[int, int]) -> tuple[int, int]:
+    i, k = int(round((q[0] - lo[0]) / cell)), int(round((q[1] - lo[1]) / cell))
+    if 0 <= i < shape[0] and 0 <= k < shape[1]:
+        return i, k
+    return -1, -1
+
+
+class LatticeSearch:
+    """One anytime A* over motion primitives, from a pose at step ``k0`` to a goal position.
+
+    :meth:`run` expands nodes until its ``stop`` callback says so, the goal is reached, or
+    the frontier (or ``max_expansions``) runs out; called again, it continues where it stopped.
+    The expansion order depends only on the inputs, so any split of the work into calls gives
+    the same path.
+
+    Parameters
+    ----------
+    scene : Scene
+        Obstacles, their tracks and the robot polygon (time 0 = step ``scene.k0``).
+    start : numpy.ndarray
+        (3,) start pose, m and rad.
+    goal : numpy.ndarray
+        (2,) goal position, m.
+    primitives : Primitives
+    cell : float
+        Closed-set cell and heuristic grid, m.
+    headings : int
+        Heading bins of the closed set (1 for a holonomic search).
+    speed : float
+        m/s; time along the plan = path length / speed (a turn in place: its duration).
+    margin : float
+        Required gap to every obstacle, m (ramped from half the start clearance).
+    goal_tolerance : float
+        m.
+    weight : float
+        f = g + weight h.
+    max_expansions : int
+    pad : float
+        The grid covers start, goal and the obstacles now plus this, m.
+    radius : float
+        The heuristic's disc, m.
+    """
+
+    def __init__(self, scene: Scene, start: np.ndarray, goal: np.ndarray, primitives: Primitives, cell: float,
+                 headings: int, speed: float, margin: float, goal_tolerance: float, weight: float,
+                 max_expansions: int, pad: float, radius: float) -> None:
+        self.scene, self.prims = scene, primitives
+        self.goal = np.asarray(goal[:2], dtype=float)
+        self.cell, self.headings, self.speed = cell, headings, speed
+        self.margin, self.tol, self.weight, self.max_expansions = margin, goal_tolerance, weight, max_expansions
+        start = np.asarray(start, dtype=float)
+        obs_now = scene.positions(np.zeros(1))[0] + scene.centers if scene.geoms else np.zeros((0, 2))
+        pts = np.vstack((start[None, :2], self.goal[None], obs_now))
+        self.lo = pts.min(axis=0) - pad
+        hi = pts.max(axis=0) + pad
+        self.shape = (int(math.ceil((hi[0] - self.lo[0]) / cell)) + 1, int(math.ceil((hi[1] - self.lo[1]) / cell)) + 1)
+        self.h_grid = cost_to_go(scene, self.goal, self.lo, self.shape, cell, radius, [start[:2], self.goal])
+        if not math.isfinite(self._h_cell(start[None])[0]):
+            self.h_grid = None  # the grid cannot see the start: Euclidean only
+        c0 = scene.clearance(start)
+        self.gap0 = min(margin, 0.5 * max(c0, 0.0))
+        # node arrays (python lists: appended one expansion at a time)
+        self.pose = [start]
+        self.g = [0.0]
+        self.t = [0.0]
+        self.parent = [-1]
+        self.prim = [-1]
+        self.closed: set = set()
+        self.best: dict = {self._key(start): 0.0}
+        self.heap = [(self.weight * self._h(start[None])[0], 0, 0)]
+        self.counter = 1
+        self.expanded = 0
+        self.status = "running"  # "found", "failed"
+        self.goal_node = -1
+        self.goal_sample = -1
+
+    def _h_cell(self, p: np.ndarray) -> np.ndarray:
+        if self.h_grid is None:
+            return np.zeros(p.shape[0])
+        i = np.rint((p[:, 0] - self.lo[0]) / self.cell).astype(int)
+        k = np.rint((p[:, 1] - self.lo[1]) / self.cell).astype(int)
+        inside = (i >= 0) & (i < self.shape[0]) & (k >= 0) & (k < self.shape[1])
+        out = np.full(p.shape[0], np.inf)
+        out[inside] = self.h_grid[i[inside], k[inside]]
+        return out
+
+    def _h(self, p: np.ndarray) -> np.ndarray:
+        eu = np.hypot(p[:, 0] - self.goal[0], p[:, 1] - self.goal[1])
+        if self.h_grid is None:
+            return eu
+        return np.maximum(eu, self._h_cell(p) - self.cell * math.sqrt(2))
+
+    def _key(self, pose: np.ndarray) -> tuple[int, int, int]:
+        h = 0 if self.headings == 1 else int(round(pose[2] / (2 * math.pi / self.headings))) % self.headings
+        return (int(math.floor(pose[0] / self.cell)), int(math.floor(pose[1] / self.cell)), h)
+
+    def _edges(self, pose: np.ndarray) -> np.ndarray:
+        """(P, S, 3) world poses of every primitive's samples from ``pose``."""
+        L = self.prims.local
+        if self.prims.holonomic:
+            out = L.copy()
+            out[..., 0] += pose[0]
+            out[..., 1] += pose[1]
+            out[..., 2] = pose[2]
+            return out
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        return np.stack((pose[0] + c * L[..., 0] - s * L[..., 1], pose[1] + s * L[..., 0] + c * L[..., 1],
+                         pose[2] + L[..., 2]), axis=-1)
+
+    def _times(self, t0: float) -> np.ndarray:
+        return t0 + self.prims.tau
+
+    def run(self, stop: Callable[[], bool]) -> str:
+        """Expand until ``stop()`` is true (checked after each expansion), the goal or the end.
+
+        Returns
+        -------
+        str
+            ``"found"``, ``"failed"`` or ``"running"`` (call again to continue).
+        """
+        P = self.prims
+        L = P.length[:, None] * (P.tau / P.duration[:, None])  # (P, S) length along each edge
+        while self.status == "running":
+            if not self.heap or self.expanded >= self.max_expansions:
+                self.status = "failed"
+                break
+            _, _, n = heapq.heappop(self.heap)
+            pose = self.pose[n]
+            key = self._key(pose)
+            if key in self.closed:
                 continue
-            turn = min((m - d) % 8, (d - m) % 8) if nh == 8 else 0
-            cost = g + float(step[m]) + turn_cost * turn
-            nxt = (a, b, dn)
-            if cost < best.get(nxt, np.inf):
-                best[nxt] = cost
-                parent[nxt] = node
-                heapq.heappush(frontier, (cost + h(nxt), cost, nxt))
-    return None
+            self.closed.add(key)
+            self.expanded += 1
+            g, t = self.g[n], self.t[n]
+            poses = self._edges(pose)  # (P, S, 3)
+            times = self._times(t)
+            along = g + L
+            gap = np.minimum(self.margin, self.gap0 + along * self.margin)  # full margin after 1 m of path
+            ok = self.scene.clearance_ok(poses.reshape(-1, 3), times.ravel(), gap.ravel()).reshape(times.shape)
+            # a primitive is usable up to its first bad sample; it counts only if all samples are good
+            good = ok.all(axis=1)
+            near = np.hypot(poses[..., 0] - self.goal[0], poses[..., 1] - self.goal[1]) <= self.tol
+            prefix = np.cumprod(ok, axis=1).astype(bool)
+            hit = near & prefix
+            if hit.any():
+                rows = np.flatnonzero(hit.any(axis=1))
+                # the cheapest primitive reaching the goal; the first goal sample along it
+                p = int(rows[np.argmin(P.cost[rows])])
+                self._add(n, p, poses[p, -1], g + P.cost[p], t + P.duration[p])
+                self.goal_node, self.goal_sample = len(self.pose) - 1, int(np.argmax(hit[p]))
+                self.status = "found"
+                break
+            ends = poses[:, -1, :]
+            hs = self._h(ends[:, :2])
+            for p in np.flatnonzero(good & np.isfinite(hs)):
+                end = ends[p]
+                k = self._key(end)
+                if k in self.closed:
+                    continue
+                gc = g + float(P.cost[p])
+                if gc >= self.best.get(k, math.inf):
+                    continue
+                self.best[k] = gc
+                self._add(n, int(p), end, gc, t + float(P.duration[p]))
+                heapq.heappush(self.heap, (gc + self.weight * float(hs[p]), self.counter, len(self.pose) - 1))
+                self.counter += 1
+            if stop():
+                break
+        return self.status
+
+    def _add(self, parent: int, prim: int, pose: np.ndarray, g: float, t: float) -> None:
+        self.pose.append(np.array(pose))
+        self.g.append(float(g))
+        self.t.append(float(t))
+        self.parent.append(parent)
+        self.prim.append(prim)
+
+    def path(self) -> tuple[np.ndarray, np.ndarray]:
+        """The found path's samples: (Q, 3) poses from the start pose on, and (Q,) their times, s."""
+        if self.status != "found":
+            raise RuntimeError("no path: the search has not found the goal")
+        chain = []
+        n = self.goal_node
+        while n > 0:
+            chain.append(n)
+            n = self.parent[n]
+        poses, times = [self.pose[0][None]], [np.zeros(1)]
+        for i, n in enumerate(reversed(chain)):
+            par = self.parent[n]
+            p = self.prim[n]
+            e = self._edges(self.pose[par])[p]
+            tt = self._times(self.t[par])[p]
+            if i == len(chain) - 1:
+                e, tt = e[:self.goal_sample + 1], tt[:self.goal_sample + 1]
+            poses.append(e)
+            times.append(tt)
+        return np.vstack(poses), np.concatenate(times)
 
 
 class PlannerEscape(Escape):
-    """A* waypoints as the CLF's goal, replanned on deadlock (see the module docstring).
+    """Lattice A* over motion primitives, its path tracked by the CLF's goal (see the module docstring).
 
     Parameters
     ----------
     context : EscapeContext
     resolution : float
-        Grid cell, m.
+        Closed-set and heuristic cell, and the single integrator's move, m.
     margin : float
-        Gap every path node keeps to the obstacles at planning time, m.
-    lookahead : float
-        How far ahead along the path the point is that the CLF's goal points at, m.
+        Gap every path sample keeps to the obstacles' predicted positions, m.
+    speed : float
+        Speed of the plan, m/s (clipped to u_max[0] for the unicycle and u_max per axis for the
+        single integrator).
+    step : float
+        Arc length of a unicycle primitive, m.
+    headings : int
+        Heading bins of the unicycle's closed set.
     turn_cost : float
-        Cost per 45 degrees of turning (unicycle), m.
+        Cost per radian of heading change, m/rad.
+    weight : float
+        Heuristic weight (f = g + weight h; 1 is A*).
+    lookahead : float
+        Path distance from the nearest path point to the point the CLF's goal points at, m.
+    reach : float or None
+        Distance of the CLF's goal from the robot, m (None: 2 ``speed``, for gamma_d = 1).
+    goal_tolerance : float
+        A path ends within this of the goal, m.
     pad : float
-        The grid covers the start, the goal and every obstacle plus this, m.
+        The heuristic grid covers start, goal and obstacles plus this, m.
+    budget : float
+        Search time per step on ``clock``, s.
+    expansions : int
+        Most node expansions per step (keeps runs deterministic; see the module docstring).
+    max_expansions : int
+        A search fails after this many expansions.
+    clock : callable
+        () -> seconds; injected for tests (default :func:`time.perf_counter`).
+    check_every : float
+        How often the cached path is re-checked against the predicted obstacles, s.
+    max_deviation : float
+        Replan when the robot is this far from the path, m.
     replan_every : float
-        Least time between two plans, s (a deadlock replans once this has passed).
-    period : float
-        Replan at least this often, s, for the obstacles' new positions.
-    predict : float
-        Each obstacle blocks the region it sweeps over the next ``predict`` seconds, s.
+        Least time between two searches started on a deadlock or a failed search, s.
     eager : bool
-        Plan at the first step (True) or only once a deadlock has been detected (False).
-    clear_distance : float
-        The CLF sees the true goal while the robot, moved straight toward it by this much (default:
-        all the way), keeps ``margin`` from every obstacle where they are now, m.
+        Plan from the first step (True) or only after a detected deadlock (False).
     """
 
     name = "planner"
 
-    def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float = 0.1,
-                 lookahead: float = 0.8, turn_cost: float = 0.1, pad: float = 2.0, replan_every: float = 1.0,
-                 period: float = 2.0, predict: float = 1.0, clear_distance: float = np.inf,
-                 eager: bool = True) -> None:
+    def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float = 0.1, speed: float = 1.0,
+                 step: float = 0.5, headings: int = 16, turn_cost: float = 0.2, weight: float = 1.5,
+                 lookahead: float = 0.6, reach: float | None = None, goal_tolerance: float = 0.25,
+                 pad: float = 3.0, budget: float = 0.012, expansions: int = 40, max_expansions: int = 4000,
+                 clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
+                 max_deviation: float = 1.0, replan_every: float = 1.0, eager: bool = True) -> None:
         super().__init__(context)
-        self.resolution = float(resolution)
-        self.margin = float(margin)
-        self.lookahead = float(lookahead)
-        self.turn_cost = float(turn_cost)
-        self.pad = float(pad)
-        self.replan_steps = max(1, int(round(replan_every / context.dt)))
-        self.period_steps = max(1, int(round(period / context.dt)))
-        self.predict_steps = max(0, int(round(predict / context.dt)))
-        self.clear_distance = float(clear_distance)
+        self.resolution = _finite("resolution", resolution)
+        self.margin = _finite("margin", margin)
+        self.speed = _finite("speed", speed)
+        self.step = _finite("step", step)
+        self.turn_cost = _finite("turn_cost", turn_cost, positive=False)
+        if self.turn_cost < 0:
+            raise ValueError(f"PlannerEscape: turn_cost must be >= 0, got {turn_cost!r}")
+        self.weight = _finite("weight", weight)
+        self.lookahead = _finite("lookahead", lookahead)
+        self.reach = None if reach is None else _finite("reach", reach)
+        self.goal_tolerance = _finite("goal_tolerance", goal_tolerance)
+        self.pad = _finite("pad", pad)
+        self.budget = _finite("budget", budget)
+        self.check_every = _finite("check_every", check_every)
+        self.max_deviation = _finite("max_deviation", max_deviation)
+        self.replan_every = _finite("replan_every", replan_every, positive=False)
+        for name, value in (("headings", headings), ("expansions", expansions), ("max_expansions", max_expansions)):
+            _finite(name, value)
+            if int(value) != value:
+                raise ValueError(f"PlannerEscape: {name} must be a whole number, got {value!r}")
+        if not callable(clock):
+            raise ValueError(f"PlannerEscape: clock must be a callable returning seconds, got {clock!r}")
+        self.headings, self.expansions, self.max_expansions = int(headings), int(expansions), int(max_expansions)
+        self.clock = clock
         self.eager = bool(eager)
-        self.path: np.ndarray | None = None  # (P, 2) waypoints, m
-        self.last_plan = -10**9
-        self.plans = 0
+        dt = context.dt
+        self.check_steps = max(1, int(round(self.check_every / dt)))
+        self.replan_steps = max(1, int(round(self.replan_every / dt)))
+        self.unicycle = context.model.n >= 3
+        u_max = np.asarray(context.model.u_max, dtype=float)
+        self.plan_speed = min(self.speed, float(u_max[0]))
+        scene = Scene(context, 0)
+        self.r_robot = scene.r_robot
+        tr = np.asarray(context.obstacle_position, dtype=float)
+        v_obs = float(np.max(np.hypot(*np.diff(tr, axis=0).transpose(2, 0, 1)))) / dt if tr.shape[0] > 1 and tr.shape[1] else 0.0
+        if self.unicycle:
+            self.primitives = unicycle_primitives(self.plan_speed, float(u_max[1]), self.step, self.turn_cost,
+                                                  self.margin, self.r_robot, v_obs)
+        else:
+            self.plan_speed = min(self.speed, float(u_max.min()))
+            self.primitives = holonomic_primitives(self.plan_speed, self.resolution, self.margin, v_obs)
+        try:  # imported here, not in the first step (the import takes a few hundred ms)
+            import scipy.sparse.csgraph  # noqa: F401
+        except ImportError:
+            pass
+        h0, _ = context.robot.sdf(np.zeros((1, 2)))
+        self.radius = max(0.0, -float(h0[0]))  # the reference point's distance to the robot's boundary
+        self.search: LatticeSearch | None = None
+        self.path: np.ndarray | None = None   # (Q, 2) path positions, m
+        self.path_poses: np.ndarray | None = None  # (Q, 3)
+        self.path_along: np.ndarray | None = None  # (Q,) path length from its start, m
+        self.index = 0
+        self.last_start = -10**9
+        self.last_check = 0
+        self.plans = 0          # searches started
+        self.found = 0          # searches that found a path
+        self.clock_cuts = 0     # steps whose search the clock (not the expansion limit) cut
+        self.search_steps = 0   # steps that expanded nodes
 
-    def plan(self, k: int, x: np.ndarray) -> np.ndarray | None:
-        """Plan from state x among the obstacles at step k; sets and returns :attr:`path` ((P, 2) or None).
+    # -- search -----------------------------------------------------------------------------
+    def start_search(self, k: int, x: np.ndarray) -> LatticeSearch:
+        """A new :class:`LatticeSearch` from state x at step k (not yet run)."""
+        pose = np.array((float(x[0]), float(x[1]), self.context.heading(x)))
+        self.search = LatticeSearch(Scene(self.context, k), pose, self.context.goal[:2], self.primitives,
+                                    self.resolution, self.headings if self.unicycle else 1, self.plan_speed,
+                                    self.margin, self.goal_tolerance, self.weight, self.max_expansions, self.pad,
+                                    self.radius + self.margin)
+        self.last_start, self.plans = k, self.plans + 1
+        return self.search
 
-        When no path avoids the obstacles' predicted sweep, plans again among them as they are at step k.
-        """
-        self.last_plan, self.plans = k, self.plans + 1
-        for ahead in dict.fromkeys((self.predict_steps, 0)):
-            self.path = self._search(k, x, ahead)
-            if self.path is not None:
-                break
-        return self.path
+    def _continue(self, t0: float) -> None:
+        search = self.search
+        quota = search.expanded + self.expansions
+        cut = [False]
 
-    def _search(self, k: int, x: np.ndarray, ahead: int) -> np.ndarray | None:
+        def stop() -> bool:
+            if search.expanded >= quota:
+                return True
+            if self.clock() - t0 >= self.budget:
+                cut[0] = True
+                return True
+            return False
+
+        status = search.run(stop)
+        self.search_steps += 1
+        self.clock_cuts += cut[0] and status == "running"
+        if status == "found":
+            poses, _ = search.path()
+            self._adopt(poses)
+            self.found += 1
+            self.search = None
+        elif status == "failed":
+            self.search = None
+
+    def _adopt(self, poses: np.ndarray) -> None:
+        self.path_poses = poses
+        self.path = poses[:, :2].copy()
+        self.path[-1] = self.context.goal[:2] if np.hypot(*(poses[-1, :2] - self.context.goal[:2])) <= \
+            self.goal_tolerance else self.path[-1]
+        self.path_along = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(self.path, axis=0).T))))
+        self.index = 0
+
+    def _valid(self, k: int) -> bool:
+        """Whether the rest of the path, re-timed from step k, keeps the margin off the predicted obstacles."""
+        rest = self.path_poses[self.index:]
+        t = (self.path_along[self.index:] - self.path_along[self.index]) / self.plan_speed
+        scene = Scene(self.context, k)
+        ok = scene.clearance_ok(rest[1:], t[1:], 0.5 * self.margin)
+        return bool(ok.all())
+
+    # -- the escape interface ---------------------------------------------------------------
+    def goal(self, k: int, x: np.ndarray, rows: CBFRows, deadlocked: bool) -> np.ndarray:
+        t0 = self.clock()
         ctx = self.context
         p = np.asarray(x[:2], dtype=float)
-        later = k + ahead
-        regions = [shapely.convex_hull(shapely.union(a.to_shapely(), b.to_shapely()))
-                   for a, b in zip(ctx.obstacles_at(k), ctx.obstacles_at(later))]
-        blocked = shapely.union_all(regions) if regions else None
-        pts = [p, ctx.goal[:2]] + [np.asarray(g.bounds).reshape(2, 2) for g in regions]
-        lo = np.min(np.vstack(pts), axis=0) - self.pad
-        hi = np.max(np.vstack(pts), axis=0) + self.pad
-        r = self.resolution
-        xs = np.arange(lo[0], hi[0] + r, r)
-        ys = np.arange(lo[1], hi[1] + r, r)
-        unicycle = x.shape[0] >= 3
-        headings = HEADINGS if unicycle else np.array((ctx.start_heading,))
-        verts = np.asarray(ctx.robot.vertices)
-        free = free_nodes(verts, blocked, xs, ys, headings, self.margin)
-        start = (int(round((p[0] - xs[0]) / r)), int(round((p[1] - ys[0]) / r)))
-        goal = (int(round((ctx.goal[0] - xs[0]) / r)), int(round((ctx.goal[1] - ys[0]) / r)))
-        d0 = int(round(ctx.heading(x) / (np.pi / 4))) % 8 if unicycle else 0
-        free[:, start[0], start[1]] = True  # the robot is where it is (the CBF keeps it safe)
-        free[:, goal[0], goal[1]] = True
-        cells = astar(free, start, d0, goal, r, self.turn_cost)
-        if cells is None:
-            return None
-        c = np.asarray(cells, dtype=float)
-        path = np.column_stack((xs[0] + c[:, 0] * r, ys[0] + c[:, 1] * r))
-        path[-1] = ctx.goal[:2]
-        return path
+        if self.path is not None:
+            self._progress(p)
+        if self.search is None:
+            want = False
+            due = k - self.last_start >= self.replan_steps
+            if self.path is None:
+                want = (self.eager and k == 0) or (deadlocked or self.eager and self.plans > 0) and due
+            else:
+                if deadlocked and due:
+                    want = True
+                elif float(np.hypot(*(self.path[self.index] - p))) > self.max_deviation and due:
+                    want = True
+                elif k - self.last_check >= self.check_steps:
+                    self.last_check = k
+                    want = not self._valid(k)
+            if want:
+                self.start_search(k, x)
+        if self.search is not None:
+            self._continue(t0)
+            if self.path is not None:
+                self._progress(p)
+        return self._target(x, p)
 
-    def goal(self, k: int, x: np.ndarray, rows: CBFRows, deadlocked: bool) -> np.ndarray:
+    def _progress(self, p: np.ndarray) -> None:
+        d = np.hypot(self.path[self.index:, 0] - p[0], self.path[self.index:, 1] - p[1])
+        self.index += int(np.argmin(d))
+
+    def _target(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
         ctx = self.context
-        due = k - self.last_plan >= self.replan_steps
-        engaged = self.eager or self.plans > 0
-        if (k == 0 and self.eager) or due and (deadlocked or engaged and k - self.last_plan >= self.period_steps):
-            self.plan(k, x)
         if self.path is None:
             return ctx.goal
-        p = np.asarray(x[:2], dtype=float)
-        to_goal = ctx.goal[:2] - p
-        dist = float(np.hypot(*to_goal))
-        if dist > 1e-9:
-            robot = ctx.robot.transformed(p, ctx.heading(x)).to_shapely()
-            if all(line_clear(robot, o.to_shapely(), to_goal / dist, min(dist, self.clear_distance), self.margin)
-                   for o in ctx.obstacles_at(k)):
-                return ctx.goal  # nothing in the way: the plain CLF is the fastest
-        d = np.hypot(*(self.path - p).T)
-        near = int(np.argmin(d))
-        seg = np.hypot(*np.diff(self.path[near:], axis=0).T)
-        along = np.concatenate(([0.0], np.cumsum(seg)))
-        j = near + int(np.searchsorted(along, self.lookahead, side="right")) - 1
+        along = self.path_along
+        j = int(np.searchsorted(along, along[self.index] + self.lookahead, side="left"))
         if j >= len(self.path) - 1:
             return ctx.goal
         ahead = self.path[j] - p
-        if float(np.hypot(*ahead)) < 1e-9:
+        dist = float(np.hypot(*ahead))
+        if dist < 1e-9:
             return ctx.goal
-        return ctx.carrot(x, ahead)
+        reach = 2.0 * self.plan_speed if self.reach is None else self.reach
+        reach = min(reach, float(np.hypot(*(ctx.goal[:2] - p))))
+        return np.concatenate((p + reach * ahead / dist, ctx.goal[2:]))
