@@ -20,7 +20,8 @@ constant input held for a duration (:func:`unicycle_primitives`, :func:`holonomi
 
 **Collision check.** An expansion checks all its edges at once: each edge is sampled at
 poses close enough that the robot's farthest vertex and the fastest obstacle together move
-less than ``margin`` between two samples; at each sample the robot's exact polygon must keep
+at most 2 ``margin`` between two samples (so between samples the robot keeps clearance >= 0
+when both samples keep ``margin``); at each sample the robot's exact polygon must keep
 the required gap to every obstacle at its *predicted* position at the time the robot would
 be there (the tracks of eq. 3, ``EscapeContext.obstacle_position``, interpolated linearly
 between steps; time along the plan = path length / ``speed``). A bounding-circle test in numpy
@@ -160,40 +161,46 @@ class Primitives:
 
 
 def _n_samples(travel: float, margin: float) -> int:
-    return max(2, int(math.ceil(travel / margin)))
+    return max(2, int(math.ceil(travel / (2.0 * margin))))
 
 
-def unicycle_primitives(speed: float, omega_max: float, step: float, turn_cost: float, margin: float,
-                        reach: float, obstacle_speed: float = 0.0, in_place: bool = True) -> Primitives:
-    """Forward arcs of ``step`` metres at ``speed`` with omega in {-w, -w/2, 0, w/2, w}, and turns in place.
+def unicycle_primitives(speed: float, omega_max: float, duration: float, turn_cost: float, margin: float,
+                        reach: float, obstacle_speed: float = 0.0, slow: float = 0.5,
+                        in_place: bool = True) -> Primitives:
+    """Forward arcs held for ``duration``: v = speed with omega in {-w, -w/2, 0, w/2, w}, v = slow speed with
+    omega in {-w, 0, w}; and turns in place (v = 0, omega = +-w for 45 degrees).
 
     Parameters
     ----------
     speed : float
-        v of the arcs, m/s (within the unicycle's |v| <= u_max[0]).
+        Top v of the arcs, m/s (within the unicycle's |v| <= u_max[0]).
     omega_max : float
         w, rad/s (the unicycle's u_max[1]).
-    step : float
-        Arc length, m.
+    duration : float
+        How long an arc's input is held, s.
     turn_cost : float
         Cost per radian of heading change, m/rad.
     margin : float
         Samples are spaced so that the robot's farthest point (``reach`` m from the reference
-        point) and an obstacle at ``obstacle_speed`` move together at most ``margin`` between two.
+        point) and an obstacle at ``obstacle_speed`` move together at most 2 ``margin`` between two.
     reach : float
         The robot's largest vertex distance from its reference point, m.
     obstacle_speed : float
         Fastest obstacle, m/s.
+    slow : float
+        The slow arcs' v as a fraction of ``speed``.
     in_place : bool
-        Add the turns in place (v = 0, omega = +-w for 45 degrees).
+        Add the turns in place.
 
     Returns
     -------
     Primitives
+        cost = duration x speed (the metres the top speed would cover: time is what costs)
+        + ``turn_cost`` |omega| duration.
     """
-    T = step / speed
     u = [(speed, f * omega_max) for f in (-1.0, -0.5, 0.0, 0.5, 1.0)]
-    dur = [T] * 5
+    u += [(slow * speed, f * omega_max) for f in (-1.0, 0.0, 1.0)]
+    dur = [duration] * len(u)
     if in_place:
         Ti = (math.pi / 4) / omega_max
         u += [(0.0, -omega_max), (0.0, omega_max)]
@@ -204,12 +211,12 @@ def unicycle_primitives(speed: float, omega_max: float, step: float, turn_cost: 
     tau = dur[:, None] * (np.arange(1, S + 1) / S)[None, :]
     local = unicycle_poses(u[:, :1], u[:, 1:], tau)
     length = np.abs(u[:, 0]) * dur
-    cost = length + turn_cost * np.abs(u[:, 1]) * dur + np.where(u[:, 0] == 0.0, step, 0.0)
+    cost = speed * dur + turn_cost * np.abs(u[:, 1]) * dur
     return Primitives(u, dur, tau, local, length, cost, False)
 
 
 def holonomic_primitives(speed: float, cell: float, margin: float, obstacle_speed: float = 0.0) -> Primitives:
-    """The 8 moves of one grid cell (diagonals sqrt(2) cells) at ``speed`` m/s, heading fixed.
+    """The 8 moves of one grid cell (diagonals sqrt(2) cells) at ``speed`` m/s along the move, heading fixed.
 
     Returns
     -------
@@ -236,9 +243,10 @@ class Scene:
         The step that time 0 of :meth:`clearance_ok` refers to.
     """
 
-    def __init__(self, context: EscapeContext, k0: int) -> None:
+    def __init__(self, context: EscapeContext, k0: int, buffers: dict | None = None) -> None:
         self.ctx = context
         self.k0 = int(k0)
+        self.buffers = {} if buffers is None else buffers  # gap -> the obstacles grown by it, prepared
         self.body = np.asarray(context.robot.vertices, dtype=float)  # (V, 2) body frame, m
         self.r_robot = float(np.max(np.hypot(self.body[:, 0], self.body[:, 1])))
         self.geoms = [o.to_shapely() for o in context.obstacles]
@@ -300,9 +308,29 @@ class Scene:
                 continue
             r = rows[sel]
             coords = np.stack((wx[sel] - pos[r, j, 0:1], wy[sel] - pos[r, j, 1:2]), axis=2)  # obstacle frame
-            dist = shapely.distance(shapely.polygons(coords), geom)
-            ok[r] &= dist > gap[r]
+            polys = shapely.polygons(coords)
+            g = gap[r]
+            common = float(g.max())
+            same = g == common
+            if same.any():  # one gap for most samples: an intersection test with the grown obstacle
+                ok[r[same]] &= ~shapely.intersects(polys[same], self.grown(common)[j])
+            if not same.all():
+                ok[r[~same]] &= shapely.distance(polys[~same], geom) > g[~same]
         return ok
+
+    def grown(self, gap: float) -> list:
+        """The obstacles (own frames) grown by ``gap`` metres, prepared; cached per gap.
+
+        A robot polygon that does not intersect one keeps more than about ``gap`` from the
+        obstacle (the round joins of the buffer are 16-gons: up to 0.2 % of ``gap`` less).
+        """
+        got = self.buffers.get(gap)
+        if got is None:
+            got = [shapely.buffer(g, gap, quad_segs=4) for g in self.geoms]
+            for b in got:
+                shapely.prepare(b)
+            self.buffers[gap] = got
+        return got
 
     def clearance(self, pose: np.ndarray) -> float:
         """Exact clearance of the robot at ``pose`` to the obstacles at time 0 (step k0), m."""
@@ -401,12 +429,14 @@ class LatticeSearch:
         The grid covers start, goal and the obstacles now plus this, m.
     radius : float
         The heuristic's disc, m.
+    batch : int
+        Nodes taken off the frontier and expanded together (one vectorised collision check).
     """
 
     def __init__(self, scene: Scene, start: np.ndarray, goal: np.ndarray, primitives: Primitives, cell: float,
                  headings: int, speed: float, margin: float, goal_tolerance: float, weight: float,
-                 max_expansions: int, pad: float, radius: float) -> None:
-        self.scene, self.prims = scene, primitives
+                 max_expansions: int, pad: float, radius: float, batch: int = 1) -> None:
+        self.scene, self.prims, self.batch = scene, primitives, int(batch)
         self.goal = np.asarray(goal[:2], dtype=float)
         self.cell, self.headings, self.speed = cell, headings, speed
         self.margin, self.tol, self.weight, self.max_expansions = margin, goal_tolerance, weight, max_expansions
@@ -483,48 +513,51 @@ class LatticeSearch:
         P = self.prims
         L = P.length[:, None] * (P.tau / P.duration[:, None])  # (P, S) length along each edge
         while self.status == "running":
-            if not self.heap or self.expanded >= self.max_expansions:
+            batch = []
+            while self.heap and len(batch) < self.batch and self.expanded + len(batch) < self.max_expansions:
+                _, _, n = heapq.heappop(self.heap)
+                key = self._key(self.pose[n])
+                if key not in self.closed:
+                    self.closed.add(key)
+                    batch.append(n)
+            if not batch:
                 self.status = "failed"
                 break
-            _, _, n = heapq.heappop(self.heap)
-            pose = self.pose[n]
-            key = self._key(pose)
-            if key in self.closed:
-                continue
-            self.closed.add(key)
-            self.expanded += 1
-            g, t = self.g[n], self.t[n]
-            poses = self._edges(pose)  # (P, S, 3)
-            times = self._times(t)
-            along = g + L
+            self.expanded += len(batch)
+            B = len(batch)
+            g = np.array([self.g[n] for n in batch])
+            t = np.array([self.t[n] for n in batch])
+            poses = np.stack([self._edges(self.pose[n]) for n in batch])  # (B, P, S, 3)
+            times = t[:, None, None] + P.tau[None]
+            along = g[:, None, None] + L[None]
             gap = np.minimum(self.margin, self.gap0 + along * self.margin)  # full margin after 1 m of path
             ok = self.scene.clearance_ok(poses.reshape(-1, 3), times.ravel(), gap.ravel()).reshape(times.shape)
-            # a primitive is usable up to its first bad sample; it counts only if all samples are good
-            good = ok.all(axis=1)
+            # a primitive is usable only if all its samples are; it reaches the goal at a sample
+            # within the tolerance that all samples before it (and it) are good
+            good = ok.all(axis=2)  # (B, P)
             near = np.hypot(poses[..., 0] - self.goal[0], poses[..., 1] - self.goal[1]) <= self.tol
-            prefix = np.cumprod(ok, axis=1).astype(bool)
-            hit = near & prefix
+            hit = near & np.cumprod(ok, axis=2).astype(bool)
             if hit.any():
-                rows = np.flatnonzero(hit.any(axis=1))
-                # the cheapest primitive reaching the goal; the first goal sample along it
-                p = int(rows[np.argmin(P.cost[rows])])
-                self._add(n, p, poses[p, -1], g + P.cost[p], t + P.duration[p])
-                self.goal_node, self.goal_sample = len(self.pose) - 1, int(np.argmax(hit[p]))
+                bi, pi = np.nonzero(hit.any(axis=2))
+                i = int(np.argmin(g[bi] + P.cost[pi]))  # the cheapest (first in order on a tie)
+                b_, p = int(bi[i]), int(pi[i])
+                self._add(batch[b_], p, poses[b_, p, -1], g[b_] + P.cost[p], t[b_] + P.duration[p])
+                self.goal_node, self.goal_sample = len(self.pose) - 1, int(np.argmax(hit[b_, p]))
                 self.status = "found"
                 break
-            ends = poses[:, -1, :]
-            hs = self._h(ends[:, :2])
-            for p in np.flatnonzero(good & np.isfinite(hs)):
-                end = ends[p]
+            ends = poses[:, :, -1, :]  # (B, P, 3)
+            hs = self._h(ends.reshape(-1, 3)[:, :2]).reshape(B, P.cost.shape[0])
+            for b_, p in zip(*np.nonzero(good & np.isfinite(hs))):
+                end = ends[b_, p]
                 k = self._key(end)
                 if k in self.closed:
                     continue
-                gc = g + float(P.cost[p])
+                gc = float(g[b_] + P.cost[p])
                 if gc >= self.best.get(k, math.inf):
                     continue
                 self.best[k] = gc
-                self._add(n, int(p), end, gc, t + float(P.duration[p]))
-                heapq.heappush(self.heap, (gc + self.weight * float(hs[p]), self.counter, len(self.pose) - 1))
+                self._add(batch[b_], int(p), end, gc, float(t[b_] + P.duration[p]))
+                heapq.heappush(self.heap, (gc + self.weight * float(hs[b_, p]), self.counter, len(self.pose) - 1))
                 self.counter += 1
             if stop():
                 break
@@ -537,8 +570,19 @@ class LatticeSearch:
         self.parent.append(parent)
         self.prim.append(prim)
 
-    def path(self) -> tuple[np.ndarray, np.ndarray]:
-        """The found path's samples: (Q, 3) poses from the start pose on, and (Q,) their times, s."""
+    def path(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The found path's samples from the start pose on.
+
+        Returns
+        -------
+        poses : numpy.ndarray
+            (Q, 3) m and rad.
+        times : numpy.ndarray
+            (Q,) s after step ``scene.k0``.
+        speeds : numpy.ndarray
+            (Q,) the reference point's speed on the edge that ends at each sample, m/s (the
+            start: that of the first edge).
+        """
         if self.status != "found":
             raise RuntimeError("no path: the search has not found the goal")
         chain = []
@@ -546,17 +590,20 @@ class LatticeSearch:
         while n > 0:
             chain.append(n)
             n = self.parent[n]
-        poses, times = [self.pose[0][None]], [np.zeros(1)]
+        P = self.prims
+        poses, times, speeds = [self.pose[0][None]], [np.zeros(1)], []
         for i, n in enumerate(reversed(chain)):
-            par = self.parent[n]
-            p = self.prim[n]
+            par, p = self.parent[n], self.prim[n]
             e = self._edges(self.pose[par])[p]
             tt = self._times(self.t[par])[p]
             if i == len(chain) - 1:
                 e, tt = e[:self.goal_sample + 1], tt[:self.goal_sample + 1]
             poses.append(e)
             times.append(tt)
-        return np.vstack(poses), np.concatenate(times)
+            speeds.append(np.full(len(tt), P.length[p] / P.duration[p]))
+        speeds = np.concatenate(speeds) if speeds else np.zeros(0)
+        speeds = np.concatenate((speeds[:1] if speeds.size else np.zeros(1), speeds))
+        return np.vstack(poses), np.concatenate(times), speeds
 
 
 class PlannerEscape(Escape):
@@ -570,10 +617,10 @@ class PlannerEscape(Escape):
     margin : float
         Gap every path sample keeps to the obstacles' predicted positions, m.
     speed : float
-        Speed of the plan, m/s (clipped to u_max[0] for the unicycle and u_max per axis for the
-        single integrator).
-    step : float
-        Arc length of a unicycle primitive, m.
+        Top speed of the plan, m/s (clipped to u_max[0] for the unicycle, to the smaller u_max for
+        the single integrator).
+    duration : float
+        How long a unicycle arc's input is held, s.
     headings : int
         Heading bins of the unicycle's closed set.
     turn_cost : float
@@ -582,8 +629,10 @@ class PlannerEscape(Escape):
         Heuristic weight (f = g + weight h; 1 is A*).
     lookahead : float
         Path distance from the nearest path point to the point the CLF's goal points at, m.
-    reach : float or None
-        Distance of the CLF's goal from the robot, m (None: 2 ``speed``, for gamma_d = 1).
+    reach : float
+        The CLF's goal is ``reach`` times the plan's speed at the look-ahead point from the robot
+        (at least ``lookahead``), s (2 s = 2 / gamma_d for the paper's gamma_d = 1: the CLF then
+        drives at about the plan's speed).
     goal_tolerance : float
         A path ends within this of the goal, m.
     pad : float
@@ -604,40 +653,44 @@ class PlannerEscape(Escape):
         Least time between two searches started on a deadlock or a failed search, s.
     eager : bool
         Plan from the first step (True) or only after a detected deadlock (False).
+    batch : int
+        Frontier nodes expanded together (one vectorised collision check per batch).
     """
 
     name = "planner"
 
-    def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float = 0.1, speed: float = 1.0,
-                 step: float = 0.5, headings: int = 16, turn_cost: float = 0.2, weight: float = 1.5,
-                 lookahead: float = 0.6, reach: float | None = None, goal_tolerance: float = 0.25,
+    def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float = 0.1, speed: float = 2.0,
+                 duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 1.5,
+                 lookahead: float = 0.6, reach: float = 2.0, goal_tolerance: float = 0.25,
                  pad: float = 3.0, budget: float = 0.012, expansions: int = 40, max_expansions: int = 4000,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
-                 max_deviation: float = 1.0, replan_every: float = 1.0, eager: bool = True) -> None:
+                 max_deviation: float = 1.0, replan_every: float = 1.0, eager: bool = True, batch: int = 1) -> None:
         super().__init__(context)
         self.resolution = _finite("resolution", resolution)
         self.margin = _finite("margin", margin)
         self.speed = _finite("speed", speed)
-        self.step = _finite("step", step)
+        self.duration = _finite("duration", duration)
         self.turn_cost = _finite("turn_cost", turn_cost, positive=False)
         if self.turn_cost < 0:
             raise ValueError(f"PlannerEscape: turn_cost must be >= 0, got {turn_cost!r}")
         self.weight = _finite("weight", weight)
         self.lookahead = _finite("lookahead", lookahead)
-        self.reach = None if reach is None else _finite("reach", reach)
+        self.reach = _finite("reach", reach)
         self.goal_tolerance = _finite("goal_tolerance", goal_tolerance)
         self.pad = _finite("pad", pad)
         self.budget = _finite("budget", budget)
         self.check_every = _finite("check_every", check_every)
         self.max_deviation = _finite("max_deviation", max_deviation)
         self.replan_every = _finite("replan_every", replan_every, positive=False)
-        for name, value in (("headings", headings), ("expansions", expansions), ("max_expansions", max_expansions)):
+        for name, value in (("headings", headings), ("expansions", expansions), ("max_expansions", max_expansions),
+                            ("batch", batch)):
             _finite(name, value)
             if int(value) != value:
                 raise ValueError(f"PlannerEscape: {name} must be a whole number, got {value!r}")
         if not callable(clock):
             raise ValueError(f"PlannerEscape: clock must be a callable returning seconds, got {clock!r}")
         self.headings, self.expansions, self.max_expansions = int(headings), int(expansions), int(max_expansions)
+        self.batch = int(batch)
         self.clock = clock
         self.eager = bool(eager)
         dt = context.dt
@@ -646,12 +699,13 @@ class PlannerEscape(Escape):
         self.unicycle = context.model.n >= 3
         u_max = np.asarray(context.model.u_max, dtype=float)
         self.plan_speed = min(self.speed, float(u_max[0]))
-        scene = Scene(context, 0)
+        self._buffers: dict = {}
+        scene = Scene(context, 0, self._buffers)
         self.r_robot = scene.r_robot
         tr = np.asarray(context.obstacle_position, dtype=float)
         v_obs = float(np.max(np.hypot(*np.diff(tr, axis=0).transpose(2, 0, 1)))) / dt if tr.shape[0] > 1 and tr.shape[1] else 0.0
         if self.unicycle:
-            self.primitives = unicycle_primitives(self.plan_speed, float(u_max[1]), self.step, self.turn_cost,
+            self.primitives = unicycle_primitives(self.plan_speed, float(u_max[1]), self.duration, self.turn_cost,
                                                   self.margin, self.r_robot, v_obs)
         else:
             self.plan_speed = min(self.speed, float(u_max.min()))
@@ -678,10 +732,10 @@ class PlannerEscape(Escape):
     def start_search(self, k: int, x: np.ndarray) -> LatticeSearch:
         """A new :class:`LatticeSearch` from state x at step k (not yet run)."""
         pose = np.array((float(x[0]), float(x[1]), self.context.heading(x)))
-        self.search = LatticeSearch(Scene(self.context, k), pose, self.context.goal[:2], self.primitives,
+        self.search = LatticeSearch(Scene(self.context, k, self._buffers), pose, self.context.goal[:2], self.primitives,
                                     self.resolution, self.headings if self.unicycle else 1, self.plan_speed,
                                     self.margin, self.goal_tolerance, self.weight, self.max_expansions, self.pad,
-                                    self.radius + self.margin)
+                                    self.radius + self.margin, self.batch)
         self.last_start, self.plans = k, self.plans + 1
         return self.search
 
@@ -702,28 +756,26 @@ class PlannerEscape(Escape):
         self.search_steps += 1
         self.clock_cuts += cut[0] and status == "running"
         if status == "found":
-            poses, _ = search.path()
-            self._adopt(poses)
+            self._adopt(*search.path())
             self.found += 1
             self.search = None
         elif status == "failed":
             self.search = None
 
-    def _adopt(self, poses: np.ndarray) -> None:
-        self.path_poses = poses
+    def _adopt(self, poses: np.ndarray, times: np.ndarray, speeds: np.ndarray) -> None:
+        self.path_poses, self.path_times, self.path_speeds = poses, times, speeds
         self.path = poses[:, :2].copy()
-        self.path[-1] = self.context.goal[:2] if np.hypot(*(poses[-1, :2] - self.context.goal[:2])) <= \
-            self.goal_tolerance else self.path[-1]
+        if np.hypot(*(poses[-1, :2] - self.context.goal[:2])) <= self.goal_tolerance:
+            self.path[-1] = self.context.goal[:2]
         self.path_along = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(self.path, axis=0).T))))
         self.index = 0
 
     def _valid(self, k: int) -> bool:
-        """Whether the rest of the path, re-timed from step k, keeps the margin off the predicted obstacles."""
-        rest = self.path_poses[self.index:]
-        t = (self.path_along[self.index:] - self.path_along[self.index]) / self.plan_speed
-        scene = Scene(self.context, k)
-        ok = scene.clearance_ok(rest[1:], t[1:], 0.5 * self.margin)
-        return bool(ok.all())
+        """Whether the rest of the path, re-timed from step k, keeps half the margin off the predicted obstacles."""
+        rest = self.path_poses[self.index + 1:]
+        t = self.path_times[self.index + 1:] - self.path_times[self.index]
+        scene = Scene(self.context, k, self._buffers)
+        return bool(scene.clearance_ok(rest, t, 0.5 * self.margin).all())
 
     # -- the escape interface ---------------------------------------------------------------
     def goal(self, k: int, x: np.ndarray, rows: CBFRows, deadlocked: bool) -> np.ndarray:
@@ -769,6 +821,6 @@ class PlannerEscape(Escape):
         dist = float(np.hypot(*ahead))
         if dist < 1e-9:
             return ctx.goal
-        reach = 2.0 * self.plan_speed if self.reach is None else self.reach
+        reach = max(self.reach * float(self.path_speeds[j]), self.lookahead)
         reach = min(reach, float(np.hypot(*(ctx.goal[:2] - p))))
         return np.concatenate((p + reach * ahead / dist, ctx.goal[2:]))
