@@ -650,7 +650,10 @@ class PlannerEscape(Escape):
     max_deviation : float
         Replan when the robot is this far from the path, m.
     replan_every : float
-        Least time between two searches started on a deadlock or a failed search, s.
+        Least time between two searches started on a deadlock, a stall, a deviation or a failed search, s.
+    stall_time, stall_distance : float
+        Replan when the robot has moved less than ``stall_distance`` m in the last ``stall_time`` s
+        (it may be stuck without the detector's deadlock: a body turn the CBF blocks).
     eager : bool
         Plan from the first step (True) or only after a detected deadlock (False).
     batch : int
@@ -662,9 +665,10 @@ class PlannerEscape(Escape):
     def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float = 0.1, speed: float = 2.0,
                  duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 1.5,
                  lookahead: float = 0.6, reach: float = 2.0, goal_tolerance: float = 0.25,
-                 pad: float = 3.0, budget: float = 0.012, expansions: int = 40, max_expansions: int = 4000,
+                 pad: float = 3.0, budget: float = 0.012, expansions: int = 10, max_expansions: int = 4000,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
-                 max_deviation: float = 1.0, replan_every: float = 1.0, eager: bool = True, batch: int = 1) -> None:
+                 max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
+                 stall_distance: float = 0.3, eager: bool = True, batch: int = 1) -> None:
         super().__init__(context)
         self.resolution = _finite("resolution", resolution)
         self.margin = _finite("margin", margin)
@@ -682,6 +686,8 @@ class PlannerEscape(Escape):
         self.check_every = _finite("check_every", check_every)
         self.max_deviation = _finite("max_deviation", max_deviation)
         self.replan_every = _finite("replan_every", replan_every, positive=False)
+        self.stall_time = _finite("stall_time", stall_time)
+        self.stall_distance = _finite("stall_distance", stall_distance)
         for name, value in (("headings", headings), ("expansions", expansions), ("max_expansions", max_expansions),
                             ("batch", batch)):
             _finite(name, value)
@@ -696,6 +702,7 @@ class PlannerEscape(Escape):
         dt = context.dt
         self.check_steps = max(1, int(round(self.check_every / dt)))
         self.replan_steps = max(1, int(round(self.replan_every / dt)))
+        self.stall_steps = max(1, int(round(self.stall_time / dt)))
         self.unicycle = context.model.n >= 3
         u_max = np.asarray(context.model.u_max, dtype=float)
         self.plan_speed = min(self.speed, float(u_max[0]))
@@ -727,6 +734,7 @@ class PlannerEscape(Escape):
         self.found = 0          # searches that found a path
         self.clock_cuts = 0     # steps whose search the clock (not the expansion limit) cut
         self.search_steps = 0   # steps that expanded nodes
+        self._trail: list = []  # the robot's positions, one per step
 
     # -- search -----------------------------------------------------------------------------
     def start_search(self, k: int, x: np.ndarray) -> LatticeSearch:
@@ -780,8 +788,8 @@ class PlannerEscape(Escape):
     # -- the escape interface ---------------------------------------------------------------
     def goal(self, k: int, x: np.ndarray, rows: CBFRows, deadlocked: bool) -> np.ndarray:
         t0 = self.clock()
-        ctx = self.context
         p = np.asarray(x[:2], dtype=float)
+        self._trail.append(p)
         if self.path is not None:
             self._progress(p)
         if self.search is None:
@@ -789,21 +797,29 @@ class PlannerEscape(Escape):
             due = k - self.last_start >= self.replan_steps
             if self.path is None:
                 want = (self.eager and k == 0) or (deadlocked or self.eager and self.plans > 0) and due
-            else:
-                if deadlocked and due:
-                    want = True
-                elif float(np.hypot(*(self.path[self.index] - p))) > self.max_deviation and due:
-                    want = True
-                elif k - self.last_check >= self.check_steps:
-                    self.last_check = k
-                    want = not self._valid(k)
+            elif due and (deadlocked or self._stalled(k, p)
+                          or float(np.hypot(*(self.path[self.index] - p))) > self.max_deviation):
+                want = True
+            elif k - self.last_check >= self.check_steps:
+                self.last_check = k
+                want = not self._valid(k)
             if want:
                 self.start_search(k, x)
         if self.search is not None:
             self._continue(t0)
             if self.path is not None:
                 self._progress(p)
+            elif self.search is not None and self.plans == 1:
+                return np.concatenate((p, self.context.goal[2:]))  # the first plan: hold still until it is done
         return self._target(x, p)
+
+    def _stalled(self, k: int, p: np.ndarray) -> bool:
+        """Whether the robot moved less than ``stall_distance`` over the last ``stall_time`` (and is not at the goal)."""
+        n = self.stall_steps
+        if len(self._trail) <= n or k - self.last_start < n:
+            return False
+        moved = float(np.hypot(*(p - self._trail[-1 - n])))
+        return moved < self.stall_distance and float(np.hypot(*(p - self.context.goal[:2]))) > 2 * self.goal_tolerance
 
     def _progress(self, p: np.ndarray) -> None:
         d = np.hypot(self.path[self.index:, 0] - p[0], self.path[self.index:, 1] - p[1])
