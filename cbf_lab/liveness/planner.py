@@ -166,9 +166,9 @@ def _n_samples(travel: float, margin: float) -> int:
 
 def unicycle_primitives(speed: float, omega_max: float, duration: float, turn_cost: float, margin: float,
                         reach: float, obstacle_speed: float = 0.0, slow: float = 0.5,
-                        in_place: bool = True) -> Primitives:
-    """Forward arcs held for ``duration``: v = speed with omega in {-w, -w/2, 0, w/2, w}, v = slow speed with
-    omega in {-w, 0, w}; and turns in place (v = 0, omega = +-w for 45 degrees).
+                        in_place: bool = True, reverse: bool = True, reverse_cost: float = 2.0) -> Primitives:
+    """Arcs held for ``duration``: v = speed with omega in {-w, -w/2, 0, w/2, w}, v = +-slow speed with
+    omega in {-w, 0, w} (reversing too); and turns in place (v = 0, omega = +-w for 45 degrees).
 
     Parameters
     ----------
@@ -191,6 +191,11 @@ def unicycle_primitives(speed: float, omega_max: float, duration: float, turn_co
         The slow arcs' v as a fraction of ``speed``.
     in_place : bool
         Add the turns in place.
+    reverse : bool
+        Add the reversing arcs (the heading CLF V_theta is zero with the goal straight behind as
+        well as ahead, so a goal behind the robot on the path makes the CLF back up along it).
+    reverse_cost : float
+        Their cost factor.
 
     Returns
     -------
@@ -200,6 +205,8 @@ def unicycle_primitives(speed: float, omega_max: float, duration: float, turn_co
     """
     u = [(speed, f * omega_max) for f in (-1.0, -0.5, 0.0, 0.5, 1.0)]
     u += [(slow * speed, f * omega_max) for f in (-1.0, 0.0, 1.0)]
+    if reverse:
+        u += [(-slow * speed, f * omega_max) for f in (-1.0, 0.0, 1.0)]
     dur = [duration] * len(u)
     if in_place:
         Ti = (math.pi / 4) / omega_max
@@ -211,7 +218,7 @@ def unicycle_primitives(speed: float, omega_max: float, duration: float, turn_co
     tau = dur[:, None] * (np.arange(1, S + 1) / S)[None, :]
     local = unicycle_poses(u[:, :1], u[:, 1:], tau)
     length = np.abs(u[:, 0]) * dur
-    cost = speed * dur + turn_cost * np.abs(u[:, 1]) * dur
+    cost = (speed * dur + turn_cost * np.abs(u[:, 1]) * dur) * np.where(u[:, 0] < 0, reverse_cost, 1.0)
     return Primitives(u, dur, tau, local, length, cost, False)
 
 
@@ -665,7 +672,7 @@ class PlannerEscape(Escape):
     def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float = 0.1, speed: float = 2.0,
                  duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 1.5,
                  lookahead: float = 0.6, reach: float = 2.0, goal_tolerance: float = 0.25,
-                 pad: float = 3.0, budget: float = 0.012, expansions: int = 10, max_expansions: int = 4000,
+                 pad: float = 3.0, budget: float = 0.012, expansions: int = 10, max_expansions: int = 800,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
                  stall_distance: float = 0.3, eager: bool = True, batch: int = 1) -> None:
