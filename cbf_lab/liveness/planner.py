@@ -669,7 +669,7 @@ class PlannerEscape(Escape):
 
     name = "planner"
 
-    def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float = 0.1, speed: float = 2.0,
+    def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float = 0.3, speed: float = 2.0,
                  duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 1.5,
                  lookahead: float = 0.6, reach: float = 2.0, goal_tolerance: float = 0.25,
                  pad: float = 3.0, budget: float = 0.012, expansions: int = 10, max_expansions: int = 800,
