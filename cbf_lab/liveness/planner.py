@@ -675,7 +675,8 @@ class PlannerEscape(Escape):
                  pad: float = 3.0, budget: float = 0.012, expansions: int = 10, max_expansions: int = 800,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
-                 stall_distance: float = 0.3, eager: bool = True, batch: int = 1) -> None:
+                 stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str = "pursuit",
+                 steer_gain: float = 2.0) -> None:
         super().__init__(context)
         self.resolution = _finite("resolution", resolution)
         self.margin = _finite("margin", margin)
@@ -695,6 +696,10 @@ class PlannerEscape(Escape):
         self.replan_every = _finite("replan_every", replan_every, positive=False)
         self.stall_time = _finite("stall_time", stall_time)
         self.stall_distance = _finite("stall_distance", stall_distance)
+        self.steer_gain = _finite("steer_gain", steer_gain, positive=False)
+        if tracking not in ("stanley", "pursuit"):
+            raise ValueError(f"PlannerEscape: tracking must be 'stanley' or 'pursuit', got {tracking!r}")
+        self.tracking = tracking
         for name, value in (("headings", headings), ("expansions", expansions), ("max_expansions", max_expansions),
                             ("batch", batch)):
             _finite(name, value)
@@ -844,6 +849,24 @@ class PlannerEscape(Escape):
         dist = float(np.hypot(*ahead))
         if dist < 1e-9:
             return ctx.goal
-        reach = max(self.reach * float(self.path_speeds[j]), self.lookahead)
-        reach = min(reach, float(np.hypot(*(ctx.goal[:2] - p))))
-        return np.concatenate((p + reach * ahead / dist, ctx.goal[2:]))
+        speed = abs(float(self.path_speeds[j]))
+        reach = min(max(self.reach * speed, self.lookahead), float(np.hypot(*(ctx.goal[:2] - p))))
+        if self.tracking == "pursuit":
+            return np.concatenate((p + reach * ahead / dist, ctx.goal[2:]))
+        # path-heading tracking: the direction of motion along the path at j, turned toward the path
+        # by the lateral offset from the nearest path point (the Stanley steering law)
+        psi = self._direction(j)
+        i = self.index
+        ti = self._direction(i)
+        q = self.path[i]
+        e = math.cos(ti) * (p[1] - q[1]) - math.sin(ti) * (p[0] - q[0])  # > 0: the robot is left of the path
+        phi = psi - math.atan2(self.steer_gain * e, speed + 0.5)
+        return np.concatenate((p + reach * np.array((math.cos(phi), math.sin(phi))), ctx.goal[2:]))
+
+    def _direction(self, j: int) -> float:
+        """Direction of motion along the path at sample j (its heading where the path turns in place), rad."""
+        a, b = self.path[max(j - 1, 0)], self.path[min(j + 1, len(self.path) - 1)]
+        d = b - a
+        if float(np.hypot(*d)) < 1e-6:
+            return float(self.path_poses[j, 2])
+        return math.atan2(d[1], d[0])
