@@ -87,7 +87,13 @@ from cbf_lab.lazy import lazy_import
 
 shapely = lazy_import("shapely")  # on first use: `import cbf_lab` stays light
 
-__all__ = ["PlannerEscape", "Primitives", "LatticeSearch", "Scene", "unicycle_primitives", "holonomic_primitives",
+#: Per-model defaults of :class:`PlannerEscape` (tuned on the bake-off's study seeds, exact CBF with the
+#: guard): margin m, top speed m/s, reach s. The unicycle needs the wider margin (the exact CBF's
+#: discrete guard and its approach-speed limit alpha h slow it near obstacles) and a slower plan.
+DEFAULTS = {"unicycle": {"margin": 0.5, "speed": 1.5, "reach": 2.5},
+            "single_integrator": {"margin": 0.3, "speed": 2.0, "reach": 2.0}}
+
+__all__ = ["PlannerEscape", "DEFAULTS", "Primitives", "LatticeSearch", "Scene", "unicycle_primitives", "holonomic_primitives",
            "unicycle_poses"]
 
 
@@ -621,10 +627,10 @@ class PlannerEscape(Escape):
     context : EscapeContext
     resolution : float
         Closed-set and heuristic cell, and the single integrator's move, m.
-    margin : float
-        Gap every path sample keeps to the obstacles' predicted positions, m.
-    speed : float
-        Top speed of the plan, m/s (clipped to u_max[0] for the unicycle, to the smaller u_max for
+    margin : float or None
+        Gap every path sample keeps to the obstacles' predicted positions, m (None: :data:`DEFAULTS`).
+    speed : float or None
+        Top speed of the plan, m/s (None: :data:`DEFAULTS`) (clipped to u_max[0] for the unicycle, to the smaller u_max for
         the single integrator).
     duration : float
         How long a unicycle arc's input is held, s.
@@ -636,8 +642,8 @@ class PlannerEscape(Escape):
         Heuristic weight (f = g + weight h; 1 is A*).
     lookahead : float
         Path distance from the nearest path point to the point the CLF's goal points at, m.
-    reach : float
-        The CLF's goal is ``reach`` times the plan's speed at the look-ahead point from the robot
+    reach : float or None
+        (None: :data:`DEFAULTS`.) The CLF's goal is ``reach`` times the plan's speed at the look-ahead point from the robot
         (at least ``lookahead``), s (2 s = 2 / gamma_d for the paper's gamma_d = 1: the CLF then
         drives at about the plan's speed).
     goal_tolerance : float
@@ -669,15 +675,20 @@ class PlannerEscape(Escape):
 
     name = "planner"
 
-    def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float = 0.3, speed: float = 2.0,
+    def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float | None = None,
+                 speed: float | None = None,
                  duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 1.5,
-                 lookahead: float = 0.6, reach: float = 2.0, goal_tolerance: float = 0.25,
+                 lookahead: float = 0.6, reach: float | None = None, goal_tolerance: float = 0.25,
                  pad: float = 3.0, budget: float = 0.012, expansions: int = 10, max_expansions: int = 800,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
                  stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str = "pursuit",
                  steer_gain: float = 2.0) -> None:
         super().__init__(context)
+        defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
+        margin = defaults["margin"] if margin is None else margin
+        speed = defaults["speed"] if speed is None else speed
+        reach = defaults["reach"] if reach is None else reach
         self.resolution = _finite("resolution", resolution)
         self.margin = _finite("margin", margin)
         self.speed = _finite("speed", speed)
