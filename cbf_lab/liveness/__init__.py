@@ -6,7 +6,7 @@
 ``"none"``     :class:`~cbf_lab.liveness.escape.NoEscape`   the true goal (the paper)
 ``"tangent"``  :class:`~cbf_lab.liveness.tangent.TangentEscape`  a point along the active obstacle's tangent
 ``"perturb"``  :class:`~cbf_lab.liveness.perturb.PerturbEscape`  the goal direction turned (right-hand rule)
-``"planner"``  :class:`~cbf_lab.liveness.planner.PlannerEscape`  A* waypoints over (x, y, heading)
+``"planner"``  :class:`~cbf_lab.liveness.planner.PlannerEscape`  a lattice A* path over motion primitives
 =============  ===========================================  ==================================
 
 No escape changes a CBF row: each one only chooses the goal the CLF rows (24b)-(24c) see.

@@ -10,65 +10,70 @@ How it works
 **Edges.** Every edge of the search is an exact trajectory of the robot's model with a
 constant input held for a duration (:func:`unicycle_primitives`, :func:`holonomic_primitives`):
 
-* unicycle: forward arcs of ``step`` metres at speed ``speed`` (m/s, at most u_max[0]) with
-  omega in {-w, -w/2, 0, w/2, w}, w = u_max[1] (rad/s), and two turns in place (v = 0,
-  omega = +-w, 45 degrees). Poses along an edge come from the closed-form solution of
-  eq. (2) with (v, omega) constant, so every edge is a motion the unicycle can make within
-  |v| <= u_max[0], |omega| <= u_max[1];
-* single integrator: the 8 grid moves of one ``resolution`` cell at ``speed`` (m/s per axis
-  at most u_max), at the fixed heading (a holonomic grid search).
+* unicycle: arcs held ``duration`` s at v = ``speed`` (at most u_max[0]) with omega in
+  {-w, -w/2, 0, w/2, w}, w = u_max[1], at v = +-``speed``/2 with omega in {-w, 0, w}
+  (reversing too: the heading CLF V_theta is zero with the goal straight behind as well as
+  ahead, so a goal behind the robot on the path backs it up), and turns in place (v = 0,
+  omega = +-w for 45 degrees). Poses along an edge are the closed-form solution of eq. (2)
+  with (v, omega) constant, so every edge is a motion the unicycle can make within its bounds;
+* single integrator: the 8 grid moves of one ``resolution`` cell at ``speed`` along the move
+  (at most the smaller u_max), at the fixed heading: a holonomic grid search.
 
 **Collision check.** An expansion checks all its edges at once: each edge is sampled at
 poses close enough that the robot's farthest vertex and the fastest obstacle together move
 at most 2 ``margin`` between two samples (so between samples the robot keeps clearance >= 0
-when both samples keep ``margin``); at each sample the robot's exact polygon must keep
-the required gap to every obstacle at its *predicted* position at the time the robot would
-be there (the tracks of eq. 3, ``EscapeContext.obstacle_position``, interpolated linearly
-between steps; time along the plan = path length / ``speed``). A bounding-circle test in numpy
-clears most samples; the rest go to one vectorised :func:`shapely.distance` call per obstacle.
-The required gap is ``margin``, ramped from half the start pose's clearance over the first
-metre of path (the robot may start closer than ``margin``, e.g. in a deadlock).
+when both samples keep ``margin``); at each sample the robot's exact polygon must keep the
+required gap to every obstacle at its *predicted* position at the time the robot would be
+there (the tracks of eq. 3, ``EscapeContext.obstacle_position``, linear between steps; time
+along the plan = the primitives' durations). A bounding-circle test in numpy clears most
+samples; the rest go to one vectorised :func:`shapely.intersects` call per obstacle against
+the obstacle grown by the gap (prepared, cached). The required gap is ``margin``, ramped from
+half the start pose's clearance over the first metre of path (a robot stuck in a deadlock
+starts closer than ``margin``).
 
 **Search.** A* over continuous poses with a closed set of (x, y) cells of ``resolution``
-metres and ``headings`` heading bins (hybrid A*), cost = length + ``turn_cost`` per radian
-of heading change, f = g + ``weight`` h. The heuristic h is the 8-connected Dijkstra
-distance from the goal (:func:`scipy.sparse.csgraph.dijkstra`) over the cells that keep the
-robot's inner disc (the reference point's distance to the robot's boundary) plus ``margin``
-off the obstacles that do not move from the planning step on (Euclidean where no grid cell
-applies); moving obstacles enter only through the edge check. The goal is reached when a
+metres and ``headings`` heading bins (hybrid A*); cost = time at top speed (duration x
+``speed``, m) + ``turn_cost`` per radian turned, reversing twice that; f = g + ``weight`` h. The
+heuristic h is the 8-connected Dijkstra distance from the goal
+(:func:`scipy.sparse.csgraph.dijkstra`; Euclidean without scipy or where the grid cannot see
+the start) over the cells that keep the robot's inner disc (the reference point's distance to
+the robot's boundary) plus ``margin`` off the obstacles that do not move from the planning
+step on; moving obstacles enter only through the edge check. The goal is reached when a
 sample comes within ``goal_tolerance`` of the goal position.
 
 **Bounded step time.** The search is anytime across steps (:class:`LatticeSearch`): each step
 it expands at most ``expansions`` nodes and stops earlier once ``budget`` seconds of the
 injected ``clock`` have passed in this step; the frontier is kept and the search resumes at
-the next step (meanwhile the CLF follows the old path, or the true goal). Expansion order
-does not depend on where the search was cut, so the path equals the one-shot search's.
-A search that has expanded ``max_expansions`` nodes fails. A found path is kept (cached) while
-it stays valid: every ``check_every`` seconds its remaining samples, re-timed from now, are
-checked against the predicted obstacles; a plan starts again when that fails, when the
-robot is ``max_deviation`` from the path, or on a detected deadlock (at most once per
-``replan_every`` seconds).
+the next step (meanwhile the CLF follows the old path, or the true goal; during the very first
+search the CLF's goal is the robot's own position: it waits, a few steps). The expansion order
+does not depend on where the search was cut, so the path equals the one-shot search's. A
+search fails after ``max_expansions`` nodes. A found path is cached while it stays valid:
+every ``check_every`` seconds its remaining samples, re-timed from now, are checked against
+the predicted obstacles (half the margin); a search starts again when that fails, and (at
+most once per ``replan_every`` s) on a detected deadlock, on a stall (moved less than
+``stall_distance`` in ``stall_time``) or when the robot is ``max_deviation`` off the path.
 
-**Tracking goal.** The CLF sees a point ``reach`` metres from the robot in the direction of the
-path point ``lookahead`` metres ahead of the path point nearest the robot (pure pursuit): the
-heading CLF V_theta turns the unicycle toward it and V_d drives it at about
-gamma_d reach / 2 m/s (the default reach 2 ``speed`` matches the plan's speed for the paper's
-gamma_d = 1). Once that point is the path's end, and whenever there is no path, the CLF sees
-the true goal.
+**Tracking goal.** The CLF sees a point in the direction of the path point ``lookahead``
+metres (along the path) ahead of the path point nearest the robot (pure pursuit), ``reach``
+x the plan's speed there away from the robot: V_theta turns the unicycle toward it and V_d
+drives it at about gamma_d x that distance / 2. Once that point is the path's end, and
+whenever there is no path, the CLF sees the true goal. (``tracking="stanley"`` steers along
+the path's direction instead, corrected by the lateral offset; it arrived less often.)
 
 Guarantees and limits
 ---------------------
 Only the goal the CLF rows see changes; the CBF rows are untouched, so safety is the CBF's.
 The path is collision-free (with the required gap) at its samples against the obstacles'
 predicted positions at the plan's own timing; the closed loop tracks it only approximately
-(the CLF's speed and turning differ from the plan's, and the CBF may deflect it), so the
-robot may meet obstacles the plan avoided: the CBF, not the planner, keeps it safe, and a
-stale path is re-checked and replanned. The search is resolution-complete at best (no waiting
-and no reversing primitives; the closed set ignores time) and is cut at ``max_expansions``.
-Step time: at most ``expansions`` node expansions and about ``budget`` seconds of search plus
-one expansion's overrun per step. The ``expansions`` limit keeps runs deterministic (the same
-record every time); only when the ``budget`` clock cuts a step earlier (a much slower or loaded
-machine; counted in :attr:`PlannerEscape.clock_cuts`) can two runs differ.
+(the CLF's speed and turning differ from the plan's, and the CBF deflects it), so the robot
+may meet obstacles the plan avoided: the CBF, not the planner, keeps it safe, and a stale path
+is re-checked and replanned. The search is resolution-complete at best (no waiting primitive;
+the closed set ignores time), cut at ``max_expansions``, and nothing guarantees arrival.
+Step time: at most ``expansions`` node expansions and about ``budget`` seconds of search (plus
+one expansion's overrun and, at a search's first step, its heuristic grid: a few ms) per step.
+The ``expansions`` limit keeps runs deterministic (the same record every time); only a step
+that the ``budget`` clock cuts first (a much slower or loaded machine; counted in
+:attr:`PlannerEscape.clock_cuts`) can make two runs differ.
 """
 
 from __future__ import annotations
@@ -671,6 +676,17 @@ class PlannerEscape(Escape):
         Plan from the first step (True) or only after a detected deadlock (False).
     batch : int
         Frontier nodes expanded together (one vectorised collision check per batch).
+    tracking : {"pursuit", "stanley"}
+        How the CLF's goal follows the path (see the module docstring).
+    steer_gain : float
+        The "stanley" tracking's gain on the lateral offset, 1/s.
+
+    Attributes
+    ----------
+    path : numpy.ndarray or None
+        (Q, 2) the path the CLF follows, m (None: none; the CLF sees the true goal).
+    plans, found, clock_cuts, search_steps : int
+        Searches started, searches that found a path, steps the clock cut, steps that searched.
     """
 
     name = "planner"
