@@ -227,16 +227,50 @@ class BakeoffResult:
     def identity(self) -> list[tuple]:
         return [r.identity() for r in self.runs]
 
-    def table(self, set_name: str) -> list[dict[str, Any]]:
-        """One row per pair for one set."""
-        return [{"pair": p, **_aggregate(self.of(p, set_name))} for p in self.pairs if self.of(p, set_name)]
+    def table(self, set_name: str, dynamics: str | None = None) -> list[dict[str, Any]]:
+        """One row per pair for one set (only its runs of one robot model, if ``dynamics`` is given)."""
+        return [{"pair": p, **_aggregate(self.of(p, set_name, dynamics))} for p in self.pairs
+                if self.of(p, set_name, dynamics)]
 
-    def table_markdown(self, set_name: str) -> str:
+    def failures(self, set_name: str) -> list[dict[str, Any]]:
+        """Per pair, its runs of one set that did not arrive, and which other pairs arrive on them.
+
+        Returns
+        -------
+        list of dict
+            One per pair with failures: ``pair``, ``failed`` (list of (seed, dynamics, outcome)),
+            ``solved`` (how many of them some other pair arrives on), and ``by`` ((seed, dynamics)
+            -> the pairs that arrive there).
+        """
+        arrived: dict[tuple, list[str]] = {}
+        for r in self.runs:
+            if r.set == set_name and r.outcome == "arrived":
+                arrived.setdefault((r.seed, r.dynamics), []).append(r.pair)
+        out = []
+        for p in self.pairs:
+            failed = [(r.seed, r.dynamics, r.outcome) for r in self.of(p, set_name) if r.outcome != "arrived"]
+            if failed:
+                by = {(seed, dyn): arrived.get((seed, dyn), []) for seed, dyn, _ in failed}
+                out.append({"pair": p, "failed": failed, "solved": sum(bool(v) for v in by.values()), "by": by})
+        return out
+
+    def failures_markdown(self, set_name: str) -> str:
+        """The runs each pair fails, and whether any pair arrives on them (which makes them solvable)."""
+        lines = ["| pair | failed | of them, another pair arrives | failed runs: seed robot outcome (pairs that arrive) |",
+                 "|---|---|---|---|"]
+        short = {"unicycle": "U", "single_integrator": "SI"}
+        for f in self.failures(set_name):
+            runs = "; ".join(f"{seed} {short.get(dyn, dyn)} {outcome} ({', '.join(f['by'][(seed, dyn)]) or 'none'})"
+                             for seed, dyn, outcome in f["failed"])
+            lines.append(f"| {f['pair']} | {len(f['failed'])} | {f['solved']} | {runs} |")
+        return "\n".join(lines)
+
+    def table_markdown(self, set_name: str, dynamics: str | None = None) -> str:
         head = ("| pair | runs | arrived | collided | deadlocked | timed out moving | infeasible | backup steps (runs) "
                 "| below -1 mm | worst clearance (m) | time to goal (s) | path (m) | median step (ms) | p99 step (ms) "
                 "| max step (ms) |")
         lines = [head, "|" + "---|" * 15]
-        for row in self.table(set_name):
+        for row in self.table(set_name, dynamics):
             lines.append(
                 f"| {row['pair']} | {row['runs']} | {row['arrived']} | {row['collided']} | {row['deadlocked']} "
                 f"| {row['timed_out_moving']} "
@@ -275,11 +309,25 @@ class BakeoffResult:
             "length: median over the arrived runs. Step time: median of the runs' medians, median of their p99, largest "
             "step of all (wall clock on a shared 2-core machine).",
         ]
-        titles = {"study": "The 60 study seeds", "deadlock": "The 20 deadlock scenarios (pocket, gap, parked)",
+        def count(s: str) -> int:
+            return len({(r.seed, r.dynamics) for r in self.runs if r.set == s})
+
+        titles = {"study": f"The {count('study')} study seeds",
+                  "deadlock": f"The {count('deadlock')} deadlock scenarios (pocket, gap, parked)",
                   "paper": "The paper's S1 and S2"}
         for s in SETS:
             if any(r.set == s for r in self.runs):
                 parts += ["", f"## {titles[s]}", "", self.table_markdown(s)]
+                if s == "paper":
+                    continue
+                for dyn, label in (("unicycle", "Unicycle runs"), ("single_integrator", "Single-integrator runs")):
+                    if any(r.set == s and r.dynamics == dyn for r in self.runs):
+                        n = len({r.seed for r in self.runs if r.set == s and r.dynamics == dyn})
+                        parts += ["", f"### {label} ({n})",
+                                  "", self.table_markdown(s, dyn)]
+                if self.failures(s):
+                    parts += ["", "### Runs that do not arrive, and whether any pair arrives on them", "",
+                              self.failures_markdown(s)]
         if any(r.set == "paper" for r in self.runs):
             parts += ["", "### S1 and S2 per pair", "", self.paper_markdown()]
         return "\n".join(parts) + "\n"
