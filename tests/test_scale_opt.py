@@ -20,6 +20,7 @@ from cbf_lab.barriers.scale_opt import (
 from cbf_lab.config import SCALE_OPT_SHAPES as CONFIG_SHAPES
 from cbf_lab.errors import ScaleOptError, ScenarioError
 from cbf_lab.geometry.shapes import PAPER_L_VERTICES
+from cbf_lab.params import SCENARIOS_DIR
 
 pytestmark = pytest.mark.numbers
 
@@ -328,3 +329,22 @@ def test_band_removes_the_s2_hull_collision():
     assert cbf_lab.simulate(sc, dataclasses.replace(base, scale_opt_band=0.0)).collided
     rec = cbf_lab.simulate(sc, base)
     assert not rec.collided and float(np.asarray(rec.clearance).min()) > 0.25
+
+
+def test_authors_moving_rectangles_one_row_per_obstacle():
+    """The authors' unicycle among two moving rectangles (benchmarks/results/scale_opt_authors.md).
+
+    Their code adds one CBF row per obstacle (rows_per_obstacle = 1 in scale_opt_authors.toml): step 0
+    is their omega = 1.8 (10 - 1.5) / 16 = 0.95625 rad/s (rectangle 2's row binds) and the run arrives at
+    step 136 as theirs. Every tied piece as its own row (rows_per_obstacle = 0): a piece of rectangle 1
+    with dbeta/dtheta = -12 binds at omega = 1.8 (6 - 1.5) / 12 = 0.675 rad/s, and the run ends infeasible.
+    """
+    sc = cbf_lab.load_scenario(SCENARIOS_DIR / "scale_opt" / "unicycle_dynamic.toml")
+    params = cbf_lab.load_params("scale_opt_authors", sc.dynamics)
+    assert params.rows_per_obstacle == 1
+    one = cbf_lab.simulate(sc, params)
+    assert np.allclose(one.control[0], [2.0, 0.95625], rtol=0, atol=1e-9)
+    assert one.arrived and one.outcome_step == 136 and round(float(one.clearance.min()), 3) == 0.249
+    every = cbf_lab.simulate(sc, dataclasses.replace(params, rows_per_obstacle=0))
+    assert np.allclose(every.control[0], [2.0, 0.675], rtol=0, atol=1e-9) and every.n_rows[0] == 8
+    assert every.loop_outcome == "infeasible" and every.outcome_step == 30
