@@ -5,7 +5,8 @@ The three scenarios of their ``scaled_optimization/`` folder (jihaoh98/SDF_CBF, 
 settings (``data/params/scale_opt_authors.toml``): the unicycle among two moving rectangles
 (cbf_gamma 1.8, beta_min 1.5), its static variant (cbf_gamma 0.8) and the single integrator with
 one moving bar (cbf_gamma 1.0, beta_min 1.2); their robot, a 2 x 1 rectangle. ``cbf =
-"scale_opt"`` with the default near-active band. Columns: steps until arrival (or the verdict
+"scale_opt"`` with the default near-active band and, as their code, one CBF row per obstacle
+(``rows_per_obstacle = 1``). Columns: steps until arrival (or the verdict
 and its step), the exact minimum signed distance of the robot to the obstacles over the run
 (``Record.clearance``), the median controller step. The authors' side and the commands are in
 ``benchmarks/results/scale_opt_authors.md``.
