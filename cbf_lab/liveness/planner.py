@@ -28,8 +28,9 @@ there (the tracks of eq. 3, ``EscapeContext.obstacle_position``, linear between 
 along the plan = the primitives' durations). A bounding-circle test in numpy clears most
 samples; the rest go to one vectorised :func:`shapely.intersects` call per obstacle against
 the obstacle grown by the gap (prepared, cached). The required gap is ``margin``, ramped from
-half the start pose's clearance over the first metre of path (a robot stuck in a deadlock
-starts closer than ``margin``).
+half the start pose's clearance over the first ``ramp`` metres of path (a robot stuck in a deadlock
+starts closer than ``margin``; a steep ramp leaves it only edges whose clearance grows fast, and a
+robot backed against an obstacle often has none: the search then fails at its first expansion).
 
 **Search.** A* over continuous poses with a closed set of (x, y) cells of ``resolution``
 metres and ``headings`` heading bins (hybrid A*); cost = time at top speed (duration x
@@ -57,7 +58,13 @@ most once per ``replan_every`` s) on a detected deadlock, on a stall (moved less
 metres (along the path) ahead of the path point nearest the robot (pure pursuit), ``reach``
 x the plan's speed there away from the robot: V_theta turns the unicycle toward it and V_d
 drives it at about gamma_d x that distance / 2. Once that point is the path's end, and
-whenever there is no path, the CLF sees the true goal. (``tracking="stanley"`` steers along
+whenever there is no path, the CLF sees the true goal. ``tracking="timed"`` (the unicycle's
+default) keeps the robot to the plan's timing, the one its collision check against the moving
+obstacles used: the speed in that distance is the plan's plus ``sync_gain`` x (path length the
+schedule expects by now - the robot's), clipped to [0, u_max]; the schedule starts at the
+search's step and restarts at every re-check that passes (which re-times the rest of the path
+from the robot's path point). Plain pursuit drives the unicycle faster than the plan (reach
+2.5 s), so it reaches a moving obstacle's crossing before the plan expected it there. (``tracking="stanley"`` steers along
 the path's direction instead, corrected by the lateral offset; it arrived less often.)
 
 Guarantees and limits
@@ -93,10 +100,10 @@ from cbf_lab.lazy import lazy_import
 shapely = lazy_import("shapely")  # on first use: `import cbf_lab` stays light
 
 #: Per-model defaults of :class:`PlannerEscape` (tuned on the bake-off's study seeds, exact CBF with the
-#: guard): margin m, top speed m/s, reach s. The unicycle needs the wider margin (the exact CBF's
+#: guard): margin m, top speed m/s, reach s, tracking. The unicycle needs the wider margin (the exact CBF's
 #: discrete guard and its approach-speed limit alpha h slow it near obstacles) and a slower plan.
-DEFAULTS = {"unicycle": {"margin": 0.5, "speed": 1.5, "reach": 2.5},
-            "single_integrator": {"margin": 0.3, "speed": 2.0, "reach": 2.0}}
+DEFAULTS = {"unicycle": {"margin": 0.5, "speed": 1.5, "reach": 2.5, "tracking": "timed"},
+            "single_integrator": {"margin": 0.3, "speed": 2.0, "reach": 2.0, "tracking": "pursuit"}}
 
 __all__ = ["PlannerEscape", "DEFAULTS", "Primitives", "LatticeSearch", "Scene", "unicycle_primitives", "holonomic_primitives",
            "unicycle_poses"]
@@ -437,7 +444,7 @@ class LatticeSearch:
     speed : float
         m/s; time along the plan = path length / speed (a turn in place: its duration).
     margin : float
-        Required gap to every obstacle, m (ramped from half the start clearance).
+        Required gap to every obstacle, m (ramped from half the start clearance over ``ramp`` m of path).
     goal_tolerance : float
         m.
     weight : float
@@ -449,12 +456,14 @@ class LatticeSearch:
         The heuristic's disc, m.
     batch : int
         Nodes taken off the frontier and expanded together (one vectorised collision check).
+    ramp : float
+        Path length over which the required gap grows from half the start clearance to ``margin``, m.
     """
 
     def __init__(self, scene: Scene, start: np.ndarray, goal: np.ndarray, primitives: Primitives, cell: float,
                  headings: int, speed: float, margin: float, goal_tolerance: float, weight: float,
-                 max_expansions: int, pad: float, radius: float, batch: int = 1) -> None:
-        self.scene, self.prims, self.batch = scene, primitives, int(batch)
+                 max_expansions: int, pad: float, radius: float, batch: int = 1, ramp: float = 1.0) -> None:
+        self.scene, self.prims, self.batch, self.ramp = scene, primitives, int(batch), float(ramp)
         self.goal = np.asarray(goal[:2], dtype=float)
         self.cell, self.headings, self.speed = cell, headings, speed
         self.margin, self.tol, self.weight, self.max_expansions = margin, goal_tolerance, weight, max_expansions
@@ -548,7 +557,7 @@ class LatticeSearch:
             poses = np.stack([self._edges(self.pose[n]) for n in batch])  # (B, P, S, 3)
             times = t[:, None, None] + P.tau[None]
             along = g[:, None, None] + L[None]
-            gap = np.minimum(self.margin, self.gap0 + along * self.margin)  # full margin after 1 m of path
+            gap = np.minimum(self.margin, self.gap0 + along * (self.margin / self.ramp))  # full margin after ramp m of path
             ok = self.scene.clearance_ok(poses.reshape(-1, 3), times.ravel(), gap.ravel()).reshape(times.shape)
             # a primitive is usable only if all its samples are; it reaches the goal at a sample
             # within the tolerance that all samples before it (and it) are good
@@ -676,10 +685,15 @@ class PlannerEscape(Escape):
         Plan from the first step (True) or only after a detected deadlock (False).
     batch : int
         Frontier nodes expanded together (one vectorised collision check per batch).
-    tracking : {"pursuit", "stanley"}
-        How the CLF's goal follows the path (see the module docstring).
+    tracking : {"pursuit", "timed", "stanley"} or None
+        How the CLF's goal follows the path (see the module docstring; None: :data:`DEFAULTS`).
     steer_gain : float
         The "stanley" tracking's gain on the lateral offset, 1/s.
+    sync_gain : float
+        The "timed" tracking's gain on how far the plan's schedule is ahead of the robot (path
+        metres), 1/s.
+    ramp : float
+        Path length over which the required gap grows from half the start clearance to ``margin``, m.
 
     Attributes
     ----------
@@ -693,18 +707,20 @@ class PlannerEscape(Escape):
 
     def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float | None = None,
                  speed: float | None = None,
-                 duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 1.5,
+                 duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 2.0,
                  lookahead: float = 0.6, reach: float | None = None, goal_tolerance: float = 0.25,
-                 pad: float = 3.0, budget: float = 0.012, expansions: int = 10, max_expansions: int = 800,
+                 pad: float = 3.0, budget: float = 0.016, expansions: int = 25, max_expansions: int = 800,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
-                 stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str = "pursuit",
-                 steer_gain: float = 2.0) -> None:
+                 stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str | None = None,
+                 steer_gain: float = 2.0, ramp: float = 3.0,
+                 sync_gain: float = 1.0) -> None:
         super().__init__(context)
         defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
         margin = defaults["margin"] if margin is None else margin
         speed = defaults["speed"] if speed is None else speed
         reach = defaults["reach"] if reach is None else reach
+        tracking = defaults["tracking"] if tracking is None else tracking
         self.resolution = _finite("resolution", resolution)
         self.margin = _finite("margin", margin)
         self.speed = _finite("speed", speed)
@@ -724,8 +740,10 @@ class PlannerEscape(Escape):
         self.stall_time = _finite("stall_time", stall_time)
         self.stall_distance = _finite("stall_distance", stall_distance)
         self.steer_gain = _finite("steer_gain", steer_gain, positive=False)
-        if tracking not in ("stanley", "pursuit"):
-            raise ValueError(f"PlannerEscape: tracking must be 'stanley' or 'pursuit', got {tracking!r}")
+        self.ramp = _finite("ramp", ramp)
+        self.sync_gain = _finite("sync_gain", sync_gain, positive=False)
+        if tracking not in ("stanley", "pursuit", "timed"):
+            raise ValueError(f"PlannerEscape: tracking must be 'stanley', 'pursuit' or 'timed', got {tracking!r}")
         self.tracking = tracking
         for name, value in (("headings", headings), ("expansions", expansions), ("max_expansions", max_expansions),
                             ("batch", batch)):
@@ -745,6 +763,7 @@ class PlannerEscape(Escape):
         self.unicycle = context.model.n >= 3
         u_max = np.asarray(context.model.u_max, dtype=float)
         self.plan_speed = min(self.speed, float(u_max[0]))
+        self.v_cap = float(u_max.min()) if context.model.n < 3 else float(u_max[0])
         self._buffers: dict = {}
         scene = Scene(context, 0, self._buffers)
         self.r_robot = scene.r_robot
@@ -767,6 +786,7 @@ class PlannerEscape(Escape):
         self.path_poses: np.ndarray | None = None  # (Q, 3)
         self.path_along: np.ndarray | None = None  # (Q,) path length from its start, m
         self.index = 0
+        self.sched = (0, 0)  # (step, path sample): the robot was due at that sample at that step
         self.last_start = -10**9
         self.last_check = 0
         self.plans = 0          # searches started
@@ -782,19 +802,20 @@ class PlannerEscape(Escape):
         self.search = LatticeSearch(Scene(self.context, k, self._buffers), pose, self.context.goal[:2], self.primitives,
                                     self.resolution, self.headings if self.unicycle else 1, self.plan_speed,
                                     self.margin, self.goal_tolerance, self.weight, self.max_expansions, self.pad,
-                                    self.radius + self.margin, self.batch)
+                                    self.radius + self.margin, self.batch, self.ramp)
         self.last_start, self.plans = k, self.plans + 1
         return self.search
 
     def _continue(self, t0: float) -> None:
         search = self.search
         quota = search.expanded + self.expansions
+        budget = self.budget
         cut = [False]
 
         def stop() -> bool:
             if search.expanded >= quota:
                 return True
-            if self.clock() - t0 >= self.budget:
+            if self.clock() - t0 >= budget:
                 cut[0] = True
                 return True
             return False
@@ -804,6 +825,7 @@ class PlannerEscape(Escape):
         self.clock_cuts += cut[0] and status == "running"
         if status == "found":
             self._adopt(*search.path())
+            self.sched = (search.scene.k0, 0)
             self.found += 1
             self.search = None
         elif status == "failed":
@@ -822,7 +844,10 @@ class PlannerEscape(Escape):
         rest = self.path_poses[self.index + 1:]
         t = self.path_times[self.index + 1:] - self.path_times[self.index]
         scene = Scene(self.context, k, self._buffers)
-        return bool(scene.clearance_ok(rest, t, 0.5 * self.margin).all())
+        ok = bool(scene.clearance_ok(rest, t, 0.5 * self.margin).all())
+        if ok:
+            self.sched = (k, self.index)  # the timing just checked: from this path sample now
+        return ok
 
     # -- the escape interface ---------------------------------------------------------------
     def goal(self, k: int, x: np.ndarray, rows: CBFRows, deadlocked: bool) -> np.ndarray:
@@ -850,7 +875,7 @@ class PlannerEscape(Escape):
                 self._progress(p)
             elif self.search is not None and self.plans == 1:
                 return np.concatenate((p, self.context.goal[2:]))  # the first plan: hold still until it is done
-        return self._target(x, p)
+        return self._target(x, p, k)
 
     def _stalled(self, k: int, p: np.ndarray) -> bool:
         """Whether the robot moved less than ``stall_distance`` over the last ``stall_time`` (and is not at the goal)."""
@@ -864,7 +889,7 @@ class PlannerEscape(Escape):
         d = np.hypot(self.path[self.index:, 0] - p[0], self.path[self.index:, 1] - p[1])
         self.index += int(np.argmin(d))
 
-    def _target(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def _target(self, x: np.ndarray, p: np.ndarray, k: int = 0) -> np.ndarray:
         ctx = self.context
         if self.path is None:
             return ctx.goal
@@ -877,8 +902,15 @@ class PlannerEscape(Escape):
         if dist < 1e-9:
             return ctx.goal
         speed = abs(float(self.path_speeds[j]))
+        if self.tracking == "timed":
+            # keep to the plan's timing (the one its collision check used): the speed the CLF is
+            # asked for is the plan's, plus sync_gain x how far the schedule is ahead of the robot
+            k_ref, i_ref = self.sched
+            tp = float(self.path_times[i_ref]) + (k - k_ref) * ctx.dt
+            s_sched = float(np.interp(tp, self.path_times, along))
+            speed = min(max(speed + self.sync_gain * (s_sched - float(along[self.index])), 0.0), self.v_cap)
         reach = min(max(self.reach * speed, self.lookahead), float(np.hypot(*(ctx.goal[:2] - p))))
-        if self.tracking == "pursuit":
+        if self.tracking in ("pursuit", "timed"):
             return np.concatenate((p + reach * ahead / dist, ctx.goal[2:]))
         # path-heading tracking: the direction of motion along the path at j, turned toward the path
         # by the lateral offset from the nearest path point (the Stanley steering law)
