@@ -149,7 +149,7 @@ def test_the_expansion_limit_makes_the_search_deterministic_whatever_the_clock()
 @pytest.mark.parametrize("name", ["resolution", "margin", "speed", "duration", "turn_cost", "weight", "lookahead",
                                   "reach", "goal_tolerance", "pad", "budget", "check_every", "max_deviation",
                                   "replan_every", "stall_time", "stall_distance", "headings", "expansions",
-                                  "max_expansions", "batch", "ramp", "sync_gain"])
+                                  "max_expansions", "batch", "ramp", "sync_gain", "speed_gap"])
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_nan_or_infinite_parameters_raise_a_value_error_naming_them(name, bad):
     with pytest.raises(ValueError, match=rf"PlannerEscape: {name} must be"):

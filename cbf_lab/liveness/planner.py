@@ -27,7 +27,8 @@ required gap to every obstacle at its *predicted* position at the time the robot
 there (the tracks of eq. 3, ``EscapeContext.obstacle_position``, linear between steps; time
 along the plan = the primitives' durations). A bounding-circle test in numpy clears most
 samples; the rest go to one vectorised :func:`shapely.intersects` call per obstacle against
-the obstacle grown by the gap (prepared, cached). The required gap is ``margin``, ramped from
+the obstacle grown by the gap (prepared, cached), the gap of a moving obstacle widened by
+``speed_gap`` x its top speed. The required gap is ``margin``, ramped from
 half the start pose's clearance over the first ``ramp`` metres of path (a robot stuck in a deadlock
 starts closer than ``margin``; a steep ramp leaves it only edges whose clearance grows fast, and a
 robot backed against an obstacle often has none: the search then fails at its first expansion).
@@ -268,7 +269,8 @@ class Scene:
         The step that time 0 of :meth:`clearance_ok` refers to.
     """
 
-    def __init__(self, context: EscapeContext, k0: int, buffers: dict | None = None) -> None:
+    def __init__(self, context: EscapeContext, k0: int, buffers: dict | None = None,
+                 gap_scale: np.ndarray | None = None) -> None:
         self.ctx = context
         self.k0 = int(k0)
         self.buffers = {} if buffers is None else buffers  # gap -> the obstacles grown by it, prepared
@@ -284,6 +286,8 @@ class Scene:
         self.centers = np.array(self.centers).reshape(-1, 2)
         self.radii = np.array(self.radii)
         self.track = np.asarray(context.obstacle_position, dtype=float)  # (K + 1, n_obs, 2)
+        n_obs = len(self.geoms)
+        self.gap_scale = np.ones(n_obs) if gap_scale is None else np.asarray(gap_scale, dtype=float).reshape(n_obs)
 
     def positions(self, t: np.ndarray) -> np.ndarray:
         """(N, n_obs, 2) obstacle reference points at times t (s after step k0), linear between steps."""
@@ -319,7 +323,7 @@ class Scene:
         gap = np.broadcast_to(np.asarray(gap, dtype=float), (N,))
         pos = self.positions(t)  # (N, n_obs, 2)
         d = np.hypot(*(poses[:, None, :2] - pos - self.centers[None]).transpose(2, 0, 1))  # (N, n_obs)
-        near = d <= self.r_robot + self.radii[None, :] + gap[:, None]
+        near = d <= self.r_robot + self.radii[None, :] + gap[:, None] * self.gap_scale[None, :]
         if not near.any():
             return ok
         rows = np.flatnonzero(near.any(axis=1))
@@ -332,13 +336,14 @@ class Scene:
             if sel.size == 0:
                 continue
             r = rows[sel]
+            sc = float(self.gap_scale[j])
             coords = np.stack((wx[sel] - pos[r, j, 0:1], wy[sel] - pos[r, j, 1:2]), axis=2)  # obstacle frame
             polys = shapely.polygons(coords)
-            g = gap[r]
+            g = gap[r] * sc
             common = float(g.max())
             same = g == common
             if same.any():  # one gap for most samples: an intersection test with the grown obstacle
-                ok[r[same]] &= ~shapely.intersects(polys[same], self.grown(common)[j])
+                ok[r[same]] &= ~shapely.intersects(polys[same], self.grown_one(common, j))
             if not same.all():
                 ok[r[~same]] &= shapely.distance(polys[~same], geom) > g[~same]
         return ok
@@ -355,6 +360,16 @@ class Scene:
             for b in got:
                 shapely.prepare(b)
             self.buffers[gap] = got
+        return got
+
+    def grown_one(self, gap: float, j: int):
+        """Obstacle j (own frame) grown by ``gap`` metres, prepared; cached per (gap, j)."""
+        key = (gap, j)
+        got = self.buffers.get(key)
+        if got is None:
+            got = shapely.buffer(self.geoms[j], gap, quad_segs=4)
+            shapely.prepare(got)
+            self.buffers[key] = got
         return got
 
     def clearance(self, pose: np.ndarray) -> float:
@@ -689,6 +704,11 @@ class PlannerEscape(Escape):
         How the CLF's goal follows the path (see the module docstring; None: :data:`DEFAULTS`).
     steer_gain : float
         The "stanley" tracking's gain on the lateral offset, 1/s.
+    speed_gap : float
+        Each obstacle's required gap is ``margin`` + ``speed_gap`` x its top speed (s; scaled with
+        the ramp): the CBF's alpha h bound makes the robot give way to an obstacle closing faster
+        than alpha times the clearance, so a path that passes a moving obstacle at ``margin``
+        is one the robot is pushed off.
     sync_gain : float
         The "timed" tracking's gain on how far the plan's schedule is ahead of the robot (path
         metres), 1/s.
@@ -709,12 +729,12 @@ class PlannerEscape(Escape):
                  speed: float | None = None,
                  duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 2.0,
                  lookahead: float = 0.6, reach: float | None = None, goal_tolerance: float = 0.25,
-                 pad: float = 3.0, budget: float = 0.016, expansions: int = 25, max_expansions: int = 800,
+                 pad: float = 3.0, budget: float = 0.018, expansions: int = 20, max_expansions: int = 800,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
                  stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str | None = None,
                  steer_gain: float = 2.0, ramp: float = 3.0,
-                 sync_gain: float = 1.0) -> None:
+                 sync_gain: float = 1.0, speed_gap: float = 0.5) -> None:
         super().__init__(context)
         defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
         margin = defaults["margin"] if margin is None else margin
@@ -742,6 +762,7 @@ class PlannerEscape(Escape):
         self.steer_gain = _finite("steer_gain", steer_gain, positive=False)
         self.ramp = _finite("ramp", ramp)
         self.sync_gain = _finite("sync_gain", sync_gain, positive=False)
+        self.speed_gap = _finite("speed_gap", speed_gap, positive=False)
         if tracking not in ("stanley", "pursuit", "timed"):
             raise ValueError(f"PlannerEscape: tracking must be 'stanley', 'pursuit' or 'timed', got {tracking!r}")
         self.tracking = tracking
@@ -768,7 +789,12 @@ class PlannerEscape(Escape):
         scene = Scene(context, 0, self._buffers)
         self.r_robot = scene.r_robot
         tr = np.asarray(context.obstacle_position, dtype=float)
-        v_obs = float(np.max(np.hypot(*np.diff(tr, axis=0).transpose(2, 0, 1)))) / dt if tr.shape[0] > 1 and tr.shape[1] else 0.0
+        v_each = (np.max(np.hypot(*np.diff(tr, axis=0).transpose(2, 0, 1)), axis=0) / dt if tr.shape[0] > 1 and tr.shape[1]
+                  else np.zeros(tr.shape[1] if tr.ndim == 3 else 0))
+        v_obs = float(v_each.max()) if v_each.size else 0.0
+        # each obstacle's required gap grows with its speed: margin + speed_gap x speed (the CBF's
+        # alpha h bound pushes the robot away from an obstacle that closes faster than alpha h)
+        self.gap_scale = 1.0 + max(0.0, self.speed_gap) * v_each / self.margin
         if self.unicycle:
             self.primitives = unicycle_primitives(self.plan_speed, float(u_max[1]), self.duration, self.turn_cost,
                                                   self.margin, self.r_robot, v_obs)
@@ -799,7 +825,7 @@ class PlannerEscape(Escape):
     def start_search(self, k: int, x: np.ndarray) -> LatticeSearch:
         """A new :class:`LatticeSearch` from state x at step k (not yet run)."""
         pose = np.array((float(x[0]), float(x[1]), self.context.heading(x)))
-        self.search = LatticeSearch(Scene(self.context, k, self._buffers), pose, self.context.goal[:2], self.primitives,
+        self.search = LatticeSearch(Scene(self.context, k, self._buffers, self.gap_scale), pose, self.context.goal[:2], self.primitives,
                                     self.resolution, self.headings if self.unicycle else 1, self.plan_speed,
                                     self.margin, self.goal_tolerance, self.weight, self.max_expansions, self.pad,
                                     self.radius + self.margin, self.batch, self.ramp)
@@ -843,7 +869,7 @@ class PlannerEscape(Escape):
         """Whether the rest of the path, re-timed from step k, keeps half the margin off the predicted obstacles."""
         rest = self.path_poses[self.index + 1:]
         t = self.path_times[self.index + 1:] - self.path_times[self.index]
-        scene = Scene(self.context, k, self._buffers)
+        scene = Scene(self.context, k, self._buffers, self.gap_scale)
         ok = bool(scene.clearance_ok(rest, t, 0.5 * self.margin).all())
         if ok:
             self.sched = (k, self.index)  # the timing just checked: from this path sample now
