@@ -270,7 +270,7 @@ class Scene:
     """
 
     def __init__(self, context: EscapeContext, k0: int, buffers: dict | None = None,
-                 gap_scale: np.ndarray | None = None) -> None:
+                 extra: np.ndarray | None = None) -> None:
         self.ctx = context
         self.k0 = int(k0)
         self.buffers = {} if buffers is None else buffers  # gap -> the obstacles grown by it, prepared
@@ -287,7 +287,7 @@ class Scene:
         self.radii = np.array(self.radii)
         self.track = np.asarray(context.obstacle_position, dtype=float)  # (K + 1, n_obs, 2)
         n_obs = len(self.geoms)
-        self.gap_scale = np.ones(n_obs) if gap_scale is None else np.asarray(gap_scale, dtype=float).reshape(n_obs)
+        self.extra = np.zeros(n_obs) if extra is None else np.asarray(extra, dtype=float).reshape(n_obs)
 
     def positions(self, t: np.ndarray) -> np.ndarray:
         """(N, n_obs, 2) obstacle reference points at times t (s after step k0), linear between steps."""
@@ -299,7 +299,8 @@ class Scene:
         f = (s - i0)[:, None, None]
         return self.track[i0] * (1.0 - f) + self.track[i1] * f
 
-    def clearance_ok(self, poses: np.ndarray, t: np.ndarray, gap: np.ndarray | float) -> np.ndarray:
+    def clearance_ok(self, poses: np.ndarray, t: np.ndarray, gap: np.ndarray | float,
+                     frac: np.ndarray | float = 1.0) -> np.ndarray:
         """Whether the robot at each pose keeps more than ``gap`` from every obstacle at time t.
 
         Parameters
@@ -310,6 +311,8 @@ class Scene:
             (N,) times after step k0, s.
         gap : float or numpy.ndarray
             (N,) required gap, m.
+        frac : float or numpy.ndarray
+            (N,) how much of each obstacle's ``extra`` gap (m, the Scene's) is added to ``gap``.
 
         Returns
         -------
@@ -321,9 +324,10 @@ class Scene:
         if N == 0 or not self.geoms:
             return ok
         gap = np.broadcast_to(np.asarray(gap, dtype=float), (N,))
+        frac = np.broadcast_to(np.asarray(frac, dtype=float), (N,))
         pos = self.positions(t)  # (N, n_obs, 2)
         d = np.hypot(*(poses[:, None, :2] - pos - self.centers[None]).transpose(2, 0, 1))  # (N, n_obs)
-        near = d <= self.r_robot + self.radii[None, :] + gap[:, None] * self.gap_scale[None, :]
+        near = d <= self.r_robot + self.radii[None, :] + gap[:, None] + frac[:, None] * self.extra[None, :]
         if not near.any():
             return ok
         rows = np.flatnonzero(near.any(axis=1))
@@ -336,10 +340,9 @@ class Scene:
             if sel.size == 0:
                 continue
             r = rows[sel]
-            sc = float(self.gap_scale[j])
             coords = np.stack((wx[sel] - pos[r, j, 0:1], wy[sel] - pos[r, j, 1:2]), axis=2)  # obstacle frame
             polys = shapely.polygons(coords)
-            g = gap[r] * sc
+            g = gap[r] + frac[r] * self.extra[j] if self.extra[j] else gap[r]
             common = float(g.max())
             same = g == common
             if same.any():  # one gap for most samples: an intersection test with the grown obstacle
@@ -573,7 +576,9 @@ class LatticeSearch:
             times = t[:, None, None] + P.tau[None]
             along = g[:, None, None] + L[None]
             gap = np.minimum(self.margin, self.gap0 + along * (self.margin / self.ramp))  # full margin after ramp m of path
-            ok = self.scene.clearance_ok(poses.reshape(-1, 3), times.ravel(), gap.ravel()).reshape(times.shape)
+            frac = np.minimum(1.0, along / self.ramp)  # a moving obstacle's extra gap: ramped from 0
+            ok = self.scene.clearance_ok(poses.reshape(-1, 3), times.ravel(), gap.ravel(),
+                                         frac.ravel()).reshape(times.shape)
             # a primitive is usable only if all its samples are; it reaches the goal at a sample
             # within the tolerance that all samples before it (and it) are good
             good = ok.all(axis=2)  # (B, P)
@@ -705,8 +710,8 @@ class PlannerEscape(Escape):
     steer_gain : float
         The "stanley" tracking's gain on the lateral offset, 1/s.
     speed_gap : float
-        Each obstacle's required gap is ``margin`` + ``speed_gap`` x its top speed (s; scaled with
-        the ramp): the CBF's alpha h bound makes the robot give way to an obstacle closing faster
+        Each obstacle's required gap is ``margin`` + ``speed_gap`` x its top speed (s; the extra part
+        ramped in from 0 over ``ramp`` m of path, half of it in the re-check): the CBF's alpha h bound makes the robot give way to an obstacle closing faster
         than alpha times the clearance, so a path that passes a moving obstacle at ``margin``
         is one the robot is pushed off.
     sync_gain : float
@@ -734,7 +739,7 @@ class PlannerEscape(Escape):
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
                  stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str | None = None,
                  steer_gain: float = 2.0, ramp: float = 3.0,
-                 sync_gain: float = 1.0, speed_gap: float = 0.5) -> None:
+                 sync_gain: float = 1.0, speed_gap: float = 0.8) -> None:
         super().__init__(context)
         defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
         margin = defaults["margin"] if margin is None else margin
@@ -794,7 +799,7 @@ class PlannerEscape(Escape):
         v_obs = float(v_each.max()) if v_each.size else 0.0
         # each obstacle's required gap grows with its speed: margin + speed_gap x speed (the CBF's
         # alpha h bound pushes the robot away from an obstacle that closes faster than alpha h)
-        self.gap_scale = 1.0 + max(0.0, self.speed_gap) * v_each / self.margin
+        self.extra = max(0.0, self.speed_gap) * v_each
         if self.unicycle:
             self.primitives = unicycle_primitives(self.plan_speed, float(u_max[1]), self.duration, self.turn_cost,
                                                   self.margin, self.r_robot, v_obs)
@@ -825,7 +830,7 @@ class PlannerEscape(Escape):
     def start_search(self, k: int, x: np.ndarray) -> LatticeSearch:
         """A new :class:`LatticeSearch` from state x at step k (not yet run)."""
         pose = np.array((float(x[0]), float(x[1]), self.context.heading(x)))
-        self.search = LatticeSearch(Scene(self.context, k, self._buffers, self.gap_scale), pose, self.context.goal[:2], self.primitives,
+        self.search = LatticeSearch(Scene(self.context, k, self._buffers, self.extra), pose, self.context.goal[:2], self.primitives,
                                     self.resolution, self.headings if self.unicycle else 1, self.plan_speed,
                                     self.margin, self.goal_tolerance, self.weight, self.max_expansions, self.pad,
                                     self.radius + self.margin, self.batch, self.ramp)
@@ -869,8 +874,8 @@ class PlannerEscape(Escape):
         """Whether the rest of the path, re-timed from step k, keeps half the margin off the predicted obstacles."""
         rest = self.path_poses[self.index + 1:]
         t = self.path_times[self.index + 1:] - self.path_times[self.index]
-        scene = Scene(self.context, k, self._buffers, self.gap_scale)
-        ok = bool(scene.clearance_ok(rest, t, 0.5 * self.margin).all())
+        scene = Scene(self.context, k, self._buffers, self.extra)
+        ok = bool(scene.clearance_ok(rest, t, 0.5 * self.margin, 0.5).all())
         if ok:
             self.sched = (k, self.index)  # the timing just checked: from this path sample now
         return ok
