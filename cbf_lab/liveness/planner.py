@@ -531,6 +531,16 @@ class LatticeSearch:
         h = 0 if self.headings == 1 else int(round(pose[2] / (2 * math.pi / self.headings))) % self.headings
         return (int(math.floor(pose[0] / self.cell)), int(math.floor(pose[1] / self.cell)), h)
 
+    def _keys(self, poses: np.ndarray) -> list:
+        """:meth:`_key` of every pose of a (B, P, 3) array, as nested lists of tuples."""
+        kx = np.floor(poses[..., 0] / self.cell).astype(int).tolist()
+        ky = np.floor(poses[..., 1] / self.cell).astype(int).tolist()
+        if self.headings == 1:
+            kh = np.zeros(poses.shape[:-1], dtype=int).tolist()
+        else:
+            kh = (np.rint(poses[..., 2] / (2 * math.pi / self.headings)).astype(int) % self.headings).tolist()
+        return [list(zip(a, b, c)) for a, b, c in zip(kx, ky, kh)]
+
     def _edges(self, pose: np.ndarray) -> np.ndarray:
         """(P, S, 3) world poses of every primitive's samples from ``pose``."""
         L = self.prims.local
@@ -594,9 +604,10 @@ class LatticeSearch:
                 break
             ends = poses[:, :, -1, :]  # (B, P, 3)
             hs = self._h(ends.reshape(-1, 3)[:, :2]).reshape(B, P.cost.shape[0])
+            keys = self._keys(ends)
             for b_, p in zip(*np.nonzero(good & np.isfinite(hs))):
                 end = ends[b_, p]
-                k = self._key(end)
+                k = keys[b_][p]
                 if k in self.closed:
                     continue
                 gc = float(g[b_] + P.cost[p])
