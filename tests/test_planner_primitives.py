@@ -159,3 +159,50 @@ def test_nan_or_infinite_parameters_raise_a_value_error_naming_them(name, bad):
 def test_a_clock_that_is_not_callable_is_refused():
     with pytest.raises(ValueError, match="clock must be a callable"):
         PlannerEscape(_context(), clock=0.0)
+
+
+def _straight_path(esc, n=101, length=10.0):
+    """Give ``esc`` a straight path along y = 1 at the plan's speed (timed from step 0)."""
+    x = np.linspace(0.0, length, n)
+    poses = np.column_stack((x, np.ones(n), np.zeros(n)))
+    times = x / esc.plan_speed
+    esc._adopt(poses, times, np.full(n, esc.plan_speed))
+    esc.sched = (0, 0)
+
+
+def test_timed_tracking_slows_a_robot_ahead_of_the_schedule_and_hurries_one_behind():
+    ctx = _context(obstacles=[Circle(0.3)], velocity=((0.0, 0.0),))
+    esc = PlannerEscape(ctx, tracking="timed")
+    _straight_path(esc)
+    k = 20  # 2 s: the schedule expects the robot at 2 s x plan speed
+    due = 2.0 * esc.plan_speed
+    reach = {}
+    for name, s in (("ahead", due + 1.0), ("on time", due), ("behind", due - 1.0)):
+        p = np.array((s, 1.0))
+        esc.index = 0
+        esc._progress(p)
+        goal = esc._target(np.array((s, 1.0, 0.0)), p, k)
+        reach[name] = float(np.hypot(*(goal[:2] - p)))
+    assert reach["ahead"] < reach["on time"] < reach["behind"]
+    # on time: the plain pursuit distance (reach x the plan's speed)
+    assert reach["on time"] == pytest.approx(esc.reach * esc.plan_speed)
+    pursuit = PlannerEscape(ctx, tracking="pursuit")
+    _straight_path(pursuit)
+    p = np.array((due + 1.0, 1.0))
+    pursuit._progress(p)
+    assert float(np.hypot(*(pursuit._target(np.array((*p, 0.0)), p, k)[:2] - p))) == pytest.approx(reach["on time"])
+
+
+def test_a_moving_obstacle_needs_the_extra_speed_gap_a_static_one_does_not():
+    # one circle, 1.2 m to the right of the robot's reference point at every step: moving at 0.6 m/s or static
+    for velocity, expect_extra in ((((0.0, 0.0),), False), (((0.6, 0.0),), True)):
+        ctx = _context(obstacles=[Circle(0.3)], velocity=velocity, model=SingleIntegrator(u_max=(2.0, 2.0)))
+        esc = PlannerEscape(ctx, speed_gap=0.8)
+        np.testing.assert_allclose(esc.extra, [0.8 * 0.6 if expect_extra else 0.0], atol=1e-9)
+    scene = Scene(ctx, 0, extra=esc.extra)
+    track = ctx.obstacle_position
+    c0 = scene.clearance(np.array((track[0, 0, 0] - 2.0, track[0, 0, 1], 0.0)))
+    pose = np.array([(track[0, 0, 0] - 2.0, track[0, 0, 1], 0.0)])
+    gap = c0 - 0.2  # the plain gap holds, the gap plus the full extra (0.48 m) does not
+    assert scene.clearance_ok(pose, np.zeros(1), gap, 0.0)[0]
+    assert not scene.clearance_ok(pose, np.zeros(1), gap, 1.0)[0]
