@@ -111,7 +111,8 @@ def test_the_budget_cuts_each_step_and_the_search_resumes_to_the_one_shot_path()
         now[0] += tick
         return now[0]
 
-    budgeted = PlannerEscape(ctx, budget=5 * tick, expansions=10**6, clock=clock)
+    budgeted = PlannerEscape(ctx, budget=5 * tick, expansions=10**6, first_budget=5 * tick, first_expansions=10**6,
+                             clock=clock)
     x0 = np.array((0.0, 1.0, 0.0))
     steps = 0
     expanded = []
@@ -149,7 +150,8 @@ def test_the_expansion_limit_makes_the_search_deterministic_whatever_the_clock()
 @pytest.mark.parametrize("name", ["resolution", "margin", "speed", "duration", "turn_cost", "weight", "lookahead",
                                   "reach", "goal_tolerance", "pad", "budget", "check_every", "max_deviation",
                                   "replan_every", "stall_time", "stall_distance", "headings", "expansions",
-                                  "max_expansions", "batch", "ramp", "sync_gain", "speed_gap"])
+                                  "max_expansions", "batch", "ramp", "sync_gain", "speed_gap", "first_expansions",
+                                  "first_budget"])
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_nan_or_infinite_parameters_raise_a_value_error_naming_them(name, bad):
     with pytest.raises(ValueError, match=rf"PlannerEscape: {name} must be"):
@@ -206,3 +208,13 @@ def test_a_moving_obstacle_needs_the_extra_speed_gap_a_static_one_does_not():
     gap = c0 - 0.2  # the plain gap holds, the gap plus the full extra (0.48 m) does not
     assert scene.clearance_ok(pose, np.zeros(1), gap, 0.0)[0]
     assert not scene.clearance_ok(pose, np.zeros(1), gap, 1.0)[0]
+
+
+def test_the_first_search_step_gets_its_own_quota():
+    ctx = _context()
+    x0 = np.array((0.0, 1.0, 0.0))
+    esc = PlannerEscape(ctx, expansions=3, first_expansions=7, clock=lambda: 0.0)
+    esc.goal(0, x0, None, False)
+    assert esc.search is not None and esc.search.expanded == 7  # step 0: the robot is at rest, waiting
+    esc.goal(1, x0, None, False)
+    assert esc.search is None or esc.search.expanded == 10  # then the per-step quota

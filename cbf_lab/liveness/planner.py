@@ -47,7 +47,8 @@ sample comes within ``goal_tolerance`` of the goal position.
 it expands at most ``expansions`` nodes and stops earlier once ``budget`` seconds of the
 injected ``clock`` have passed in this step; the frontier is kept and the search resumes at
 the next step (meanwhile the CLF follows the old path, or the true goal; during the very first
-search the CLF's goal is the robot's own position: it waits, a few steps). The expansion order
+search the CLF's goal is the robot's own position: it waits, a few steps; that search's first
+step gets ``first_expansions`` and ``first_budget`` instead). The expansion order
 does not depend on where the search was cut, so the path equals the one-shot search's. A
 search fails after ``max_expansions`` nodes. A found path is cached while it stays valid:
 every ``check_every`` seconds its remaining samples, re-timed from now, are checked against
@@ -725,6 +726,10 @@ class PlannerEscape(Escape):
         ramped in from 0 over ``ramp`` m of path, half of it in the re-check): the CBF's alpha h bound makes the robot give way to an obstacle closing faster
         than alpha times the clearance, so a path that passes a moving obstacle at ``margin``
         is one the robot is pushed off.
+    first_expansions, first_budget : int, float
+        ``expansions`` and ``budget`` of the very first search step (the robot is at rest and
+        waits for that plan: a longer first step shortens the wait; one long step per run stays
+        out of the p99 step time).
     sync_gain : float
         The "timed" tracking's gain on how far the plan's schedule is ahead of the robot (path
         metres), 1/s.
@@ -750,7 +755,8 @@ class PlannerEscape(Escape):
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
                  stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str | None = None,
                  steer_gain: float = 2.0, ramp: float = 3.0,
-                 sync_gain: float = 1.0, speed_gap: float = 0.8) -> None:
+                 sync_gain: float = 1.0, speed_gap: float = 0.8,
+                 first_expansions: int = 120, first_budget: float = 0.06) -> None:
         super().__init__(context)
         defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
         margin = defaults["margin"] if margin is None else margin
@@ -779,11 +785,12 @@ class PlannerEscape(Escape):
         self.ramp = _finite("ramp", ramp)
         self.sync_gain = _finite("sync_gain", sync_gain, positive=False)
         self.speed_gap = _finite("speed_gap", speed_gap, positive=False)
+        self.first_budget = _finite("first_budget", first_budget)
         if tracking not in ("stanley", "pursuit", "timed"):
             raise ValueError(f"PlannerEscape: tracking must be 'stanley', 'pursuit' or 'timed', got {tracking!r}")
         self.tracking = tracking
         for name, value in (("headings", headings), ("expansions", expansions), ("max_expansions", max_expansions),
-                            ("batch", batch)):
+                            ("batch", batch), ("first_expansions", first_expansions)):
             _finite(name, value)
             if int(value) != value:
                 raise ValueError(f"PlannerEscape: {name} must be a whole number, got {value!r}")
@@ -791,6 +798,7 @@ class PlannerEscape(Escape):
             raise ValueError(f"PlannerEscape: clock must be a callable returning seconds, got {clock!r}")
         self.headings, self.expansions, self.max_expansions = int(headings), int(expansions), int(max_expansions)
         self.batch = int(batch)
+        self.first_expansions = int(first_expansions)
         self.clock = clock
         self.eager = bool(eager)
         dt = context.dt
@@ -850,8 +858,9 @@ class PlannerEscape(Escape):
 
     def _continue(self, t0: float) -> None:
         search = self.search
-        quota = search.expanded + self.expansions
-        budget = self.budget
+        first = self.search_steps == 0  # step 0: the robot is at rest and waits for this plan anyway
+        quota = search.expanded + (self.first_expansions if first else self.expansions)
+        budget = self.first_budget if first else self.budget
         cut = [False]
 
         def stop() -> bool:
