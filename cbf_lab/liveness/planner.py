@@ -756,7 +756,7 @@ class PlannerEscape(Escape):
                  stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str | None = None,
                  steer_gain: float = 2.0, ramp: float = 3.0,
                  sync_gain: float = 1.0, speed_gap: float = 0.8,
-                 first_expansions: int = 80, first_budget: float = 0.08) -> None:
+                 first_expansions: int = 80, first_budget: float = 0.07) -> None:
         super().__init__(context)
         defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
         margin = defaults["margin"] if margin is None else margin
