@@ -27,9 +27,11 @@ required gap to every obstacle at its *predicted* position at the time the robot
 there (the tracks of eq. 3, ``EscapeContext.obstacle_position``, linear between steps; time
 along the plan = the primitives' durations). A bounding-circle test in numpy clears most
 samples; the rest go to one vectorised :func:`shapely.intersects` call per obstacle against
-the obstacle grown by the gap (prepared, cached). The required gap is ``margin``, ramped from
-half the start pose's clearance over the first metre of path (a robot stuck in a deadlock
-starts closer than ``margin``).
+the obstacle grown by the gap (prepared, cached), the gap of a moving obstacle widened by
+``speed_gap`` x its top speed. The required gap is ``margin``, ramped from
+half the start pose's clearance over the first ``ramp`` metres of path (a robot stuck in a deadlock
+starts closer than ``margin``; a steep ramp leaves it only edges whose clearance grows fast, and a
+robot backed against an obstacle often has none: the search then fails at its first expansion).
 
 **Search.** A* over continuous poses with a closed set of (x, y) cells of ``resolution``
 metres and ``headings`` heading bins (hybrid A*); cost = time at top speed (duration x
@@ -45,7 +47,8 @@ sample comes within ``goal_tolerance`` of the goal position.
 it expands at most ``expansions`` nodes and stops earlier once ``budget`` seconds of the
 injected ``clock`` have passed in this step; the frontier is kept and the search resumes at
 the next step (meanwhile the CLF follows the old path, or the true goal; during the very first
-search the CLF's goal is the robot's own position: it waits, a few steps). The expansion order
+search the CLF's goal is the robot's own position: it waits, a few steps; that search's first
+step gets ``first_expansions`` and ``first_budget`` instead). The expansion order
 does not depend on where the search was cut, so the path equals the one-shot search's. A
 search fails after ``max_expansions`` nodes. A found path is cached while it stays valid:
 every ``check_every`` seconds its remaining samples, re-timed from now, are checked against
@@ -57,7 +60,13 @@ most once per ``replan_every`` s) on a detected deadlock, on a stall (moved less
 metres (along the path) ahead of the path point nearest the robot (pure pursuit), ``reach``
 x the plan's speed there away from the robot: V_theta turns the unicycle toward it and V_d
 drives it at about gamma_d x that distance / 2. Once that point is the path's end, and
-whenever there is no path, the CLF sees the true goal. (``tracking="stanley"`` steers along
+whenever there is no path, the CLF sees the true goal. ``tracking="timed"`` (the unicycle's
+default) keeps the robot to the plan's timing, the one its collision check against the moving
+obstacles used: the speed in that distance is the plan's plus ``sync_gain`` x (path length the
+schedule expects by now - the robot's), clipped to [0, u_max]; the schedule starts at the
+search's step and restarts at every re-check that passes (which re-times the rest of the path
+from the robot's path point). Plain pursuit drives the unicycle faster than the plan (reach
+2.5 s), so it reaches a moving obstacle's crossing before the plan expected it there. (``tracking="stanley"`` steers along
 the path's direction instead, corrected by the lateral offset; it arrived less often.)
 
 Guarantees and limits
@@ -93,10 +102,10 @@ from cbf_lab.lazy import lazy_import
 shapely = lazy_import("shapely")  # on first use: `import cbf_lab` stays light
 
 #: Per-model defaults of :class:`PlannerEscape` (tuned on the bake-off's study seeds, exact CBF with the
-#: guard): margin m, top speed m/s, reach s. The unicycle needs the wider margin (the exact CBF's
+#: guard): margin m, top speed m/s, reach s, tracking. The unicycle needs the wider margin (the exact CBF's
 #: discrete guard and its approach-speed limit alpha h slow it near obstacles) and a slower plan.
-DEFAULTS = {"unicycle": {"margin": 0.5, "speed": 1.5, "reach": 2.5},
-            "single_integrator": {"margin": 0.3, "speed": 2.0, "reach": 2.0}}
+DEFAULTS = {"unicycle": {"margin": 0.5, "speed": 1.5, "reach": 2.5, "tracking": "timed"},
+            "single_integrator": {"margin": 0.3, "speed": 2.0, "reach": 2.0, "tracking": "pursuit"}}
 
 __all__ = ["PlannerEscape", "DEFAULTS", "Primitives", "LatticeSearch", "Scene", "unicycle_primitives", "holonomic_primitives",
            "unicycle_poses"]
@@ -261,7 +270,8 @@ class Scene:
         The step that time 0 of :meth:`clearance_ok` refers to.
     """
 
-    def __init__(self, context: EscapeContext, k0: int, buffers: dict | None = None) -> None:
+    def __init__(self, context: EscapeContext, k0: int, buffers: dict | None = None,
+                 extra: np.ndarray | None = None) -> None:
         self.ctx = context
         self.k0 = int(k0)
         self.buffers = {} if buffers is None else buffers  # gap -> the obstacles grown by it, prepared
@@ -277,6 +287,8 @@ class Scene:
         self.centers = np.array(self.centers).reshape(-1, 2)
         self.radii = np.array(self.radii)
         self.track = np.asarray(context.obstacle_position, dtype=float)  # (K + 1, n_obs, 2)
+        n_obs = len(self.geoms)
+        self.extra = np.zeros(n_obs) if extra is None else np.asarray(extra, dtype=float).reshape(n_obs)
 
     def positions(self, t: np.ndarray) -> np.ndarray:
         """(N, n_obs, 2) obstacle reference points at times t (s after step k0), linear between steps."""
@@ -288,7 +300,8 @@ class Scene:
         f = (s - i0)[:, None, None]
         return self.track[i0] * (1.0 - f) + self.track[i1] * f
 
-    def clearance_ok(self, poses: np.ndarray, t: np.ndarray, gap: np.ndarray | float) -> np.ndarray:
+    def clearance_ok(self, poses: np.ndarray, t: np.ndarray, gap: np.ndarray | float,
+                     frac: np.ndarray | float = 1.0) -> np.ndarray:
         """Whether the robot at each pose keeps more than ``gap`` from every obstacle at time t.
 
         Parameters
@@ -299,6 +312,8 @@ class Scene:
             (N,) times after step k0, s.
         gap : float or numpy.ndarray
             (N,) required gap, m.
+        frac : float or numpy.ndarray
+            (N,) how much of each obstacle's ``extra`` gap (m, the Scene's) is added to ``gap``.
 
         Returns
         -------
@@ -310,9 +325,10 @@ class Scene:
         if N == 0 or not self.geoms:
             return ok
         gap = np.broadcast_to(np.asarray(gap, dtype=float), (N,))
+        frac = np.broadcast_to(np.asarray(frac, dtype=float), (N,))
         pos = self.positions(t)  # (N, n_obs, 2)
         d = np.hypot(*(poses[:, None, :2] - pos - self.centers[None]).transpose(2, 0, 1))  # (N, n_obs)
-        near = d <= self.r_robot + self.radii[None, :] + gap[:, None]
+        near = d <= self.r_robot + self.radii[None, :] + gap[:, None] + frac[:, None] * self.extra[None, :]
         if not near.any():
             return ok
         rows = np.flatnonzero(near.any(axis=1))
@@ -327,11 +343,11 @@ class Scene:
             r = rows[sel]
             coords = np.stack((wx[sel] - pos[r, j, 0:1], wy[sel] - pos[r, j, 1:2]), axis=2)  # obstacle frame
             polys = shapely.polygons(coords)
-            g = gap[r]
+            g = gap[r] + frac[r] * self.extra[j] if self.extra[j] else gap[r]
             common = float(g.max())
             same = g == common
             if same.any():  # one gap for most samples: an intersection test with the grown obstacle
-                ok[r[same]] &= ~shapely.intersects(polys[same], self.grown(common)[j])
+                ok[r[same]] &= ~shapely.intersects(polys[same], self.grown_one(common, j))
             if not same.all():
                 ok[r[~same]] &= shapely.distance(polys[~same], geom) > g[~same]
         return ok
@@ -348,6 +364,16 @@ class Scene:
             for b in got:
                 shapely.prepare(b)
             self.buffers[gap] = got
+        return got
+
+    def grown_one(self, gap: float, j: int):
+        """Obstacle j (own frame) grown by ``gap`` metres, prepared; cached per (gap, j)."""
+        key = (gap, j)
+        got = self.buffers.get(key)
+        if got is None:
+            got = shapely.buffer(self.geoms[j], gap, quad_segs=4)
+            shapely.prepare(got)
+            self.buffers[key] = got
         return got
 
     def clearance(self, pose: np.ndarray) -> float:
@@ -437,7 +463,7 @@ class LatticeSearch:
     speed : float
         m/s; time along the plan = path length / speed (a turn in place: its duration).
     margin : float
-        Required gap to every obstacle, m (ramped from half the start clearance).
+        Required gap to every obstacle, m (ramped from half the start clearance over ``ramp`` m of path).
     goal_tolerance : float
         m.
     weight : float
@@ -449,12 +475,14 @@ class LatticeSearch:
         The heuristic's disc, m.
     batch : int
         Nodes taken off the frontier and expanded together (one vectorised collision check).
+    ramp : float
+        Path length over which the required gap grows from half the start clearance to ``margin``, m.
     """
 
     def __init__(self, scene: Scene, start: np.ndarray, goal: np.ndarray, primitives: Primitives, cell: float,
                  headings: int, speed: float, margin: float, goal_tolerance: float, weight: float,
-                 max_expansions: int, pad: float, radius: float, batch: int = 1) -> None:
-        self.scene, self.prims, self.batch = scene, primitives, int(batch)
+                 max_expansions: int, pad: float, radius: float, batch: int = 1, ramp: float = 1.0) -> None:
+        self.scene, self.prims, self.batch, self.ramp = scene, primitives, int(batch), float(ramp)
         self.goal = np.asarray(goal[:2], dtype=float)
         self.cell, self.headings, self.speed = cell, headings, speed
         self.margin, self.tol, self.weight, self.max_expansions = margin, goal_tolerance, weight, max_expansions
@@ -504,6 +532,16 @@ class LatticeSearch:
         h = 0 if self.headings == 1 else int(round(pose[2] / (2 * math.pi / self.headings))) % self.headings
         return (int(math.floor(pose[0] / self.cell)), int(math.floor(pose[1] / self.cell)), h)
 
+    def _keys(self, poses: np.ndarray) -> list:
+        """:meth:`_key` of every pose of a (B, P, 3) array, as nested lists of tuples."""
+        kx = np.floor(poses[..., 0] / self.cell).astype(int).tolist()
+        ky = np.floor(poses[..., 1] / self.cell).astype(int).tolist()
+        if self.headings == 1:
+            kh = np.zeros(poses.shape[:-1], dtype=int).tolist()
+        else:
+            kh = (np.rint(poses[..., 2] / (2 * math.pi / self.headings)).astype(int) % self.headings).tolist()
+        return [list(zip(a, b, c)) for a, b, c in zip(kx, ky, kh)]
+
     def _edges(self, pose: np.ndarray) -> np.ndarray:
         """(P, S, 3) world poses of every primitive's samples from ``pose``."""
         L = self.prims.local
@@ -548,8 +586,10 @@ class LatticeSearch:
             poses = np.stack([self._edges(self.pose[n]) for n in batch])  # (B, P, S, 3)
             times = t[:, None, None] + P.tau[None]
             along = g[:, None, None] + L[None]
-            gap = np.minimum(self.margin, self.gap0 + along * self.margin)  # full margin after 1 m of path
-            ok = self.scene.clearance_ok(poses.reshape(-1, 3), times.ravel(), gap.ravel()).reshape(times.shape)
+            gap = np.minimum(self.margin, self.gap0 + along * (self.margin / self.ramp))  # full margin after ramp m of path
+            frac = np.minimum(1.0, along / self.ramp)  # a moving obstacle's extra gap: ramped from 0
+            ok = self.scene.clearance_ok(poses.reshape(-1, 3), times.ravel(), gap.ravel(),
+                                         frac.ravel()).reshape(times.shape)
             # a primitive is usable only if all its samples are; it reaches the goal at a sample
             # within the tolerance that all samples before it (and it) are good
             good = ok.all(axis=2)  # (B, P)
@@ -565,9 +605,10 @@ class LatticeSearch:
                 break
             ends = poses[:, :, -1, :]  # (B, P, 3)
             hs = self._h(ends.reshape(-1, 3)[:, :2]).reshape(B, P.cost.shape[0])
+            keys = self._keys(ends)
             for b_, p in zip(*np.nonzero(good & np.isfinite(hs))):
                 end = ends[b_, p]
-                k = self._key(end)
+                k = keys[b_][p]
                 if k in self.closed:
                     continue
                 gc = float(g[b_] + P.cost[p])
@@ -676,10 +717,24 @@ class PlannerEscape(Escape):
         Plan from the first step (True) or only after a detected deadlock (False).
     batch : int
         Frontier nodes expanded together (one vectorised collision check per batch).
-    tracking : {"pursuit", "stanley"}
-        How the CLF's goal follows the path (see the module docstring).
+    tracking : {"pursuit", "timed", "stanley"} or None
+        How the CLF's goal follows the path (see the module docstring; None: :data:`DEFAULTS`).
     steer_gain : float
         The "stanley" tracking's gain on the lateral offset, 1/s.
+    speed_gap : float
+        Each obstacle's required gap is ``margin`` + ``speed_gap`` x its top speed (s; the extra part
+        ramped in from 0 over ``ramp`` m of path, half of it in the re-check): the CBF's alpha h bound makes the robot give way to an obstacle closing faster
+        than alpha times the clearance, so a path that passes a moving obstacle at ``margin``
+        is one the robot is pushed off.
+    first_expansions, first_budget : int, float
+        ``expansions`` and ``budget`` of the very first search step (the robot is at rest and
+        waits for that plan: a longer first step shortens the wait; one long step per run stays
+        out of the p99 step time).
+    sync_gain : float
+        The "timed" tracking's gain on how far the plan's schedule is ahead of the robot (path
+        metres), 1/s.
+    ramp : float
+        Path length over which the required gap grows from half the start clearance to ``margin``, m.
 
     Attributes
     ----------
@@ -693,18 +748,21 @@ class PlannerEscape(Escape):
 
     def __init__(self, context: EscapeContext, resolution: float = 0.25, margin: float | None = None,
                  speed: float | None = None,
-                 duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 1.5,
+                 duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 2.0,
                  lookahead: float = 0.6, reach: float | None = None, goal_tolerance: float = 0.25,
-                 pad: float = 3.0, budget: float = 0.012, expansions: int = 10, max_expansions: int = 800,
+                 pad: float = 3.0, budget: float = 0.018, expansions: int = 20, max_expansions: int = 800,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
-                 stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str = "pursuit",
-                 steer_gain: float = 2.0) -> None:
+                 stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str | None = None,
+                 steer_gain: float = 2.0, ramp: float = 3.0,
+                 sync_gain: float = 1.0, speed_gap: float = 0.8,
+                 first_expansions: int = 80, first_budget: float = 0.07) -> None:
         super().__init__(context)
         defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
         margin = defaults["margin"] if margin is None else margin
         speed = defaults["speed"] if speed is None else speed
         reach = defaults["reach"] if reach is None else reach
+        tracking = defaults["tracking"] if tracking is None else tracking
         self.resolution = _finite("resolution", resolution)
         self.margin = _finite("margin", margin)
         self.speed = _finite("speed", speed)
@@ -724,11 +782,15 @@ class PlannerEscape(Escape):
         self.stall_time = _finite("stall_time", stall_time)
         self.stall_distance = _finite("stall_distance", stall_distance)
         self.steer_gain = _finite("steer_gain", steer_gain, positive=False)
-        if tracking not in ("stanley", "pursuit"):
-            raise ValueError(f"PlannerEscape: tracking must be 'stanley' or 'pursuit', got {tracking!r}")
+        self.ramp = _finite("ramp", ramp)
+        self.sync_gain = _finite("sync_gain", sync_gain, positive=False)
+        self.speed_gap = _finite("speed_gap", speed_gap, positive=False)
+        self.first_budget = _finite("first_budget", first_budget)
+        if tracking not in ("stanley", "pursuit", "timed"):
+            raise ValueError(f"PlannerEscape: tracking must be 'stanley', 'pursuit' or 'timed', got {tracking!r}")
         self.tracking = tracking
         for name, value in (("headings", headings), ("expansions", expansions), ("max_expansions", max_expansions),
-                            ("batch", batch)):
+                            ("batch", batch), ("first_expansions", first_expansions)):
             _finite(name, value)
             if int(value) != value:
                 raise ValueError(f"PlannerEscape: {name} must be a whole number, got {value!r}")
@@ -736,6 +798,7 @@ class PlannerEscape(Escape):
             raise ValueError(f"PlannerEscape: clock must be a callable returning seconds, got {clock!r}")
         self.headings, self.expansions, self.max_expansions = int(headings), int(expansions), int(max_expansions)
         self.batch = int(batch)
+        self.first_expansions = int(first_expansions)
         self.clock = clock
         self.eager = bool(eager)
         dt = context.dt
@@ -745,11 +808,17 @@ class PlannerEscape(Escape):
         self.unicycle = context.model.n >= 3
         u_max = np.asarray(context.model.u_max, dtype=float)
         self.plan_speed = min(self.speed, float(u_max[0]))
+        self.v_cap = float(u_max.min()) if context.model.n < 3 else float(u_max[0])
         self._buffers: dict = {}
         scene = Scene(context, 0, self._buffers)
         self.r_robot = scene.r_robot
         tr = np.asarray(context.obstacle_position, dtype=float)
-        v_obs = float(np.max(np.hypot(*np.diff(tr, axis=0).transpose(2, 0, 1)))) / dt if tr.shape[0] > 1 and tr.shape[1] else 0.0
+        v_each = (np.max(np.hypot(*np.diff(tr, axis=0).transpose(2, 0, 1)), axis=0) / dt if tr.shape[0] > 1 and tr.shape[1]
+                  else np.zeros(tr.shape[1] if tr.ndim == 3 else 0))
+        v_obs = float(v_each.max()) if v_each.size else 0.0
+        # each obstacle's required gap grows with its speed: margin + speed_gap x speed (the CBF's
+        # alpha h bound pushes the robot away from an obstacle that closes faster than alpha h)
+        self.extra = max(0.0, self.speed_gap) * v_each
         if self.unicycle:
             self.primitives = unicycle_primitives(self.plan_speed, float(u_max[1]), self.duration, self.turn_cost,
                                                   self.margin, self.r_robot, v_obs)
@@ -767,6 +836,7 @@ class PlannerEscape(Escape):
         self.path_poses: np.ndarray | None = None  # (Q, 3)
         self.path_along: np.ndarray | None = None  # (Q,) path length from its start, m
         self.index = 0
+        self.sched = (0, 0)  # (step, path sample): the robot was due at that sample at that step
         self.last_start = -10**9
         self.last_check = 0
         self.plans = 0          # searches started
@@ -779,22 +849,24 @@ class PlannerEscape(Escape):
     def start_search(self, k: int, x: np.ndarray) -> LatticeSearch:
         """A new :class:`LatticeSearch` from state x at step k (not yet run)."""
         pose = np.array((float(x[0]), float(x[1]), self.context.heading(x)))
-        self.search = LatticeSearch(Scene(self.context, k, self._buffers), pose, self.context.goal[:2], self.primitives,
+        self.search = LatticeSearch(Scene(self.context, k, self._buffers, self.extra), pose, self.context.goal[:2], self.primitives,
                                     self.resolution, self.headings if self.unicycle else 1, self.plan_speed,
                                     self.margin, self.goal_tolerance, self.weight, self.max_expansions, self.pad,
-                                    self.radius + self.margin, self.batch)
+                                    self.radius + self.margin, self.batch, self.ramp)
         self.last_start, self.plans = k, self.plans + 1
         return self.search
 
     def _continue(self, t0: float) -> None:
         search = self.search
-        quota = search.expanded + self.expansions
+        first = self.search_steps == 0  # step 0: the robot is at rest and waits for this plan anyway
+        quota = search.expanded + (self.first_expansions if first else self.expansions)
+        budget = self.first_budget if first else self.budget
         cut = [False]
 
         def stop() -> bool:
             if search.expanded >= quota:
                 return True
-            if self.clock() - t0 >= self.budget:
+            if self.clock() - t0 >= budget:
                 cut[0] = True
                 return True
             return False
@@ -804,6 +876,7 @@ class PlannerEscape(Escape):
         self.clock_cuts += cut[0] and status == "running"
         if status == "found":
             self._adopt(*search.path())
+            self.sched = (search.scene.k0, 0)
             self.found += 1
             self.search = None
         elif status == "failed":
@@ -821,8 +894,11 @@ class PlannerEscape(Escape):
         """Whether the rest of the path, re-timed from step k, keeps half the margin off the predicted obstacles."""
         rest = self.path_poses[self.index + 1:]
         t = self.path_times[self.index + 1:] - self.path_times[self.index]
-        scene = Scene(self.context, k, self._buffers)
-        return bool(scene.clearance_ok(rest, t, 0.5 * self.margin).all())
+        scene = Scene(self.context, k, self._buffers, self.extra)
+        ok = bool(scene.clearance_ok(rest, t, 0.5 * self.margin, 0.5).all())
+        if ok:
+            self.sched = (k, self.index)  # the timing just checked: from this path sample now
+        return ok
 
     # -- the escape interface ---------------------------------------------------------------
     def goal(self, k: int, x: np.ndarray, rows: CBFRows, deadlocked: bool) -> np.ndarray:
@@ -850,7 +926,7 @@ class PlannerEscape(Escape):
                 self._progress(p)
             elif self.search is not None and self.plans == 1:
                 return np.concatenate((p, self.context.goal[2:]))  # the first plan: hold still until it is done
-        return self._target(x, p)
+        return self._target(x, p, k)
 
     def _stalled(self, k: int, p: np.ndarray) -> bool:
         """Whether the robot moved less than ``stall_distance`` over the last ``stall_time`` (and is not at the goal)."""
@@ -864,7 +940,7 @@ class PlannerEscape(Escape):
         d = np.hypot(self.path[self.index:, 0] - p[0], self.path[self.index:, 1] - p[1])
         self.index += int(np.argmin(d))
 
-    def _target(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def _target(self, x: np.ndarray, p: np.ndarray, k: int = 0) -> np.ndarray:
         ctx = self.context
         if self.path is None:
             return ctx.goal
@@ -877,8 +953,15 @@ class PlannerEscape(Escape):
         if dist < 1e-9:
             return ctx.goal
         speed = abs(float(self.path_speeds[j]))
+        if self.tracking == "timed":
+            # keep to the plan's timing (the one its collision check used): the speed the CLF is
+            # asked for is the plan's, plus sync_gain x how far the schedule is ahead of the robot
+            k_ref, i_ref = self.sched
+            tp = float(self.path_times[i_ref]) + (k - k_ref) * ctx.dt
+            s_sched = float(np.interp(tp, self.path_times, along))
+            speed = min(max(speed + self.sync_gain * (s_sched - float(along[self.index])), 0.0), self.v_cap)
         reach = min(max(self.reach * speed, self.lookahead), float(np.hypot(*(ctx.goal[:2] - p))))
-        if self.tracking == "pursuit":
+        if self.tracking in ("pursuit", "timed"):
             return np.concatenate((p + reach * ahead / dist, ctx.goal[2:]))
         # path-heading tracking: the direction of motion along the path at j, turned toward the path
         # by the lateral offset from the nearest path point (the Stanley steering law)
