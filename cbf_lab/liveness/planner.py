@@ -80,9 +80,13 @@ is re-checked and replanned. The search is resolution-complete at best (no waiti
 the closed set ignores time), cut at ``max_expansions``, and nothing guarantees arrival.
 Step time: at most ``expansions`` node expansions and about ``budget`` seconds of search (plus
 one expansion's overrun and, at a search's first step, its heuristic grid: a few ms) per step.
-The ``expansions`` limit keeps runs deterministic (the same record every time); only a step
-that the ``budget`` clock cuts first (a much slower or loaded machine; counted in
-:attr:`PlannerEscape.clock_cuts`) can make two runs differ.
+The ``expansions`` limit is the budget that acts (20 expansions, about 10 ms here; 80 at the
+first step): it keeps runs deterministic, the same record every time. The ``budget`` clock
+(60 ms; 90 ms at the first step) is a hard cap behind it, set well above what the expansions
+take on a loaded 2-core machine (about 1 ms each), so that it never cuts on a machine like
+this one and a frozen panel is impossible on a slow one; only a step that the clock cuts first
+(counted in :attr:`PlannerEscape.clock_cuts`) can make two runs differ. An 18 ms clock budget
+was tried and cut searches under load, so outcomes moved with the machine's load.
 """
 
 from __future__ import annotations
@@ -750,13 +754,13 @@ class PlannerEscape(Escape):
                  speed: float | None = None,
                  duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 2.0,
                  lookahead: float = 0.6, reach: float | None = None, goal_tolerance: float = 0.25,
-                 pad: float = 3.0, budget: float = 0.018, expansions: int = 20, max_expansions: int = 800,
+                 pad: float = 3.0, budget: float = 0.06, expansions: int = 20, max_expansions: int = 800,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
                  stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str | None = None,
                  steer_gain: float = 2.0, ramp: float = 3.0,
                  sync_gain: float = 1.0, speed_gap: float = 0.8,
-                 first_expansions: int = 80, first_budget: float = 0.07) -> None:
+                 first_expansions: int = 80, first_budget: float = 0.09) -> None:
         super().__init__(context)
         defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
         margin = defaults["margin"] if margin is None else margin
