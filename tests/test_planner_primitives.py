@@ -148,14 +148,38 @@ def test_the_expansion_limit_makes_the_search_deterministic_whatever_the_clock()
 
 
 @pytest.mark.parametrize("name", ["resolution", "margin", "speed", "duration", "turn_cost", "weight", "lookahead",
-                                  "reach", "goal_tolerance", "pad", "budget", "check_every", "max_deviation",
+                                  "reach", "goal_tolerance", "pad", "check_every", "max_deviation",
                                   "replan_every", "stall_time", "stall_distance", "headings", "expansions",
-                                  "max_expansions", "batch", "ramp", "sync_gain", "speed_gap", "first_expansions",
-                                  "first_budget"])
+                                  "max_expansions", "batch", "ramp", "sync_gain", "speed_gap", "first_expansions"])
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_nan_or_infinite_parameters_raise_a_value_error_naming_them(name, bad):
     with pytest.raises(ValueError, match=rf"PlannerEscape: {name} must be"):
         PlannerEscape(_context(), **{name: bad})
+
+
+@pytest.mark.parametrize("name", ["budget", "first_budget"])
+@pytest.mark.parametrize("bad", [math.nan, -math.inf, 0.0, -1.0])
+def test_a_clock_budget_is_positive_or_inf(name, bad):
+    with pytest.raises(ValueError, match=rf"PlannerEscape: {name} must be"):
+        PlannerEscape(_context(), **{name: bad})
+
+
+def test_by_default_no_clock_cuts_a_search():
+    calls = []
+
+    def clock() -> float:  # a clock that races: one hour per call
+        calls.append(None)
+        return 3600.0 * len(calls)
+
+    a = PlannerEscape(_context(), clock=clock)
+    b = PlannerEscape(_context())
+    x0 = np.array((0.0, 1.0, 0.0))
+    for k in range(400):
+        np.testing.assert_array_equal(a.goal(k, x0, None, False), b.goal(k, x0, None, False))
+        if a.path is not None:
+            break
+    assert a.path is not None and a.clock_cuts == 0
+    np.testing.assert_array_equal(a.path_poses, b.path_poses)
 
 
 def test_a_clock_that_is_not_callable_is_refused():

@@ -80,13 +80,14 @@ is re-checked and replanned. The search is resolution-complete at best (no waiti
 the closed set ignores time), cut at ``max_expansions``, and nothing guarantees arrival.
 Step time: at most ``expansions`` node expansions and about ``budget`` seconds of search (plus
 one expansion's overrun and, at a search's first step, its heuristic grid: a few ms) per step.
-The ``expansions`` limit is the budget that acts (20 expansions, about 10 ms here; 80 at the
-first step): it keeps runs deterministic, the same record every time. The ``budget`` clock
-(60 ms; 90 ms at the first step) is a hard cap behind it, set well above what the expansions
-take on a loaded 2-core machine (about 1 ms each), so that it never cuts on a machine like
-this one and a frozen panel is impossible on a slow one; only a step that the clock cuts first
-(counted in :attr:`PlannerEscape.clock_cuts`) can make two runs differ. An 18 ms clock budget
-was tried and cut searches under load, so outcomes moved with the machine's load.
+The ``expansions`` quota is the budget that acts by default (20 expansions per step, about
+0.5 ms each on a quiet 2-core machine; 80 at the very first step): a budget of work, not of
+wall time, so a run is the same record every time on one machine, whatever its load. A wall
+``budget`` on the injected ``clock`` (default inf: off) can cap a step's search as well, for
+a live panel on a slow machine; a step the clock cuts first (counted in
+:attr:`PlannerEscape.clock_cuts`) then makes the run depend on the machine's load. Clock
+budgets of 18 ms and 60 ms were tried as defaults: under load (four processes on two cores)
+they cut searches and the stored bake-off could not be reproduced.
 """
 
 from __future__ import annotations
@@ -701,7 +702,8 @@ class PlannerEscape(Escape):
     pad : float
         The heuristic grid covers start, goal and obstacles plus this, m.
     budget : float
-        Search time per step on ``clock``, s.
+        Search time per step on ``clock``, s (default inf: no clock cut, so runs are
+        deterministic; a live panel may set one, see the module docstring).
     expansions : int
         Most node expansions per step (keeps runs deterministic; see the module docstring).
     max_expansions : int
@@ -754,13 +756,13 @@ class PlannerEscape(Escape):
                  speed: float | None = None,
                  duration: float = 0.4, headings: int = 16, turn_cost: float = 0.2, weight: float = 2.0,
                  lookahead: float = 0.6, reach: float | None = None, goal_tolerance: float = 0.25,
-                 pad: float = 3.0, budget: float = 0.06, expansions: int = 20, max_expansions: int = 800,
+                 pad: float = 3.0, budget: float = math.inf, expansions: int = 20, max_expansions: int = 800,
                  clock: Callable[[], float] = time.perf_counter, check_every: float = 0.5,
                  max_deviation: float = 1.0, replan_every: float = 1.0, stall_time: float = 2.0,
                  stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str | None = None,
                  steer_gain: float = 2.0, ramp: float = 3.0,
                  sync_gain: float = 1.0, speed_gap: float = 0.8,
-                 first_expansions: int = 80, first_budget: float = 0.09) -> None:
+                 first_expansions: int = 80, first_budget: float = math.inf) -> None:
         super().__init__(context)
         defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
         margin = defaults["margin"] if margin is None else margin
@@ -779,7 +781,7 @@ class PlannerEscape(Escape):
         self.reach = _finite("reach", reach)
         self.goal_tolerance = _finite("goal_tolerance", goal_tolerance)
         self.pad = _finite("pad", pad)
-        self.budget = _finite("budget", budget)
+        self.budget = _finite("budget", budget, allow_inf=True)
         self.check_every = _finite("check_every", check_every)
         self.max_deviation = _finite("max_deviation", max_deviation)
         self.replan_every = _finite("replan_every", replan_every, positive=False)
@@ -789,7 +791,7 @@ class PlannerEscape(Escape):
         self.ramp = _finite("ramp", ramp)
         self.sync_gain = _finite("sync_gain", sync_gain, positive=False)
         self.speed_gap = _finite("speed_gap", speed_gap, positive=False)
-        self.first_budget = _finite("first_budget", first_budget)
+        self.first_budget = _finite("first_budget", first_budget, allow_inf=True)
         if tracking not in ("stanley", "pursuit", "timed"):
             raise ValueError(f"PlannerEscape: tracking must be 'stanley', 'pursuit' or 'timed', got {tracking!r}")
         self.tracking = tracking

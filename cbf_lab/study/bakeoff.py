@@ -174,6 +174,10 @@ def run_pair(set_name: str, seed: int, dynamics: str, method: str, escape: str, 
     )
 
 
+#: The failure table lists a pair's failed runs one by one up to this many (beyond: only those no pair solves).
+LIST_FAILURES = 10
+
+
 def _task(task: tuple) -> BakeoffRun:
     try:
         return run_pair(*task)
@@ -260,8 +264,12 @@ class BakeoffResult:
                  "|---|---|---|---|"]
         short = {"unicycle": "U", "single_integrator": "SI"}
         for f in self.failures(set_name):
-            runs = "; ".join(f"{seed} {short.get(dyn, dyn)} {outcome} ({', '.join(f['by'][(seed, dyn)]) or 'none'})"
-                             for seed, dyn, outcome in f["failed"])
+            if len(f["failed"]) > LIST_FAILURES:
+                unsolved = [f"{seed} {short.get(dyn, dyn)}" for seed, dyn, _ in f["failed"] if not f["by"][(seed, dyn)]]
+                runs = f"(more than {LIST_FAILURES}; no pair arrives on: {', '.join(unsolved) or 'none of them'})"
+            else:
+                runs = "; ".join(f"{seed} {short.get(dyn, dyn)} {outcome} ({', '.join(f['by'][(seed, dyn)]) or 'none'})"
+                                 for seed, dyn, outcome in f["failed"])
             lines.append(f"| {f['pair']} | {len(f['failed'])} | {f['solved']} | {runs} |")
         return "\n".join(lines)
 
