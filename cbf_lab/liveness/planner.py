@@ -81,7 +81,7 @@ the closed set ignores time), cut at ``max_expansions``, and nothing guarantees 
 Step time: at most ``expansions`` node expansions and about ``budget`` seconds of search (plus
 one expansion's overrun and, at a search's first step, its heuristic grid: a few ms) per step.
 The ``expansions`` quota is the budget that acts by default (20 expansions per step, about
-0.5 ms each on a quiet 2-core machine; 80 at the very first step): a budget of work, not of
+0.5 ms each on a quiet 2-core machine; 40 at the very first step, which also builds the heuristic grid: about 50 ms): a budget of work, not of
 wall time, so a run is the same record every time on one machine, whatever its load. A wall
 ``budget`` on the injected ``clock`` (default inf: off) can cap a step's search as well, for
 a live panel on a slow machine; a step the clock cuts first (counted in
@@ -762,7 +762,7 @@ class PlannerEscape(Escape):
                  stall_distance: float = 0.3, eager: bool = True, batch: int = 1, tracking: str | None = None,
                  steer_gain: float = 2.0, ramp: float = 3.0,
                  sync_gain: float = 1.0, speed_gap: float = 0.8,
-                 first_expansions: int = 80, first_budget: float = math.inf) -> None:
+                 first_expansions: int = 40, first_budget: float = math.inf) -> None:
         super().__init__(context)
         defaults = DEFAULTS["unicycle" if context.model.n >= 3 else "single_integrator"]
         margin = defaults["margin"] if margin is None else margin
