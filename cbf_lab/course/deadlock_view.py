@@ -146,8 +146,11 @@ def fig_control_plane(pic: StepPicture, title: str = "") -> Figure:
     return fig
 
 
-def fig_escapes(records: dict[str, Record], title: str = "") -> Figure:
-    """The same scenario under several escapes: one scene panel per run, at its last state, with its path."""
+def fig_escapes(records: dict[str, Record], title: str = "", key: str = "escape") -> Figure:
+    """The same scenario under several escapes: one scene panel per run, at its last state, with its path.
+
+    ``key`` names what the dict's keys are (each panel is titled ``"<key> = <name>"``).
+    """
     names = list(records)
     fig = Figure(figsize=(4.2 * len(names), 4.6), layout="constrained")
     lo, hi = scene_extent(list(records.values()), pad=1.0)
@@ -161,7 +164,7 @@ def fig_escapes(records: dict[str, Record], title: str = "") -> Figure:
         ax.set_xlabel("x (m)")
         if j == 0:
             ax.set_ylabel("y (m)")
-        ax.set_title(f"escape = {name}\n{outcome_text(rec)}", fontsize=8)
+        ax.set_title(f"{key} = {name}\n{outcome_text(rec)}", fontsize=8)
     fig.suptitle(title or next(iter(records.values())).title)
     return fig
 
