@@ -101,6 +101,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbf_lab.barriers.cbf import CBFRows
+from cbf_lab.geometry.frames import cos_sin, directions
 from cbf_lab.liveness.escape import Escape, EscapeContext
 from cbf_lab.lazy import lazy_import
 
@@ -148,8 +149,9 @@ def unicycle_poses(v: np.ndarray, omega: np.ndarray, t: np.ndarray) -> np.ndarra
     th = omega * t
     small = np.abs(omega) < 1e-12
     w = np.where(small, 1.0, omega)
-    x = np.where(small, v * t, v * np.sin(th) / w)
-    y = np.where(small, 0.0, v * (1.0 - np.cos(th)) / w)
+    d = directions(th.ravel()).reshape(th.shape + (2,))  # (..., 2): cos, sin of th
+    x = np.where(small, v * t, v * d[..., 1] / w)
+    y = np.where(small, 0.0, v * (1.0 - d[..., 0]) / w)
     return np.stack((x, y, th), axis=-1)
 
 
@@ -337,7 +339,8 @@ class Scene:
         if not near.any():
             return ok
         rows = np.flatnonzero(near.any(axis=1))
-        c, s = np.cos(poses[rows, 2]), np.sin(poses[rows, 2])
+        d = directions(poses[rows, 2])
+        c, s = d[:, 0], d[:, 1]
         bx, by = self.body[:, 0], self.body[:, 1]
         wx = poses[rows, 0:1] + c[:, None] * bx - s[:, None] * by  # (R, V)
         wy = poses[rows, 1:2] + s[:, None] * bx + c[:, None] * by
@@ -386,7 +389,7 @@ class Scene:
         if not self.geoms:
             return math.inf
         pos = self.positions(np.zeros(1))[0]
-        c, s = math.cos(pose[2]), math.sin(pose[2])
+        c, s = cos_sin(pose[2])
         ring = np.column_stack((pose[0] + c * self.body[:, 0] - s * self.body[:, 1],
                                 pose[1] + s * self.body[:, 0] + c * self.body[:, 1]))
         polys = shapely.polygons(ring[None] - pos[:, None, :])
@@ -556,7 +559,7 @@ class LatticeSearch:
             out[..., 1] += pose[1]
             out[..., 2] = pose[2]
             return out
-        c, s = math.cos(pose[2]), math.sin(pose[2])
+        c, s = cos_sin(pose[2])
         return np.stack((pose[0] + c * L[..., 0] - s * L[..., 1], pose[1] + s * L[..., 0] + c * L[..., 1],
                          pose[2] + L[..., 2]), axis=-1)
 
@@ -975,9 +978,10 @@ class PlannerEscape(Escape):
         i = self.index
         ti = self._direction(i)
         q = self.path[i]
-        e = math.cos(ti) * (p[1] - q[1]) - math.sin(ti) * (p[0] - q[0])  # > 0: the robot is left of the path
+        ct, st = cos_sin(ti)
+        e = ct * (p[1] - q[1]) - st * (p[0] - q[0])  # > 0: the robot is left of the path
         phi = psi - math.atan2(self.steer_gain * e, speed + 0.5)
-        return np.concatenate((p + reach * np.array((math.cos(phi), math.sin(phi))), ctx.goal[2:]))
+        return np.concatenate((p + reach * np.array(cos_sin(phi)), ctx.goal[2:]))
 
     def _direction(self, j: int) -> float:
         """Direction of motion along the path at sample j (its heading where the path turns in place), rad."""
