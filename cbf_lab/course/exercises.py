@@ -20,9 +20,12 @@ derives from the library (or, for a multiple choice, its key).
     [02.3] not yet answered: ...          a question's answer is still None
 
 so an answered exercise never adds an output that strict nbval would compare (the bug the
-earlier checkers had: they returned True, which Jupyter echoed). When the environment
-variable :data:`GRADE_LOG_ENV` names a file, each check also appends its result there as
-one JSON line; ``python -m cbf_lab course grade`` reads it (:mod:`cbf_lab.course.grading`).
+earlier checkers had: they returned True, which Jupyter echoed).
+
+These checks are the public self-checks: nothing they print or write decides a grade.
+``python -m cbf_lab course grade`` (:mod:`cbf_lab.course.grading`) runs the same checkers in
+its own process on secret cases, calling the student's function in the student's kernel
+through a channel it controls; inside that kernel :func:`check` only says it was skipped.
 
 Checkers live in :mod:`cbf_lab.course.checks` (one module per notebook) and register with
 :func:`exercise`.
@@ -32,27 +35,28 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import math
 import os
 import sys
 import warnings
 import zlib
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
 from cbf_lab.errors import CbfLabError
 
-#: Environment variable naming the file a grading run collects the results in (JSON lines).
-GRADE_LOG_ENV = "CBF_LAB_GRADE_LOG"
-
 #: Default tolerance of every implement-it comparison.
 ATOL = 1e-9
 
-STATUSES = ("pass", "fail", "not_implemented", "not_answered")
-_WORDS = {"pass": "pass", "fail": "fail", "not_implemented": "not yet implemented", "not_answered": "not yet answered"}
+STATUSES = ("pass", "fail", "not_implemented", "not_answered", "answered", "timed_out", "flagged")
+_WORDS = {"pass": "pass", "fail": "fail", "not_implemented": "not yet implemented", "not_answered": "not yet answered",
+          "answered": "answered", "timed_out": "timed out", "flagged": "flagged"}
+
+#: Set in the kernel of a grading run: the self-checks print one line and do nothing else (the
+#: grader, outside the kernel, decides the grade; see :mod:`cbf_lab.course.grading`).
+GRADING_ENV = "CBF_LAB_GRADING"
 
 
 class CourseError(CbfLabError, ValueError):
@@ -183,9 +187,71 @@ def exercises_of(notebook: str) -> list[Exercise]:
 # --------------------------------------------------------------------------------------
 
 
+_SALT: list[int] = []  # the grader's secret seed (its own process only); empty in a notebook
+
+
 def rng_for(exercise_id: str) -> np.random.Generator:
-    """A generator seeded from the exercise id: the same cases on every run (outputs are stable)."""
+    """A generator seeded from the exercise id: the same cases on every run (outputs are stable).
+
+    In the grader's process (:func:`secret_cases`) the seed also holds a secret number drawn for
+    the run, so the cases that decide a grade cannot be known in advance.
+    """
+    if _SALT:
+        return np.random.default_rng([zlib.crc32(exercise_id.encode()), _SALT[-1]])
     return np.random.default_rng(zlib.crc32(exercise_id.encode()))
+
+
+@contextlib.contextmanager
+def secret_cases(seed: int) -> Iterator[None]:
+    """Within the block, :func:`rng_for` mixes ``seed`` in (the grader's secret cases)."""
+    _SALT.append(int(seed))
+    try:
+        yield
+    finally:
+        _SALT.pop()
+
+
+# --------------------------------------------------------------------------------------
+# the current case (for the hint of a mistake no targeted hint catches)
+# --------------------------------------------------------------------------------------
+
+
+_CALLS: list[Any] = [0, (), ()]  # [number of calls so far, parameter names, arguments of the last call]
+
+
+def note_call(names: Sequence[str], args: Sequence[Any]) -> None:
+    """Record the student's call the checker is making (its number, parameter names and arguments)."""
+    _CALLS[0] += 1
+    _CALLS[1], _CALLS[2] = tuple(names), tuple(args)
+
+
+def _short(value: Any) -> str:
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.6g}"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    arr = np.asarray(value) if isinstance(value, (list, tuple, np.ndarray)) else None
+    if arr is not None and arr.dtype.kind in "fiu":
+        if arr.size <= 6:
+            return np.array2string(arr.astype(float), precision=4, separator=", ", suppress_small=True)
+        return f"array of shape {arr.shape}"
+    return type(value).__name__
+
+
+def describe_case(row: int | None) -> str:
+    """``case k: q = [1.2, -0.4] (row 17 of 120), l_r = 0.83`` for the last recorded call."""
+    count, names, args = _CALLS
+    if not count:
+        return ""
+    parts = []
+    for i, value in enumerate(args):
+        name = names[i] if i < len(names) else f"argument {i + 1}"
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.size > 6 and row is not None \
+                and row < value.shape[0]:
+            parts.append(f"{name}[{row}] = {_short(value[row])} (row {row} of {value.shape[0]})")
+        else:
+            parts.append(f"{name} = {_short(value)}")
+    return f"case {count}: " + ", ".join(parts)
 
 
 # --------------------------------------------------------------------------------------
@@ -351,8 +417,18 @@ def compare(name: str, got: np.ndarray, want: np.ndarray, mistakes: Sequence[tup
     for value, hint in mistakes:
         if close(got, value, max(atol, 1e-9)):
             raise Wrong(f"{name}: {hint}")
-    worst = float(np.max(np.abs(np.asarray(got, dtype=float) - np.asarray(want, dtype=float))))
-    raise Wrong(f"{name} differs from the library's by up to {worst:.3g}")
+    got_a, want_a = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    diff = np.abs(got_a - want_a) if got_a.shape == want_a.shape else None
+    if diff is None:
+        raise Wrong(f"{name} has shape {got_a.shape}, expected {want_a.shape}")
+    diff = np.where(np.isnan(diff), np.inf, diff)
+    worst = float(np.max(diff))
+    where = np.unravel_index(int(np.argmax(diff)), diff.shape) if diff.ndim else ()
+    index = f"[{', '.join(map(str, where))}]" if where else ""
+    case = describe_case(int(where[0]) if where else None)
+    component = f" (component {', '.join(map(str, where))})" if where else ""
+    raise Wrong(f"{case + ': ' if case else ''}expected {name}{index} = {float(want_a[where]):.6g}, "
+                f"got {float(got_a[where]):.6g}{component}; {name} differs from the library's by up to {worst:.3g}")
 
 
 def choice(answer: Any, key: str, options: str, hints: dict[str, str]) -> str:
@@ -394,7 +470,15 @@ def _guarded(func: Callable, specs: Sequence[str], namespaces: Sequence[dict]) -
     student's function only through this wrapper.
     """
 
+    try:
+        import inspect
+
+        names = list(inspect.signature(func).parameters)
+    except (TypeError, ValueError):
+        names = []
+
     def call(*args: Any, **kwargs: Any) -> Any:
+        note_call(names, args)
         with hidden(specs, namespaces):
             return func(*args, **kwargs)
 
@@ -429,12 +513,22 @@ def evaluate(exercise_id: str, answer: Any) -> Result:
     if ex.kind == "implement" and not callable(answer):
         return Result(ex.id, "fail", f"pass your function itself, got {type(answer).__name__}")
     namespaces = [answer.__globals__] if hasattr(answer, "__globals__") else []
+    return run_checker(ex, _guarded(answer, ex.hide, namespaces) if ex.kind == "implement" else answer)
+
+
+def run_checker(ex: Exercise, answer: Any, checker: Callable[[Any], str] | None = None) -> Result:
+    """Run ``checker`` (default: the exercise's own) on ``answer`` and turn what happens into a Result.
+
+    The grader calls it with a proxy of the student's function (the calls go to the student's
+    kernel, the comparison stays here) and, for a question, the answer's value.
+    """
+    _CALLS[:] = [0, (), ()]
     sink = io.StringIO()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
-                message = ex.checker(_guarded(answer, ex.hide, namespaces) if ex.kind == "implement" else answer)
+                message = (checker or ex.checker)(answer)
         return Result(ex.id, "pass", message)
     except NotImplementedError:
         return Result(ex.id, "not_implemented", f"{ex.title} (replace the raise NotImplementedError line with your code)")
@@ -459,14 +553,13 @@ def check(exercise_id: str, answer: Any) -> None:
     answer : object
         The student's function or value.
     """
+    if os.environ.get(GRADING_ENV):
+        print(f"[{exercise_id}] self-check skipped: the grader checks this exercise itself")
+        return None
     try:
         result = evaluate(exercise_id, answer)
     except CourseError as exc:
         print(f"[{exercise_id}] fail: {exc}")
         return None
     print(result.line())
-    log = os.environ.get(GRADE_LOG_ENV)
-    if log:
-        with open(log, "a", encoding="utf-8") as fh:
-            fh.write(json.dumps(asdict(result)) + "\n")
     return None

@@ -1,84 +1,213 @@
-"""Grade a submitted notebook: execute it in a fresh kernel, collect what its checker cells report.
+"""Grade submissions with a verdict the student's kernel cannot write.
 
-Each ``exercises.check(...)`` cell appends its result to the file named by
-:data:`~cbf_lab.course.exercises.GRADE_LOG_ENV` (set here for the kernel). The grade lists
-every exercise the notebook should contain (from the registry): an exercise whose check never
-ran (deleted cell, an earlier crash, the time limit) fails with that reason. A check run
-several times counts with its last result.
+For each submitted notebook the grader (this process, trusted):
+
+1. **restores** every locked cell (everything but the solution and answer cells, checks
+   included) from the source notebook by cell id, so a deleted or edited check cell does not
+   matter; cells the student added stay where they were;
+2. copies **only that notebook** into a fresh temporary directory and starts a kernel in a
+   sandbox (:mod:`cbf_lab.course.sandbox`: bwrap, unshare or a plain subprocess) with cwd and
+   HOME in that directory, no grade log and no variable that names anything of the grader's;
+   the self-checks in the kernel only print that they were skipped;
+3. executes the cells with a time cap per cell and one for the whole notebook;
+4. **harvests**: for each implement-it exercise it runs the public checker *in its own
+   process* on cases drawn with a secret seed; each call of the student's function is sent
+   to the kernel (its arguments pickled by the grader), and the kernel returns only the
+   function's outputs, as JSON the grader parses with strict limits (nothing the kernel
+   writes is unpickled). The expected values are computed here and never enter the kernel.
+   A question's answer variable is read the same way. Each exercise has its own time cap: a
+   hanging function costs that exercise ("timed out after N s") and the kernel is restarted
+   (the notebook re-run) for the next one;
+5. applies the static look (:mod:`cbf_lab.course.static`): a graded function that uses the
+   library's implementation of its exercise, or a way around the static look, scores 0;
+6. decides the points from :mod:`grading/tests.py <grading>` (hidden tests, outside the package).
+
+Nothing the student's code does in its kernel (patching the checker, writing files,
+``os._exit``, walking the stack, loading a second copy of a module, a subprocess) reaches the
+grader's process; at worst it makes its own outputs wrong or the notebook ungradable.
+
+:func:`grade_folder` grades every ``*.ipynb`` of a folder in parallel into a CSV and one
+feedback file per student.
 """
 
 from __future__ import annotations
 
+import csv
 import json
+import math
 import os
+import pickle
+import queue
 import re
+import secrets
+import shutil
+import signal
 import subprocess
+import sys
 import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from cbf_lab.course.exercises import GRADE_LOG_ENV, CourseError, Exercise, Result, exercises_of, registry
+from cbf_lab.course import edition, static
+from cbf_lab.course.exercises import (GRADING_ENV, CourseError, Exercise, Result, Wrong, exercises_of, note_call,
+                                      registry, run_checker, secret_cases)
+from cbf_lab.course.sandbox import Sandbox, choose, kernel_prefix, stage_package
 
-#: Default time limit per cell, seconds.
-CELL_TIMEOUT = 300
+#: Default time caps, seconds: per cell of the notebook, per exercise (all its calls), per notebook.
+CELL_TIMEOUT = 60.0
+EXERCISE_TIMEOUT = 30.0
+NOTEBOOK_TIMEOUT = 600.0
+#: The largest submission read, and the largest output of one call parsed, in bytes.
+MAX_NOTEBOOK_BYTES = 50 * 2**20
+MAX_OUTPUT_BYTES = 32 * 2**20
+MAX_OUTPUT_DEPTH = 6
+
+ROOT = Path(__file__).resolve().parent.parent.parent
+_CHECK = re.compile(r"""exercises\.check\(\s*["'](\d\d\.\d+)["']\s*,\s*([A-Za-z_]\w*)\s*\)""")
+
+
+class Ungradable(Exception):
+    """The submission cannot be graded (not a notebook, the kernel died in a cell, ...)."""
+
+
+class TimedOut(BaseException):
+    """A harvested call ran past its exercise's cap (a BaseException: no checker swallows it)."""
+
+
+class KernelDied(BaseException):
+    """The kernel died while the student's code ran."""
+
+
+# --------------------------------------------------------------------------------------
+# results
+# --------------------------------------------------------------------------------------
 
 
 @dataclass
 class Grade:
-    """The grade of one notebook.
+    """The grade of one submission.
 
     Attributes
     ----------
     notebook : str
         File name.
+    student : str
+        Student id (notebook metadata ``cbf_lab.student_id``, else the file name, see INSTRUCTOR.md).
+    number : str
+        Which notebook (``"02"``), "" if unknown.
     results : list of (Exercise, Result)
         One entry per exercise of the notebook, in order.
+    points : dict
+        Exercise id -> (points scored, points possible).
     problem : str
-        Why the run stopped early ("" when every cell ran).
+        Why the submission could not be graded ("" when it was).
     errors : list of str
         The cells that raised, as "cell N: ErrorName" (the run goes on after them).
+    sandbox : str
+        The sandbox level and what it does not prevent.
+    seconds : float
+        Wall time of the grading.
     """
 
     notebook: str
+    student: str = ""
+    number: str = ""
     results: list[tuple[Exercise, Result]] = field(default_factory=list)
+    points: dict[str, tuple[float, float]] = field(default_factory=dict)
     problem: str = ""
     errors: list[str] = field(default_factory=list)
+    sandbox: str = ""
+    seconds: float = 0.0
 
     @property
-    def score(self) -> int:
-        """Number of passed exercises."""
-        return sum(r.passed for _, r in self.results)
+    def graded(self) -> bool:
+        return not self.problem
 
     @property
-    def total(self) -> int:
-        """Number of exercises."""
-        return len(self.results)
+    def score(self) -> float:
+        return sum(p for p, _ in self.points.values())
+
+    @property
+    def total(self) -> float:
+        return sum(m for _, m in self.points.values())
 
     def lines(self) -> list[str]:
-        """One line per exercise, then ``score: X/Y``."""
+        """One line per exercise, then ``score: X/Y`` (or ``ungradable: reason``)."""
         out = []
         for ex, r in self.results:
+            got, best = self.points.get(ex.id, (0.0, 0.0))
+            pts = f"{_num(got)}/{_num(best)}"
             if r.passed:
-                out.append(f"{ex.id}  pass  {ex.title}")
+                out.append(f"{ex.id}  pass  {pts}  {ex.title}")
             elif r.status == "fail":
-                out.append(f"{ex.id}  FAIL  {ex.title} -- {r.message}")
+                out.append(f"{ex.id}  FAIL  {pts}  {ex.title} -- {r.message}")
             else:
-                out.append(f"{ex.id}  FAIL  {r.status_text}: {r.message}")
+                out.append(f"{ex.id}  FAIL  {pts}  {r.status_text}: {r.message}")
         if self.errors:
             out.append(f"note: {len(self.errors)} cell(s) raised an error: {', '.join(self.errors)}")
         if self.problem:
-            out.append(f"note: {self.problem}")
-        out.append(f"score: {self.score}/{self.total}")
+            out.append(f"ungradable: {self.problem}")
+        out.append(f"score: {_num(self.score)}/{_num(self.total)}")
         return out
 
+    def feedback(self) -> str:
+        """The student's feedback file (markdown)."""
+        head = [f"# Feedback: notebook {self.number or '?'} ({self.notebook})", "",
+                f"- student: {self.student}", f"- {self.sandbox}" if self.sandbox else "",
+                f"- status: {'graded' if self.graded else 'ungradable: ' + self.problem}",
+                f"- score: {_num(self.score)}/{_num(self.total)}", ""]
+        rows = ["| exercise | result | points | feedback |", "|---|---|---|---|"]
+        for ex, r in self.results:
+            got, best = self.points.get(ex.id, (0.0, 0.0))
+            text = r.message.replace("|", "\\|").replace("\n", " ")
+            rows.append(f"| {ex.id} {ex.title} | {r.status_text} | {_num(got)}/{_num(best)} | {text} |")
+        tail = ["", "Cells that raised an error: " + ", ".join(self.errors)] if self.errors else []
+        return "\n".join([line for line in head if line is not None] + rows + tail) + "\n"
+
     def to_dict(self) -> dict:
-        """JSON-ready: notebook, score, total, problem and per exercise id/title/kind/status/message."""
+        """JSON-ready: notebook, student, score, total, status, problem and per exercise id/status/points/message."""
         return {
-            "notebook": self.notebook, "score": self.score, "total": self.total, "problem": self.problem,
-            "errors": list(self.errors),
-            "exercises": [{"id": ex.id, "title": ex.title, "kind": ex.kind, "status": r.status,
-                           "passed": r.passed, "message": r.message} for ex, r in self.results],
+            "notebook": self.notebook, "student": self.student, "number": self.number, "score": self.score,
+            "total": self.total, "graded": self.graded, "problem": self.problem, "errors": list(self.errors),
+            "sandbox": self.sandbox, "seconds": round(self.seconds, 2),
+            "exercises": [{"id": ex.id, "title": ex.title, "kind": ex.kind, "status": r.status, "passed": r.passed,
+                           "points": self.points.get(ex.id, (0.0, 0.0))[0],
+                           "max_points": self.points.get(ex.id, (0.0, 0.0))[1], "message": r.message}
+                          for ex, r in self.results],
         }
+
+
+def _num(x: float) -> str:
+    return f"{x:g}"
+
+
+# --------------------------------------------------------------------------------------
+# the hidden tests, the source notebook, the submission
+# --------------------------------------------------------------------------------------
+
+
+def default_tests_dir() -> Path:
+    return ROOT / "grading"
+
+
+def default_source_dir() -> Path:
+    return ROOT / "notebooks"
+
+
+def load_hidden(tests: Path | None = None) -> Any:
+    """The hidden tests module (``grading/tests.py``), imported in this process only."""
+    import importlib.util
+
+    path = Path(tests or default_tests_dir()) / "tests.py"
+    if not path.is_file():
+        raise CourseError(f"{path}: the hidden tests are not there (a clone has them in grading/; pass --tests DIR)")
+    spec = importlib.util.spec_from_file_location("cbf_lab_hidden_tests", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)  # type: ignore[union-attr]
+    return module
 
 
 def notebook_number(nb: dict, path: Path) -> str:
@@ -92,68 +221,584 @@ def notebook_number(nb: dict, path: Path) -> str:
     raise CourseError(f"{path}: cannot tell which notebook this is (no cbf_lab metadata, no NN_ in the name)")
 
 
-def grade(path: Path, timeout: float = CELL_TIMEOUT, kernel: str = "python3") -> Grade:
-    """Execute the notebook at ``path`` (a copy; the file is not changed) and grade it.
+def student_id(nb: dict | None, path: Path) -> str:
+    """``cbf_lab.student_id`` of the metadata, else the file name before ``__``, else the file's stem."""
+    meta = ((nb or {}).get("metadata") or {}).get("cbf_lab") or {}
+    sid = str(meta.get("student_id", "")).strip()
+    if sid:
+        return sid
+    return path.name.split("__")[0] if "__" in path.name else path.stem
+
+
+def _source(cell: Any) -> str:
+    src = cell.get("source", "")
+    return "".join(src) if isinstance(src, list) else str(src)
+
+
+def _is_student_cell(student_cell: Any) -> bool:
+    src = _source(student_cell)
+    return edition.STUB in src or "= None  # your answer" in src
+
+
+def merge(source_nb: Any, submitted: Any, name: str) -> tuple[list[tuple[str, bool]], dict[str, str]]:
+    """The code cells to execute: the source's locked cells, the student's solution and added cells.
+
+    Returns
+    -------
+    cells : list of (source, written by the student)
+    graded : dict
+        exercise id -> the name its check cell passes (the graded function or answer variable).
+    """
+    release = edition.student_notebook(source_nb, name)
+    theirs = {c.get("id"): c for c in submitted.get("cells", []) if c.get("cell_type") == "code" and c.get("id")}
+    known = {c.get("id") for c in release["cells"]}
+    added_after: dict[str | None, list[str]] = {}
+    previous = None
+    for cell in submitted.get("cells", []):
+        cid = cell.get("id")
+        if cid in known:
+            previous = cid
+        elif cell.get("cell_type") == "code":
+            added_after.setdefault(previous, []).append(_source(cell))
+    cells: list[tuple[str, bool]] = [(src, True) for src in added_after.get(None, [])]
+    graded: dict[str, str] = {}
+    for cell in release["cells"]:
+        if cell["cell_type"] == "code":
+            for ex_id, var in _CHECK.findall(_source(cell)):
+                graded[ex_id] = var
+            if _is_student_cell(cell):
+                mine = theirs.get(cell.get("id"))
+                cells.append((_source(mine) if mine is not None else _source(cell), True))
+            else:
+                cells.append((_source(cell), False))
+        cells += [(src, True) for src in added_after.get(cell.get("id"), [])]
+    return cells, graded
+
+
+# --------------------------------------------------------------------------------------
+# the kernel
+# --------------------------------------------------------------------------------------
+
+#: Defined in the kernel after the notebook ran: calls one function (or reads one variable) and
+#: writes only its outputs, as JSON, into the sandbox. The student can redefine it: that changes
+#: only what the student's outputs are, never how the grader judges them.
+HARVESTER = r'''
+def __cbf_lab_harvest(name, mode, specs, infile, outfile):
+    import contextlib, io, json, math, pickle
+    import numpy as _np
+    def enc(v, depth=0):
+        if depth > 6:
+            return {"t": "other", "type": "too deeply nested"}
+        if v is None:
+            return {"t": "none"}
+        if isinstance(v, (bool, _np.bool_)):
+            return {"t": "num", "v": float(v)}
+        if isinstance(v, (int, float, _np.integer, _np.floating)):
+            return {"t": "num", "v": float(v)}
+        if isinstance(v, str):
+            return {"t": "str", "v": v[:2000]}
+        if isinstance(v, (tuple, list)) and not (len(v) and all(isinstance(x, (int, float)) for x in v)):
+            return {"t": "tuple" if isinstance(v, tuple) else "list", "items": [enc(x, depth + 1) for x in v[:64]]}
+        try:
+            a = _np.asarray(v, dtype=float)
+        except Exception:
+            return {"t": "other", "type": type(v).__name__}
+        return {"t": "array", "shape": list(a.shape), "data": a.ravel().tolist(),
+                "as": "list" if isinstance(v, list) else ("tuple" if isinstance(v, tuple) else "array")}
+    ns = get_ipython().user_ns
+    if name not in ns:
+        out = {"t": "missing"}
+    elif mode == "value":
+        out = enc(ns[name])
+    else:
+        fn = ns[name]
+        with open(infile, "rb") as fh:
+            args = pickle.load(fh)
+        try:
+            from cbf_lab.course.exercises import hidden
+            sink = io.StringIO()
+            with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+                with hidden(specs, [getattr(fn, "__globals__", {})]):
+                    value = fn(*args)
+            out = enc(value)
+        except BaseException as exc:
+            text = str(exc).splitlines()[0][:300] if str(exc) else ""
+            out = {"t": "raised", "type": type(exc).__name__, "msg": text,
+                   "notimpl": isinstance(exc, NotImplementedError)}
+    with open(outfile, "w") as fh:
+        json.dump(out, fh)
+'''
+
+
+def _decode(node: Any, depth: int = 0) -> Any:
+    """A harvested value from its JSON form, refusing anything outside the schema."""
+    import numpy as np
+
+    if depth > MAX_OUTPUT_DEPTH or not isinstance(node, dict):
+        raise Wrong("your function returned something the grader cannot read (too deeply nested?)")
+    kind = node.get("t")
+    if kind == "none":
+        return None
+    if kind == "num":
+        return float(node["v"])
+    if kind == "str":
+        return str(node["v"])[:2000]
+    if kind in ("tuple", "list"):
+        items = [_decode(x, depth + 1) for x in list(node["items"])[:64]]
+        return tuple(items) if kind == "tuple" else items
+    if kind == "array":
+        shape = tuple(int(s) for s in node["shape"])
+        data = node["data"]
+        if len(shape) > 6 or not isinstance(data, list) or len(data) != math.prod(shape):
+            raise Wrong("your function returned an array the grader cannot read")
+        arr = np.array(data, dtype=float).reshape(shape)
+        as_ = node.get("as")
+        if as_ == "list":
+            return arr.tolist() if arr.ndim else float(arr)
+        if as_ == "tuple" and arr.ndim == 1:
+            return tuple(float(x) for x in arr)
+        return arr
+    if kind == "other":
+        return _Opaque(str(node.get("type", "object"))[:80])
+    raise Wrong("your function returned something the grader cannot read")
+
+
+class _Opaque:
+    """Stands for a returned object the grader does not read (a checker then reports its type)."""
+
+    def __init__(self, type_name: str) -> None:
+        self.type_name = type_name
+
+    def __repr__(self) -> str:
+        return f"<{self.type_name}>"
+
+
+class Kernel:
+    """One sandboxed kernel in ``workdir``, driven over IPC sockets in that directory."""
+
+    def __init__(self, workdir: Path, sandbox: Sandbox, hide: list[Path]) -> None:
+        self.workdir = workdir
+        self.sandbox = sandbox
+        prefix, env = kernel_prefix(sandbox, workdir, hide)
+        stage_package(sandbox, workdir)
+        self.prefix = prefix
+        bin_dir = str(Path(sys.executable).parent)
+        self.env = {
+            "PATH": f"{bin_dir}:/usr/local/bin:/usr/bin:/bin", "HOME": str(workdir), "LANG": "C.UTF-8",
+            "MPLBACKEND": "module://matplotlib_inline.backend_inline", "MPLCONFIGDIR": str(workdir / ".mpl"),
+            "IPYTHONDIR": str(workdir / ".ipython"), "JUPYTER_RUNTIME_DIR": str(workdir / ".jupyter"),
+            "JUPYTER_CONFIG_DIR": str(workdir / ".jupyter"), "JUPYTER_DATA_DIR": str(workdir / ".jupyter"),
+            "PYTHONDONTWRITEBYTECODE": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+            "MKL_NUM_THREADS": "1", GRADING_ENV: "1", "PYDEVD_DISABLE_FILE_VALIDATION": "1", **env,
+        }
+        self.km = None
+        self.kc = None
+
+    def start(self) -> None:
+        from jupyter_client import KernelManager
+
+        prefix = self.prefix
+
+        class _Sandboxed(KernelManager):
+            def format_kernel_cmd(self, extra_arguments=None):  # noqa: ANN001, ANN202
+                return [*prefix, sys.executable, "-m", "ipykernel_launcher", "-f", self.connection_file,
+                        "--HistoryManager.enabled=False", "--IPKernelApp.parent_handle=0"]
+
+        self.km = _Sandboxed(transport="ipc", ip=str(self.workdir / "k"),
+                             connection_file=str(self.workdir / "kernel.json"))
+        self.km.start_kernel(env=self.env, cwd=str(self.workdir), stdin=subprocess.DEVNULL,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.kc = self.km.blocking_client()
+        self.kc.start_channels()
+        try:
+            self.kc.wait_for_ready(timeout=60)
+        except RuntimeError as exc:
+            raise Ungradable(f"the kernel did not start ({exc})") from None
+
+    def run(self, code: str, timeout: float) -> list[str]:
+        """Execute ``code``; the names of the errors it raised. TimedOut / KernelDied from outside."""
+        deadline = time.monotonic() + max(timeout, 0.05)
+        msg_id = self.kc.execute(code, store_history=False, allow_stdin=False)
+        errors: list[str] = []
+        while True:
+            if time.monotonic() > deadline:
+                raise TimedOut()
+            if not self.km.is_alive():
+                raise KernelDied()
+            try:
+                msg = self.kc.get_iopub_msg(timeout=0.05)
+            except queue.Empty:
+                continue
+            if msg.get("parent_header", {}).get("msg_id") != msg_id:
+                continue
+            kind = msg["msg_type"]
+            if kind == "error":
+                errors.append(str(msg["content"].get("ename", "error")))
+            elif kind == "status" and msg["content"].get("execution_state") == "idle":
+                return errors
+
+    def stop(self) -> None:
+        if self.kc is not None:
+            self.kc.stop_channels()
+        if self.km is not None:
+            pid = getattr(getattr(self.km, "provisioner", None), "pid", None)
+            try:
+                self.km.shutdown_kernel(now=True)
+            except Exception:  # noqa: BLE001  (already gone)
+                pass
+            if pid:
+                try:
+                    os.killpg(pid, signal.SIGKILL)
+                except (OSError, ProcessLookupError):
+                    pass
+        self.km = self.kc = None
+
+
+# --------------------------------------------------------------------------------------
+# one submission
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Caps:
+    """Time caps in seconds."""
+
+    cell: float = CELL_TIMEOUT
+    exercise: float = EXERCISE_TIMEOUT
+    notebook: float = NOTEBOOK_TIMEOUT
+
+
+class _Run:
+    """The grading of one submission: its kernel, its cells, its deadline."""
+
+    def __init__(self, cells: list[tuple[str, bool]], workdir: Path, sandbox: Sandbox, hide: list[Path], caps: Caps):
+        self.cells = cells
+        self.workdir = workdir
+        self.sandbox = sandbox
+        self.hide = hide
+        self.caps = caps
+        self.deadline = time.monotonic() + caps.notebook
+        self.skip: set[int] = set()
+        self.errors: list[str] = []
+        self.kernel: Kernel | None = None
+
+    def left(self) -> float:
+        return self.deadline - time.monotonic()
+
+    def boot(self) -> None:
+        """(Re)start the kernel and execute the notebook's cells, then define the harvester."""
+        while True:
+            if self.kernel is not None:
+                self.kernel.stop()
+            self.kernel = Kernel(self.workdir, self.sandbox, self.hide)
+            self.kernel.start()
+            self.errors = []
+            restart = False
+            for i, (src, _) in enumerate(self.cells):
+                if i in self.skip or not src.strip():
+                    continue
+                if self.left() <= 0:
+                    raise Ungradable(f"the notebook ran past its total time cap of {self.caps.notebook:g} s")
+                try:
+                    names = self.kernel.run(src, min(self.caps.cell, self.left()))
+                except TimedOut:
+                    self.errors.append(f"cell {i}: timed out after {self.caps.cell:g} s")
+                    self.skip.add(i)
+                    restart = True  # a hung cell: a fresh kernel, the notebook again without it
+                    break
+                except KernelDied:
+                    raise Ungradable(f"the kernel died in code cell {i}") from None
+                self.errors += [f"cell {i}: {name}" for name in names]
+            if restart:
+                continue
+            try:
+                if self.kernel.run(HARVESTER, 30.0):
+                    raise Ungradable("the grader's harvest code could not be defined in the kernel")
+            except (TimedOut, KernelDied):
+                raise Ungradable("the kernel stopped answering after the notebook ran") from None
+            return
+
+    def call(self, name: str, mode: str, specs: tuple[str, ...], args: tuple, timeout: float) -> Any:
+        """One harvested call (or read); the decoded output. TimedOut / KernelDied reach the caller."""
+        infile, outfile = self.workdir / "in.pkl", self.workdir / "out.json"
+        outfile.unlink(missing_ok=True)
+        with open(infile, "wb") as fh:
+            pickle.dump(args, fh)  # the grader's data into the kernel: never the other way round
+        self.kernel.run(f"__cbf_lab_harvest({name!r}, {mode!r}, {list(specs)!r}, {str(infile)!r}, {str(outfile)!r})",
+                        timeout)
+        try:
+            if outfile.stat().st_size > MAX_OUTPUT_BYTES:
+                raise Wrong(f"your function's output is larger than {MAX_OUTPUT_BYTES // 2**20} MB")
+            node = json.loads(outfile.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            raise Wrong("your function's output did not reach the grader (did it exit the kernel or "
+                        "redefine the grader's harvest?)") from None
+        if isinstance(node, dict) and node.get("t") == "missing":
+            raise _Missing()
+        if isinstance(node, dict) and node.get("t") == "raised":
+            if node.get("notimpl"):
+                raise NotImplementedError(str(node.get("msg", "")))
+            raise _StudentRaised(str(node.get("type", "Exception"))[:60], str(node.get("msg", ""))[:300])
+        return _decode(node)
+
+
+class _Missing(Exception):
+    pass
+
+
+class _StudentRaised(Exception):
+    def __init__(self, kind: str, text: str) -> None:
+        super().__init__(text)
+        self.kind = kind
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+def _signature_names(cells: list[tuple[str, bool]], name: str) -> list[str]:
+    import ast
+
+    names: list[str] = []
+    for tree in static.parse_cells([src for src, mine in cells if mine]):
+        for stmt in tree.body:
+            if isinstance(stmt, ast.FunctionDef) and stmt.name == name:
+                names = [a.arg for a in stmt.args.args]
+    return names
+
+
+def _grade_exercise(run: _Run, ex: Exercise, var: str, hidden: Any, findings: static.Findings,
+                    param_names: list[str], cap: float) -> Result:
+    flags = findings.of(ex.id) if ex.kind == "implement" else []
+    if flags:
+        lib = [f for f in flags if "library's" in f]
+        head = f"calls the library instead of writing it: {lib[0]}" if lib else f"flagged: {flags[0]}"
+        more = f" (and {len(flags) - 1} more finding(s))" if len(flags) > 1 else ""
+        return Result(ex.id, "flagged", head + more)
+    deadline = time.monotonic() + min(cap, max(run.left(), 0.0))
+    if ex.kind == "question":
+        try:
+            value = run.call(var, "value", (), (), max(deadline - time.monotonic(), 0.05))
+        except _Missing:
+            value = None
+        except Wrong as exc:
+            return Result(ex.id, "fail", str(exc))
+        if value is None:
+            return Result(ex.id, "not_answered", f"{ex.title} (set {var} and run the cell)")
+        judge = hidden.question(ex.id) if hasattr(hidden, "question") else None
+        return run_checker(ex, value, judge)
+
+    def remote(*args: Any) -> Any:
+        note_call(param_names, args)
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise TimedOut()
+        try:
+            return run.call(var, "call", ex.hide, args, left)
+        except _Missing:
+            raise Wrong(f"the notebook defines no {var}: write it in its cell (the grader calls {var})") from None
+        except _StudentRaised as exc:
+            if exc.kind == "LibraryCallError":
+                raise Wrong(str(exc)) from None
+            raise Wrong(f"your code raised {exc.kind}: {exc}") from None
+
+    return run_checker(ex, remote)
+
+
+def grade(path: Path, timeout: float = CELL_TIMEOUT, *, source: Path | None = None, tests: Path | None = None,
+          sandbox: Sandbox | None = None, caps: Caps | None = None, seed: int | None = None,
+          hide: list[Path] = ()) -> Grade:
+    """Grade one submitted notebook (the file is not changed).
 
     Parameters
     ----------
     path : pathlib.Path
         A submitted ``.ipynb``.
     timeout : float
-        Time limit per cell, seconds; a cell over it stops the run (later checks fail).
-    kernel : str
-        Jupyter kernel name.
+        Time cap per cell, seconds (``caps`` overrides it).
+    source : pathlib.Path
+        The instructor edition (default: the repository's ``notebooks/``).
+    tests : pathlib.Path
+        The hidden tests (default: the repository's ``grading/``).
+    sandbox : Sandbox
+        Default: the strongest level that works here (:func:`cbf_lab.course.sandbox.choose`).
+    caps : Caps
+        Time caps per cell, exercise and notebook.
+    seed : int
+        The secret seed of the cases (default: drawn fresh).
+    hide : list of pathlib.Path
+        More directories the unshare level covers (the submissions folder).
 
     Returns
     -------
     Grade
-
-    Raises
-    ------
-    CourseError
-        If the file is missing, is not a notebook, or has no exercises.
+        ``problem`` says why it could not be graded, if so. Only a bad installation (no hidden
+        tests, no source) raises :class:`CourseError`.
     """
     import nbformat
-    from nbclient import NotebookClient
-    from nbclient.exceptions import CellTimeoutError, DeadKernelError
 
+    started = time.monotonic()
     path = Path(path)
-    if not path.is_file():
-        raise CourseError(f"{path}: no such notebook")
+    caps = caps or Caps(cell=timeout)
+    sandbox = sandbox or choose()
+    hidden = load_hidden(tests)
+    source = Path(source or default_source_dir())
+    out = Grade(path.name, student=path.stem, sandbox=sandbox.describe())
     try:
-        nb = nbformat.read(path, as_version=4)
-    except Exception as exc:  # nbformat raises several kinds for a broken file
-        raise CourseError(f"{path}: not a readable notebook ({type(exc).__name__}: {exc})") from None
-    number = notebook_number(nb, path)
-    expected = exercises_of(number)
-    if not expected:
-        raise CourseError(f"{path}: notebook {number} has no exercises (known: {', '.join(sorted(registry()))})")
-    problem = ""
-    with tempfile.TemporaryDirectory(prefix="cbf-lab-grade-") as tmp:
-        log = Path(tmp) / "results.jsonl"
-        log.touch()
-        saved = {k: os.environ.get(k) for k in (GRADE_LOG_ENV, "MPLBACKEND")}
-        os.environ[GRADE_LOG_ENV] = str(log)
-        os.environ.setdefault("MPLBACKEND", "module://matplotlib_inline.backend_inline")
+        if not path.is_file():
+            raise Ungradable("no such notebook")
+        if path.stat().st_size > MAX_NOTEBOOK_BYTES:
+            raise Ungradable(f"larger than {MAX_NOTEBOOK_BYTES // 2**20} MB")
         try:
-            client = NotebookClient(nb, timeout=timeout, kernel_name=kernel, allow_errors=True,
-                                    resources={"metadata": {"path": str(path.resolve().parent)}})
-            client.execute(stderr=subprocess.DEVNULL)  # the kernel's own log lines (transport warnings)
-        except CellTimeoutError:
-            problem = f"a cell ran longer than the time limit of {timeout:g} s; the checks after it did not run"
-        except DeadKernelError:
-            problem = "the kernel died; the checks after that did not run"
-        finally:
-            for key, value in saved.items():
-                if value is None:
-                    os.environ.pop(key, None)
-                else:
-                    os.environ[key] = value
-        logged: dict[str, Result] = {}
-        for line in log.read_text(encoding="utf-8").splitlines():
-            entry = json.loads(line)
-            logged[entry["exercise"]] = Result(entry["exercise"], entry["status"], entry["message"])
-    results = [(ex, logged.get(ex.id, Result(ex.id, "fail", "its check cell did not run"))) for ex in expected]
-    errors = [f"cell {i}: {out.get('ename', 'error')}" for i, cell in enumerate(nb.cells) if cell.cell_type == "code"
-              for out in cell.get("outputs", []) if out.get("output_type") == "error"]
-    return Grade(path.name, results, problem, errors)
+            nb = nbformat.read(path, as_version=4)
+        except Exception as exc:  # noqa: BLE001  (nbformat raises several kinds for a broken file)
+            raise Ungradable(f"not a readable notebook ({type(exc).__name__})") from None
+        out.student = student_id(nb, path)
+        try:
+            out.number = notebook_number(nb, path)
+        except CourseError as exc:
+            raise Ungradable(str(exc)) from None
+        expected = exercises_of(out.number)
+        if not expected:
+            raise Ungradable(f"notebook {out.number} has no exercises")
+        candidates = sorted(source.glob(f"{out.number}_*.ipynb"))
+        if not candidates:
+            raise CourseError(f"{source}: no source notebook {out.number}_*.ipynb (pass --source)")
+        cells, graded = merge(nbformat.read(candidates[0], as_version=4), nb, candidates[0].name)
+    except Ungradable as exc:
+        out.problem = str(exc)
+        out.seconds = time.monotonic() - started
+        return out
+    out.points = {ex.id: (0.0, float(getattr(hidden, "POINTS", {}).get(ex.id, 1.0))) for ex in expected}
+    findings = static.analyse([src for src, mine in cells if mine],
+                              {ex.id: (graded.get(ex.id, ""), ex.hide, getattr(hidden, "ALLOW", {}).get(ex.id, ()))
+                               for ex in expected if ex.kind == "implement"})
+    base = Path(tempfile.mkdtemp(prefix="cbfg-"))
+    workdir = base / "w"
+    workdir.mkdir()
+    os.chmod(base, 0o700)
+    nbformat.write(nb, workdir / "submission.ipynb")  # only this notebook: for the student's own code to read
+    covered = [Path(p) for p in hide] + [ROOT, source.resolve(), Path(tests or default_tests_dir()).resolve(),
+                                         path.resolve().parent, Path.home()]
+    python_homes = [Path(sys.prefix).resolve(), Path(sys.base_prefix).resolve()]
+    covered = [p for p in covered if not any(h == p or p in h.parents for h in python_homes)]
+    run = _Run(cells, workdir, sandbox, covered, caps)
+    seed = secrets.randbits(63) if seed is None else seed
+    results: list[tuple[Exercise, Result]] = []
+    try:
+        run.boot()
+        for ex in expected:
+            var = graded.get(ex.id, "")
+            cap = float(getattr(hidden, "TIME_CAPS", {}).get(ex.id, caps.exercise))
+            if run.left() <= 0:
+                results.append((ex, Result(ex.id, "timed_out", f"the notebook's total time cap of {caps.notebook:g} s "
+                                                               "was reached before this exercise")))
+                continue
+            try:
+                with secret_cases(seed):
+                    result = _grade_exercise(run, ex, var, hidden, findings, _signature_names(cells, var), cap)
+            except TimedOut:
+                result = Result(ex.id, "timed_out", f"timed out after {min(cap, caps.notebook):g} s "
+                                                    "(an endless loop, or far too slow?)")
+                run.boot()
+            except KernelDied:
+                result = Result(ex.id, "fail", "the kernel died while your function ran (os._exit, a crash?)")
+                run.boot()
+            results.append((ex, result))
+    except Ungradable as exc:
+        out.problem = str(exc)
+        results = []
+    finally:
+        if run.kernel is not None:
+            run.kernel.stop()
+        shutil.rmtree(base, ignore_errors=True)
+    out.errors = list(run.errors)
+    if out.problem:
+        out.results = [(ex, Result(ex.id, "fail", f"not graded: {out.problem}")) for ex in expected]
+    else:
+        out.results = results
+        for ex, r in results:
+            out.points[ex.id] = (out.points[ex.id][1] if r.passed else 0.0, out.points[ex.id][1])
+    out.seconds = time.monotonic() - started
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# a class folder
+# --------------------------------------------------------------------------------------
+
+
+def submissions(folder: Path) -> list[Path]:
+    """Every ``*.ipynb`` of ``folder`` and of its subfolders one level down (one per student), sorted."""
+    folder = Path(folder)
+    found = [p for p in [*folder.glob("*.ipynb"), *folder.glob("*/*.ipynb")]
+             if ".ipynb_checkpoints" not in p.parts and p.is_file()]
+    return sorted(found)
+
+
+def _worker(args: tuple) -> Grade:
+    path, folder, kwargs = args
+    g = grade(path, **kwargs)
+    rel = path.relative_to(folder)
+    if len(rel.parts) == 2 and g.student in (path.stem, path.name.split("__")[0]):
+        g.student = rel.parts[0]  # FOLDER/<student id>/NN_topic.ipynb
+    return g
+
+
+def grade_folder(folder: Path, csv_path: Path, *, jobs: int = 2, feedback: Path | None = None,
+                 **kwargs: Any) -> list[Grade]:
+    """Grade every submission of ``folder`` in parallel; write the CSV and one feedback file per student.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        The submissions (see :func:`submissions`).
+    csv_path : pathlib.Path
+        The gradebook: one row per submission, points per exercise, total, status.
+    jobs : int
+        Submissions graded at once (each with its own kernel and sandbox).
+    feedback : pathlib.Path
+        Folder of the feedback files (default: next to the CSV, ``<csv stem>_feedback/``).
+    kwargs
+        Passed to :func:`grade` (source, tests, sandbox, caps).
+
+    Returns
+    -------
+    list of Grade
+        In the order of the files.
+    """
+    folder = Path(folder)
+    paths = submissions(folder)
+    if not paths:
+        raise CourseError(f"{folder}: no .ipynb submissions found")
+    kwargs.setdefault("sandbox", choose())
+    kwargs["hide"] = [folder.resolve(), *kwargs.get("hide", [])]
+    work = [(p, folder, kwargs) for p in paths]
+    if jobs <= 1:
+        grades = [_worker(w) for w in work]
+    else:
+        import multiprocessing
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            grades = list(pool.map(_worker, work))
+    write_csv(grades, Path(csv_path))
+    target = Path(feedback) if feedback else Path(csv_path).with_name(Path(csv_path).stem + "_feedback")
+    target.mkdir(parents=True, exist_ok=True)
+    for g in grades:
+        name = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{g.student}__{Path(g.notebook).stem}") + ".md"
+        (target / name).write_text(g.feedback(), encoding="utf-8")
+    return grades
+
+
+def write_csv(grades: list[Grade], path: Path) -> None:
+    """One row per submission: student, file, notebook, status, reason, points per exercise, total, sandbox."""
+    ids = sorted({ex_id for g in grades for ex_id in g.points}, key=lambda s: tuple(int(p) for p in s.split(".")))
+    header = ["student", "file", "notebook", "status", "reason", *ids, "total", "max", "sandbox"]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        for g in grades:
+            row = [g.student, g.notebook, g.number, "graded" if g.graded else "ungradable", g.problem]
+            row += [_num(g.points[i][0]) if i in g.points else "" for i in ids]
+            row += [_num(g.score), _num(g.total), g.sandbox]
+            writer.writerow(row)
