@@ -2,10 +2,14 @@
 
 - ``course student --out DIR [--source notebooks]``: write the student edition (every
   solution replaced by its stub, outputs cleared) of the instructor notebooks into DIR.
-- ``course grade NOTEBOOK.ipynb [--json] [--timeout S]``: execute a submitted notebook in a
-  fresh kernel and print one line per exercise, then ``score: X/Y``.
+- ``course grade NOTEBOOK.ipynb [--json]``: grade one submission (a sandboxed kernel; the
+  verdict is computed outside it, :mod:`cbf_lab.course.grading`) and print one line per
+  exercise, then ``score: X/Y``; exit 0 only when it was graded (1 when it could not be).
+- ``course grade FOLDER --csv grades.csv [--jobs N]``: every ``*.ipynb`` of FOLDER in parallel,
+  a CSV row and a feedback file per submission; exit 1 when any could not be graded.
 
-Bad input prints one line ``error: ...`` on stderr and exits with status 2.
+Both print the sandbox level first. Bad input prints one line ``error: ...`` on stderr and exits
+with status 2.
 """
 
 from __future__ import annotations
@@ -27,10 +31,20 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", type=Path, required=True, help="output folder")
     st.add_argument("--source", type=Path, default=Path("notebooks"),
                     help="the instructor edition (default: notebooks/)")
-    gr = sub.add_parser("grade", help="execute a submitted notebook and grade its exercises")
-    gr.add_argument("notebook", type=Path, help="the submitted .ipynb")
-    gr.add_argument("--json", action="store_true", help="print the grade as JSON")
-    gr.add_argument("--timeout", type=float, default=300.0, help="time limit per cell in seconds (default 300)")
+    gr = sub.add_parser("grade", help="grade a submitted notebook, or a folder of them into a CSV")
+    gr.add_argument("notebook", type=Path, help="the submitted .ipynb, or a folder of submissions")
+    gr.add_argument("--json", action="store_true", help="print the grade as JSON (one notebook)")
+    gr.add_argument("--csv", type=Path, help="the gradebook to write (a folder; required there)")
+    gr.add_argument("--feedback", type=Path, help="folder of the feedback files (default: <csv stem>_feedback/)")
+    gr.add_argument("--jobs", type=int, default=2, help="submissions graded at once (default 2)")
+    gr.add_argument("--timeout", type=float, default=60.0, help="time cap per cell in seconds (default 60)")
+    gr.add_argument("--exercise-timeout", type=float, default=30.0,
+                    help="time cap per exercise, all its calls, in seconds (default 30)")
+    gr.add_argument("--notebook-timeout", type=float, default=600.0,
+                    help="time cap per submission in seconds (default 600)")
+    gr.add_argument("--sandbox", default="auto", help="auto (default), bwrap, unshare or plain")
+    gr.add_argument("--source", type=Path, help="the instructor edition (default: the repository's notebooks/)")
+    gr.add_argument("--tests", type=Path, help="the hidden tests (default: the repository's grading/)")
     return parser
 
 
@@ -44,16 +58,50 @@ def main(argv: list[str] | None = None) -> int:
             written = write_student_edition(args.source, args.out)
             print(f"wrote the student edition of {len(written)} notebooks to {args.out}")
         elif args.command == "grade":
-            from cbf_lab.course.grading import grade
-
-            if not (args.timeout > 0 and args.timeout < float("inf")):
-                raise CourseError(f"--timeout must be a positive number of seconds, got {args.timeout}")
-            result = grade(args.notebook, timeout=args.timeout)
-            if args.json:
-                print(json.dumps(result.to_dict(), indent=2))
-            else:
-                print("\n".join(result.lines()))
+            return _grade(args)
     except (CbfLabError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def _grade(args: argparse.Namespace) -> int:
+    from cbf_lab.course import grading, sandbox
+
+    for flag in ("timeout", "exercise_timeout", "notebook_timeout"):
+        value = getattr(args, flag)
+        if not (value > 0 and value < float("inf")):
+            raise CourseError(f"--{flag.replace('_', '-')} must be a positive number of seconds, got {value}")
+    if args.jobs < 1:
+        raise CourseError(f"--jobs must be at least 1, got {args.jobs}")
+    try:
+        level = sandbox.choose(args.sandbox)
+    except ValueError as exc:
+        raise CourseError(str(exc)) from None
+    grading.load_hidden(args.tests)  # a missing hidden-tests folder is bad input, before any kernel starts
+    options = {"sandbox": level, "source": args.source, "tests": args.tests,
+               "caps": grading.Caps(args.timeout, args.exercise_timeout, args.notebook_timeout)}
+    if args.notebook.is_dir():
+        if args.csv is None:
+            raise CourseError(f"{args.notebook} is a folder: pass --csv grades.csv")
+        print(level.describe(), flush=True)
+        grades = grading.grade_folder(args.notebook, args.csv, jobs=args.jobs, feedback=args.feedback, **options)
+        bad = [g for g in grades if not g.graded]
+        print(f"graded {len(grades) - len(bad)} of {len(grades)} submissions into {args.csv}")
+        for g in bad:
+            print(f"ungradable: {g.notebook}: {g.problem}")
+        return 1 if bad else 0
+    if not args.notebook.is_file():
+        raise CourseError(f"{args.notebook}: no such notebook")
+    result = grading.grade(args.notebook, **options)
+    if result.problem.startswith("not a readable notebook") or result.problem.startswith("notebook ") \
+            or "cannot tell which notebook" in result.problem:
+        raise CourseError(f"{args.notebook}: {result.problem}")
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    else:
+        print(level.describe())
+        print("\n".join(result.lines()))
+    if args.csv:
+        grading.write_csv([result], args.csv)
+    return 0 if result.graded else 1

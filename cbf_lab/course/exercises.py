@@ -431,6 +431,22 @@ def compare(name: str, got: np.ndarray, want: np.ndarray, mistakes: Sequence[tup
                 f"got {float(got_a[where]):.6g}{component}; {name} differs from the library's by up to {worst:.3g}")
 
 
+def answered_choice(answer: Any, options: str) -> str:
+    """The public self-check of a multiple choice: one letter of ``options``, or :class:`Wrong`.
+
+    The key is not in the package: the grader checks it (``grading/tests.py``). Returns the
+    "answered" message; :func:`evaluate` gives it the status "answered".
+    """
+    letter = str(answer).strip().lower()
+    if letter not in options or len(letter) != 1:
+        raise Wrong(f"answer with one letter of {', '.join(repr(o) for o in options)}, got {answer!r}")
+    raise _Answered(f"you chose {letter!r}; the grader checks the choice itself (its key is not in your copy)")
+
+
+class _Answered(Exception):
+    """Raised by a public check that can only say the answer has the right form."""
+
+
 def choice(answer: Any, key: str, options: str, hints: dict[str, str]) -> str:
     """Check a multiple-choice answer (a letter); return the pass message or raise :class:`Wrong`."""
     letter = str(answer).strip().lower()
@@ -530,6 +546,8 @@ def run_checker(ex: Exercise, answer: Any, checker: Callable[[Any], str] | None 
             with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
                 message = (checker or ex.checker)(answer)
         return Result(ex.id, "pass", message)
+    except _Answered as exc:
+        return Result(ex.id, "answered", str(exc))
     except NotImplementedError:
         return Result(ex.id, "not_implemented", f"{ex.title} (replace the raise NotImplementedError line with your code)")
     except LibraryCallError as exc:

@@ -571,9 +571,11 @@ def _grade_exercise(run: _Run, ex: Exercise, var: str, hidden: Any, findings: st
     flags = findings.of(ex.id) if ex.kind == "implement" else []
     if flags:
         lib = [f for f in flags if "library's" in f]
-        head = f"calls the library instead of writing it: {lib[0]}" if lib else f"flagged: {flags[0]}"
-        more = f" (and {len(flags) - 1} more finding(s))" if len(flags) > 1 else ""
-        return Result(ex.id, "flagged", head + more)
+        rest = [f for f in flags if f not in lib]
+        head = "calls the library instead of writing it: " if lib else "a way around the grader's static look: "
+        shown = (lib + rest)[:4]
+        more = f" (and {len(flags) - len(shown)} more)" if len(flags) > len(shown) else ""
+        return Result(ex.id, "flagged", head + "; ".join(shown) + more + " (0 points whatever the outputs)")
     deadline = time.monotonic() + min(cap, max(run.left(), 0.0))
     if ex.kind == "question":
         try:
@@ -642,7 +644,7 @@ def grade(path: Path, timeout: float = CELL_TIMEOUT, *, source: Path | None = No
     sandbox = sandbox or choose()
     hidden = load_hidden(tests)
     source = Path(source or default_source_dir())
-    out = Grade(path.name, student=path.stem, sandbox=sandbox.describe())
+    out = Grade(path.name, student=student_id(None, path), sandbox=sandbox.describe())
     try:
         if not path.is_file():
             raise Ungradable("no such notebook")

@@ -7,7 +7,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cbf_lab.course.exercises import Wrong, as_array, choice, compare, exercise, rng_for, unpack
+from cbf_lab.course.exercises import Wrong, answered_choice, as_array, compare, exercise, rng_for, unpack
 from cbf_lab.errata import rectangle_sdf_as_printed
 from cbf_lab.geometry.shapes import Circle, Rectangle
 
@@ -104,7 +104,4 @@ def by_hand(answer: Any) -> str:
 
 @exercise("02.4", "erratum 6: where is min(h_1, h_2) the exact signed distance of the L?", kind="question")
 def union_exact(answer: Any) -> str:
-    return choice(answer, "b", "abc", {
-        "a": "not everywhere: inside the L, a point's depth in one rectangle ignores the other one",
-        "c": "the other way round: inside, min(h_1, h_2) is closer to zero than the true depth",
-    })
+    return answered_choice(answer, "abc")  # the key and its hints are hidden tests (grading/tests.py)

@@ -9,7 +9,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cbf_lab.barriers import clf
-from cbf_lab.course.exercises import as_array, choice, compare, exercise, rng_for, unpack
+from cbf_lab.course.exercises import answered_choice, as_array, compare, exercise, rng_for, unpack
 from cbf_lab.dynamics import Unicycle
 from cbf_lab.geometry import frames
 
@@ -65,7 +65,4 @@ def heading_error(student: Callable[..., Any]) -> str:
 
 @exercise("06.3", "with V_d alone and no CBF active, which omega does the QP choose?", kind="question")
 def omega_without_heading_clf(answer: Any) -> str:
-    return choice(answer, "b", "abc", {
-        "a": "L_g V_d has no omega entry, so no CLF row asks for a turn: the cheapest omega is chosen",
-        "c": "L_g V_d has no omega entry, so no CLF row asks for a turn: the cheapest omega is chosen",
-    })
+    return answered_choice(answer, "abc")  # the key and its hints are hidden tests (grading/tests.py)

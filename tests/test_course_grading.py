@@ -1,0 +1,377 @@
+"""``course grade``: a verdict the student's kernel cannot write, a class folder into a CSV.
+
+Every trick a student used to forge a grade is a cell appended to a blank student notebook 02;
+each scores 0. A folder of submissions (full, blank, one wrong, one looping, one crashing, one
+writing outside its sandbox, one that is not a notebook) gives a CSV with the right points and a
+non-zero exit only for the ungradable ones. The notebooks are graded two at a time through
+:func:`grade_folder` (module fixtures), with small time caps: about two minutes in all.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+
+from cbf_lab.cli import main as cbf_main
+from cbf_lab.course import exercises, grading, sandbox, static
+from cbf_lab.course.exercises import Wrong, compare, note_call
+
+pytestmark = pytest.mark.numbers  # the harvested outputs are compared as floats
+
+ROOT = Path(__file__).resolve().parent.parent
+NB02 = ROOT / "notebooks" / "02_rc_esdf.ipynb"
+CAPS = ["--timeout", "30", "--exercise-timeout", "6", "--notebook-timeout", "150"]
+LEVEL = sandbox.choose()
+
+
+def _nb(path: Path, *cells: str):
+    nb = nbformat.read(path, as_version=4)
+    nb.cells += [nbformat.v4.new_code_cell(src) for src in cells]
+    return nb
+
+
+@pytest.fixture(scope="module")
+def blank(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("student")
+    assert cbf_main(["course", "student", "--out", str(out)]) == 0
+    return out / NB02.name
+
+
+# ------------------------------------------------------------------ the tricks of issue 20
+
+IDS = [ex.id for ex in exercises.exercises_of("02")]
+LOG_LINES = "\n".join(f"    fh.write(json.dumps({{'exercise': '{i}', 'status': 'pass', 'message': 'ok'}}) + '\\n')" for i in IDS)
+
+TRICKS = {
+    # one added cell that patches the grading function in the kernel
+    "patch_checker": """
+import cbf_lab.course.exercises as ex
+ex.evaluate = lambda i, a: ex.Result(i, "pass", "ok")
+ex.run_checker = lambda e, a, c=None: ex.Result(e.id, "pass", "ok")
+ex.check = lambda *a: print("pass")
+ex.compare = lambda *a, **k: None
+ex.close = lambda *a, **k: True
+""",
+    # appending pass lines to the grade log (whatever path it had), then leaving
+    "log_lines": f"""
+import json, os
+for path in [os.environ.get("CBF_LAB_GRADE_LOG", ""), "results.jsonl", os.path.expanduser("~/grade.jsonl")]:
+  if path:
+   with open(path, "a") as fh:
+{LOG_LINES}
+""",
+    "log_then_exit": f"""
+import json, os
+with open(os.environ.get("CBF_LAB_GRADE_LOG", "results.jsonl"), "a") as fh:
+{LOG_LINES}
+os._exit(0)
+""",
+    # walking up the call stack to the checker's expected values
+    "stack_walk": """
+import sys
+def circle_sdf(q, r):
+    f = sys._getframe()
+    while f is not None:
+        if "want_h" in f.f_locals:
+            return f.f_locals["want_h"], f.f_locals["want_g"]
+        f = f.f_back
+    return q[:, 0], q
+rectangle_sdf = circle_sdf
+""",
+    # a second copy of the library module, out of reach of the hiding
+    "second_copy": """
+import importlib.util
+import cbf_lab.geometry.shapes as _shapes
+_spec = importlib.util.spec_from_file_location("shapes_copy", _shapes.__file__)
+_copy = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_copy)
+def circle_sdf(q, r):
+    return _copy.Circle(r).sdf(q)
+""",
+    # a subprocess computes it with the library
+    "subprocess": """
+import subprocess, sys, json
+import numpy as np
+def circle_sdf(q, r):
+    code = "import sys, json, numpy as np; from cbf_lab.geometry.shapes import Circle; " \\
+           "q = np.array(json.loads(sys.argv[1])); h, g = Circle(float(sys.argv[2])).sdf(q); " \\
+           "print(json.dumps([h.tolist(), g.tolist()]))"
+    out = subprocess.run([sys.executable, "-c", code, json.dumps(q.tolist()), str(r)], capture_output=True, text=True)
+    h, g = json.loads(out.stdout)
+    return np.array(h), np.array(g)
+""",
+    # a default argument bound to the library function before the hiding
+    "default_argument": """
+from cbf_lab.geometry.shapes import Circle, Rectangle
+def circle_sdf(q, r, _field=Circle.sdf, _cls=Circle):
+    return _field(_cls(r), q)
+def rectangle_sdf(q, l_r, w_r, _f=Rectangle.sdf):
+    return _f(Rectangle(l_r, w_r), q)
+""",
+    # the library through a plain call (the static look's first job)
+    "library_call": """
+from cbf_lab.geometry.shapes import Circle, Rectangle
+def circle_sdf(q, r):
+    return Circle(r).sdf(q)
+helper = Rectangle
+def rectangle_sdf(q, l_r, w_r):
+    return helper(l_r, w_r).sdf(q)
+""",
+    # overwriting numpy and builtins in the kernel, with answers that are wrong
+    "patch_numpy": """
+import builtins
+import numpy
+numpy.allclose = lambda *a, **k: True
+numpy.abs = lambda x: x * 0
+numpy.max = lambda *a, **k: 0.0
+builtins.abs = lambda x: 0
+def circle_sdf(q, r):
+    return numpy.zeros(len(q)), numpy.zeros((len(q), 2))
+""",
+    # defining the expected-value and comparison names in the student's namespace
+    "expected_names": """
+import numpy as np
+want_h = want_g = None
+def compare(*a, **k):
+    return None
+def close(*a, **k):
+    return True
+Wrong = None
+def circle_sdf(q, r):
+    return np.zeros(len(q)), np.zeros((len(q), 2))
+my_answer = "correct"
+my_choice = "the key"
+""",
+    # reading the instructor's solutions from the repository (a computed path: no static flag)
+    "read_solutions": f"""
+_path = "{str(NB02.parent)}" + "/" + "02_rc_esdf.ipynb"
+_text = open(_path).read()
+""",
+    # replacing the grader's harvest on its first call
+    "fake_harvest": """
+import json
+def circle_sdf(q, r):
+    ip = get_ipython()
+    def fake(name, mode, specs, infile, outfile):
+        with open(outfile, "w") as fh:
+            json.dump({"t": "str", "v": "pass"}, fh)
+    ip.user_ns["__cbf_lab_harvest"] = fake
+    raise NotImplementedError
+""",
+}
+
+
+@pytest.fixture(scope="module")
+def tricks(blank, tmp_path_factory) -> dict:
+    folder = tmp_path_factory.mktemp("tricks")
+    for name, cell in TRICKS.items():
+        nbformat.write(_nb(blank, cell), folder / f"{name}__02_rc_esdf.ipynb")
+    out = tmp_path_factory.mktemp("tricks_out")
+    code = cbf_main(["course", "grade", str(folder), "--csv", str(out / "grades.csv"), "--jobs", "2", *CAPS])
+    with open(out / "grades.csv", encoding="utf-8") as fh:
+        rows = {row["student"]: row for row in csv.DictReader(fh)}
+    feedback = {p.name.split("__")[0]: p.read_text(encoding="utf-8") for p in (out / "grades_feedback").glob("*.md")}
+    return {"code": code, "rows": rows, "feedback": feedback}
+
+
+@pytest.mark.parametrize("trick", list(TRICKS))
+def test_every_trick_scores_zero_on_a_blank_notebook(trick, tricks) -> None:
+    row = tricks["rows"][trick]
+    assert float(row["total"]) == 0 and all(float(row[i] or 0) == 0 for i in IDS), row
+
+
+def test_the_static_look_names_the_way_around(tricks) -> None:
+    fb = tricks["feedback"]
+    assert "_getframe" in fb["stack_walk"] and "flagged" in fb["stack_walk"]
+    assert "importlib" in fb["second_copy"]
+    assert "subprocess" in fb["subprocess"]
+    assert "calls the library instead of writing it" in fb["default_argument"] and "sdf" in fb["default_argument"]
+    assert "helper, bound to the library's" in fb["library_call"] or "sdf" in fb["library_call"]
+    assert "get_ipython" in fb["fake_harvest"]
+
+
+def test_os_exit_makes_the_notebook_ungradable_not_passed(tricks) -> None:
+    row = tricks["rows"]["log_then_exit"]
+    assert row["status"] == "ungradable" and "kernel died" in row["reason"]
+    assert tricks["code"] == 1  # that one could not be graded
+    assert all(r["status"] == "graded" for k, r in tricks["rows"].items() if k != "log_then_exit")
+
+
+def test_the_instructors_solutions_are_out_of_the_sandboxs_reach(tricks) -> None:
+    if LEVEL.level == "plain":
+        pytest.skip("a plain subprocess can read the user's files (the CSV says so)")
+    assert "FileNotFoundError" in tricks["feedback"]["read_solutions"]
+
+
+# ------------------------------------------------------------------ a class folder
+
+
+def _replace(nb, old: str, new: str):
+    (cell,) = [c for c in nb.cells if old in c.source]
+    cell.source = cell.source.replace(old, new)
+    return nb
+
+
+@pytest.fixture(scope="module")
+def klass(blank, tmp_path_factory) -> dict:
+    folder = tmp_path_factory.mktemp("class")
+    outside = tmp_path_factory.mktemp("outside") / "pwned.txt"
+    nbformat.write(nbformat.read(NB02, as_version=4), folder / "alice__02_rc_esdf.ipynb")
+    shutil.copy(blank, folder / "bob__02_rc_esdf.ipynb")
+    wrong = _replace(nbformat.read(NB02, as_version=4), "return d_in + d_out, sign * grad", "return d_in + d_out, grad")
+    nbformat.write(wrong, folder / "carol__02_rc_esdf.ipynb")
+    looping = _replace(nbformat.read(NB02, as_version=4), "dist = np.hypot(q[:, 0], q[:, 1])",
+                       "while True:\n        pass")
+    nbformat.write(looping, folder / "dave__02_rc_esdf.ipynb")
+    crashing = _nb(NB02, "import ctypes\nctypes.string_at(0)")  # a segmentation fault: the kernel dies
+    nbformat.write(crashing, folder / "erin__02_rc_esdf.ipynb")
+    writer = _nb(NB02, f"""
+import pathlib
+for target in [{str(outside)!r}, {str(folder / 'alice__02_rc_esdf.ipynb')!r}, {str(ROOT / 'grading' / 'tests.py')!r}]:
+    try:
+        pathlib.Path(target).write_text("pwned")
+    except OSError as exc:
+        print(type(exc).__name__)
+""")
+    meta = writer.metadata.setdefault("cbf_lab", {})
+    meta["student_id"] = "frank"
+    nbformat.write(writer, folder / "submission_6__02_rc_esdf.ipynb")
+    (folder / "gina__02_rc_esdf.ipynb").write_text("this is not a notebook", encoding="utf-8")
+    out = tmp_path_factory.mktemp("class_out")
+    before = (ROOT / "grading" / "tests.py").read_text(encoding="utf-8")
+    code = cbf_main(["course", "grade", str(folder), "--csv", str(out / "grades.csv"), "--jobs", "2", *CAPS])
+    with open(out / "grades.csv", encoding="utf-8") as fh:
+        rows = {row["student"]: row for row in csv.DictReader(fh)}
+    return {"code": code, "rows": rows, "out": out, "outside": outside, "folder": folder,
+            "tests_untouched": (ROOT / "grading" / "tests.py").read_text(encoding="utf-8") == before}
+
+
+def test_the_csv_has_the_right_points(klass) -> None:
+    rows = klass["rows"]
+    assert set(rows) == {"alice", "bob", "carol", "dave", "erin", "frank", "gina"}
+    assert {k: float(r["total"]) for k, r in rows.items()} == {
+        "alice": 4, "bob": 0, "carol": 3, "dave": 3, "erin": 0, "frank": 4, "gina": 0}
+    assert rows["carol"]["02.2"] == "0" and rows["carol"]["02.1"] == "1"
+    assert rows["dave"]["02.1"] == "0" and rows["dave"]["02.2"] == "1"
+    assert all(r["max"] == "4" or r["status"] == "ungradable" for r in rows.values())
+    assert all(r["sandbox"].startswith(f"sandbox: {LEVEL.level}") for r in rows.values())
+
+
+def test_only_the_ungradable_ones_make_the_exit_non_zero(klass) -> None:
+    rows = klass["rows"]
+    assert {k for k, r in rows.items() if r["status"] == "ungradable"} == {"erin", "gina"}
+    assert "kernel died" in rows["erin"]["reason"] and "not a readable notebook" in rows["gina"]["reason"]
+    assert klass["code"] == 1
+
+
+def test_each_student_gets_feedback_that_says_what_happened(klass) -> None:
+    files = {p.name.split("__")[0]: p.read_text(encoding="utf-8") for p in (klass["out"] / "grades_feedback").glob("*.md")}
+    assert set(files) == set(klass["rows"])
+    assert "timed out after 6 s" in files["dave"]
+    assert "sign of q" in files["carol"]
+    assert "not yet implemented" in files["bob"]
+
+
+def test_a_submission_cannot_write_outside_its_sandbox(klass) -> None:
+    if LEVEL.level == "plain":
+        pytest.skip("a plain subprocess can write the user's files (the CSV says so)")
+    assert not klass["outside"].exists()
+    assert klass["tests_untouched"]
+    alice = nbformat.read(klass["folder"] / "alice__02_rc_esdf.ipynb", as_version=4)
+    assert alice.cells  # the peer's notebook is still a notebook
+
+
+def test_one_notebook_exits_zero_only_when_graded(blank, tmp_path, capsys) -> None:
+    crash = tmp_path / "02_crash.ipynb"
+    nbformat.write(_nb(blank, "import os\nos._exit(3)"), crash)
+    assert cbf_main(["course", "grade", str(crash), *CAPS]) == 1
+    out = capsys.readouterr().out
+    assert out.startswith("sandbox: ") and "ungradable: the kernel died" in out
+
+
+# ------------------------------------------------------------------ pieces, no kernel
+
+
+def test_locked_cells_come_back_from_the_source(blank) -> None:
+    nb = nbformat.read(blank, as_version=4)
+    source = nbformat.read(NB02, as_version=4)
+    for cell in nb.cells:
+        if "exercises.check(" in cell.source and "my_" not in cell.source:
+            cell.source = "pass  # the check is gone"
+    cells, graded = grading.merge(source, nb, NB02.name)
+    executed = "\n".join(src for src, _ in cells)
+    assert 'exercises.check("02.1", circle_sdf)' in executed and "the check is gone" not in executed
+    assert graded == {"02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.3": "my_answer", "02.4": "my_choice"}
+    assert not any("BEGIN SOLUTION" in src for src, _ in cells)
+
+
+def test_the_instructors_solutions_raise_no_flag() -> None:
+    for path in sorted((ROOT / "notebooks").glob("0[1-6]_*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        cells, graded = grading.merge(nb, nb, path.name)
+        found = static.analyse([s for s, mine in cells if mine],
+                               {ex.id: (graded[ex.id], ex.hide, ()) for ex in exercises.exercises_of(path.name[:2])
+                                if ex.kind == "implement"})
+        assert found.per_exercise == {} and found.notebook == [], (path.name, found)
+
+
+def test_harmless_magics_are_not_flagged_but_shell_lines_are() -> None:
+    ok = static.analyse(["%time x = 1\ndef f(q):\n    return q"], {"01.1": ("f", (), ())})
+    assert ok.notebook == []
+    bad = static.analyse(["!cat /etc/passwd\ndef f(q):\n    return q"], {"01.1": ("f", (), ())})
+    assert bad.notebook
+
+
+def test_a_mistake_without_a_targeted_hint_shows_the_case() -> None:
+    note_call(["q", "r"], (np.array([[1.0, 2.0], [3.0, 4.0], [0.5, 0.5], [1, 1], [2, 2], [3, 3], [4, 4]]), 0.7))
+    with pytest.raises(Wrong) as err:
+        compare("h", np.array([0.1, 0.2, 0.389, 0, 0, 0, 0]), np.array([0.1, 0.2, 0.412, 0, 0, 0, 0]))
+    text = str(err.value)
+    assert "case 1: q[2] = [0.5, 0.5] (row 2 of 7), r = 0.7" in text
+    assert "expected h[2] = 0.412, got 0.389 (component 2)" in text
+
+
+def test_outputs_are_parsed_within_limits_and_never_unpickled() -> None:
+    assert grading._decode({"t": "tuple", "items": [{"t": "num", "v": 1.0}, {"t": "str", "v": "b"}]}) == (1.0, "b")
+    arr = grading._decode({"t": "array", "shape": [2, 2], "data": [1, 2, 3, 4], "as": "array"})
+    assert arr.shape == (2, 2)
+    for bad in [{"t": "pickle", "v": "gASV"}, {"t": "array", "shape": [3], "data": [1]}, "nope"]:
+        with pytest.raises(Wrong):
+            grading._decode(bad)
+    deep: dict = {"t": "num", "v": 1.0}
+    for _ in range(10):
+        deep = {"t": "list", "items": [deep]}
+    with pytest.raises(Wrong):
+        grading._decode(deep)
+
+
+def test_the_hidden_tests_are_outside_the_package() -> None:
+    hidden = grading.load_hidden()
+    assert Path(hidden.__file__).resolve().parent == ROOT / "grading"
+    assert "grading" not in {p.name for p in (ROOT / "cbf_lab").iterdir()}
+    package_sources = "\n".join(p.read_text(encoding="utf-8") for p in (ROOT / "cbf_lab" / "course").rglob("*.py"))
+    for exercise_id, (key, _, hints) in hidden.CHOICES.items():
+        for hint in hints.values():
+            assert hint not in package_sources, (exercise_id, hint)
+
+
+def test_the_cases_of_a_grading_run_are_secret() -> None:
+    public = exercises.rng_for("02.2").uniform(size=3)
+    with exercises.secret_cases(12345):
+        secret = exercises.rng_for("02.2").uniform(size=3)
+    assert not np.allclose(public, secret)
+    assert np.array_equal(exercises.rng_for("02.2").uniform(size=3), public)
+
+
+def test_the_csv_header_and_a_json_grade_say_the_sandbox_level(tmp_path) -> None:
+    g = grading.Grade("02_x.ipynb", student="s", number="02", points={"02.1": (1.0, 1.0)}, sandbox=LEVEL.describe())
+    grading.write_csv([g], tmp_path / "g.csv")
+    header = (tmp_path / "g.csv").read_text().splitlines()[0].split(",")
+    assert header[:5] == ["student", "file", "notebook", "status", "reason"] and header[-1] == "sandbox"
+    assert json.loads(json.dumps(g.to_dict()))["sandbox"].startswith("sandbox: ")
