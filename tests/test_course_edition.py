@@ -2,7 +2,8 @@
 
 The student edition holds no solution text, executes top to bottom without an error output and
 grades 0 on every exercise; the instructor edition grades Y/Y; one wrong solution loses exactly
-that exercise. These tests execute notebooks (a fresh kernel each), about a minute in all.
+that exercise. These tests execute notebooks (a fresh sandboxed kernel each, :mod:`cbf_lab.course.grading`),
+about two minutes in all; the tricks and the class folder are in test_course_grading.py.
 """
 
 from __future__ import annotations
@@ -129,7 +130,7 @@ def test_a_leaking_solution_is_refused(tmp_path) -> None:
 def test_the_student_edition_runs_clean_and_grades_zero(number, student_dir) -> None:
     result = grade(student_dir / PATHS[number].name, timeout=600)
     assert result.errors == [] and result.problem == ""
-    assert result.total == len(exercises.exercises_of(number)) and result.score == 0
+    assert len(result.results) == len(exercises.exercises_of(number)) and result.score == 0 < result.total
     statuses = {r.status for _, r in result.results}
     assert statuses <= {"not_implemented", "not_answered"}, [r.line() for _, r in result.results]
     implement = [r for ex, r in result.results if ex.kind == "implement"]
@@ -157,6 +158,7 @@ def test_one_wrong_solution_loses_exactly_that_exercise(tmp_path, capsys) -> Non
 
 
 def test_grade_prints_one_line_per_exercise_and_the_score(tmp_path, capsys) -> None:
+    # added cells only: every locked cell comes back from the source, the solutions stay stubs
     nb = nbformat.v4.new_notebook()
     nb.cells = [
         nbformat.v4.new_code_cell("from cbf_lab.course import exercises\nexercises.check('06.3', 'b')"),
@@ -166,12 +168,13 @@ def test_grade_prints_one_line_per_exercise_and_the_score(tmp_path, capsys) -> N
     ]
     path = tmp_path / "06_short.ipynb"
     nbformat.write(nb, path)
-    assert cbf_main(["course", "grade", str(path), "--timeout", "20"]) == 0
+    assert cbf_main(["course", "grade", str(path), "--timeout", "5"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[-1] == f"score: 1/{len(exercises.exercises_of('06'))}"
-    assert lines[0].startswith("06.1  FAIL") and "did not run" in lines[0]
-    assert any(line.startswith("06.3  pass") for line in lines)
-    assert any("cell 1: ValueError" in line for line in lines) and any("time limit of 20 s" in line for line in lines)
+    assert lines[0].startswith("sandbox: ")
+    assert lines[-1] == "score: 0/3"
+    assert lines[1].startswith("06.1  FAIL  0/1  not yet implemented")
+    assert any(line.startswith("06.3  FAIL  0/1  not yet answered") for line in lines)
+    assert any("cell 1: ValueError" in line for line in lines) and any("timed out after 5 s" in line for line in lines)
 
 
 @pytest.mark.parametrize("argv, problem", [

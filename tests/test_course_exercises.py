@@ -176,7 +176,8 @@ def test_the_instructors_solution_passes(ex, sol) -> None:
 
 @pytest.mark.parametrize("ex", QUESTIONS, ids=lambda e: e.id)
 def test_the_instructors_answer_passes_and_none_is_not_answered(ex, sol) -> None:
-    assert evaluate(ex.id, sol[ex.id]).status == "pass"
+    # a multiple choice's key is a hidden test (grading/tests.py): its self-check says "answered"
+    assert evaluate(ex.id, sol[ex.id]).status == ("answered" if ex.id in ("02.4", "06.3") else "pass")
     assert evaluate(ex.id, None).status == "not_answered"
     assert evaluate(ex.id, "zz").status == "fail"
 
@@ -310,11 +311,13 @@ def test_check_prints_one_line_and_returns_none(capsys, sol) -> None:
     assert exercises.check("02.1", sol["02.1"]) is None
     assert exercises.check("02.4", None) is None
     assert exercises.check("02.4", "a") is None
+    assert exercises.check("02.4", "z") is None
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("[02.1] pass: ")
     assert lines[1].startswith("[02.4] not yet answered: ")
-    assert lines[2].startswith("[02.4] fail: ")
-    assert len(lines) == 3
+    assert lines[2].startswith("[02.4] answered: you chose 'a'") and "grader" in lines[2]
+    assert lines[3].startswith("[02.4] fail: ")
+    assert len(lines) == 4
 
 
 def test_check_swallows_the_students_prints(capsys, sol) -> None:
@@ -326,13 +329,27 @@ def test_check_swallows_the_students_prints(capsys, sol) -> None:
     assert capsys.readouterr().out.count("\n") == 1
 
 
-def test_check_logs_for_the_grader(tmp_path, monkeypatch, capsys, sol) -> None:
-    log = tmp_path / "log.jsonl"
-    monkeypatch.setenv(exercises.GRADE_LOG_ENV, str(log))
-    exercises.check("06.3", "b")
-    exercises.check("06.3", "a")
-    entries = [json.loads(line) for line in log.read_text().splitlines()]
-    assert [e["status"] for e in entries] == ["pass", "fail"] and entries[0]["exercise"] == "06.3"
+def test_check_writes_nothing_and_is_skipped_in_a_grading_kernel(tmp_path, monkeypatch, capsys, sol) -> None:
+    monkeypatch.chdir(tmp_path)
+    exercises.check("02.1", sol["02.1"])
+    monkeypatch.setenv(exercises.GRADING_ENV, "1")
+    exercises.check("02.1", sol["02.1"])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("[02.1] pass") and "skipped" in lines[1]
+    assert list(tmp_path.iterdir()) == []  # no grade log, no file of any kind
+    assert not hasattr(exercises, "GRADE_LOG_ENV")
+
+
+def test_a_wrong_answer_without_a_targeted_hint_names_the_case_and_the_component(sol) -> None:
+    def off(q, r):  # right shape, off by 1e-3 at the third point only
+        h, g = sol["02.1"](q, r)
+        h = h.copy()
+        h[min(2, len(h) - 1)] += 1e-3
+        return h, g
+
+    message = evaluate("02.1", off).message
+    assert message.startswith("case 1: q[") and "r = " in message and "(component " in message
+    assert "expected h[" in message and ", got " in message
 
 
 def test_checker_output_is_the_same_on_every_run(sol) -> None:

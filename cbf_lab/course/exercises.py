@@ -233,7 +233,8 @@ def _short(value: Any) -> str:
     arr = np.asarray(value) if isinstance(value, (list, tuple, np.ndarray)) else None
     if arr is not None and arr.dtype.kind in "fiu":
         if arr.size <= 6:
-            return np.array2string(arr.astype(float), precision=4, separator=", ", suppress_small=True)
+            flat = ", ".join(f"{float(x):.6g}" for x in arr.ravel())
+            return f"[{flat}]" if arr.ndim == 1 else f"{flat} (shape {arr.shape})"
         return f"array of shape {arr.shape}"
     return type(value).__name__
 

@@ -480,6 +480,7 @@ class _Run:
         self.deadline = time.monotonic() + caps.notebook
         self.skip: set[int] = set()
         self.errors: list[str] = []
+        self.timeouts: list[str] = []
         self.kernel: Kernel | None = None
 
     def left(self) -> float:
@@ -492,7 +493,7 @@ class _Run:
                 self.kernel.stop()
             self.kernel = Kernel(self.workdir, self.sandbox, self.hide)
             self.kernel.start()
-            self.errors = []
+            self.errors = list(self.timeouts)
             restart = False
             for i, (src, _) in enumerate(self.cells):
                 if i in self.skip or not src.strip():
@@ -502,7 +503,7 @@ class _Run:
                 try:
                     names = self.kernel.run(src, min(self.caps.cell, self.left()))
                 except TimedOut:
-                    self.errors.append(f"cell {i}: timed out after {self.caps.cell:g} s")
+                    self.timeouts.append(f"cell {i}: timed out after {self.caps.cell:g} s (skipped)")
                     self.skip.add(i)
                     restart = True  # a hung cell: a fresh kernel, the notebook again without it
                     break
