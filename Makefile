@@ -9,7 +9,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: reproduce test portability browser lab bench student clean-venv book test-book
+.PHONY: reproduce test portability browser sandbox lab bench student grade-bench clean-venv book test-book
 .PRECIOUS: $(VENV)/.installed-%
 
 # One stamp per set of extras: each target installs what it needs (the core for reproduce,
@@ -23,7 +23,7 @@ $(VENV)/.installed-%: pyproject.toml
 reproduce: $(VENV)/.installed-core
 	$(PY) -m cbf_lab reproduce --out $(OUT)/
 
-test: $(VENV)/.installed-test browser
+test: $(VENV)/.installed-test browser sandbox
 	MPLBACKEND=Agg CBF_LAB_CHROMIUM=$(CHROMIUM) $(PY) -m pytest -W error --nbval --nbval-current-env \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg tests notebooks
 
@@ -46,6 +46,24 @@ browser:
 	fi; \
 	[ -x $(CHROMIUM) ] || echo "make browser: no $(CHROMIUM), the browser test will be skipped;" \
 		"install Chromium with: apt-get install -y chromium (as root)"
+
+# bubblewrap for the course's grader (tests/test_course_grading.py): each submission's kernel runs in a bwrap
+# sandbox (no network, only the package and its own folder). Installed with apt-get like Chromium above; where
+# that is impossible the grader falls back to unshare or a plain subprocess and says what that does not prevent.
+sandbox:
+	@if command -v bwrap >/dev/null; then exit 0; fi; \
+	sudo=""; [ "$$(id -u)" = 0 ] || sudo="sudo -n"; \
+	if command -v apt-get >/dev/null && { [ -z "$$sudo" ] || sudo -n true 2>/dev/null; }; then \
+		echo "make sandbox: installing bubblewrap: apt-get install -y bubblewrap"; \
+		$$sudo env DEBIAN_FRONTEND=noninteractive sh -c 'apt-get update -qq && apt-get install -y -qq bubblewrap' \
+			|| echo "make sandbox: apt-get could not install bubblewrap"; \
+	fi; \
+	command -v bwrap >/dev/null || echo "make sandbox: no bwrap, the grader uses unshare or a plain subprocess;" \
+		"install it with: apt-get install -y bubblewrap (as root)"
+
+# By hand: 60 copies of notebook 02 graded with --jobs 2 (the issue's target: 10 minutes on 2 cores)
+grade-bench: $(VENV)/.installed-test sandbox
+	MPLBACKEND=Agg $(PY) benchmarks/grade_class.py --copies 60 --jobs 2
 
 # --allow-root only when run as root (containers, CI boxes); --no-browser: open the printed URL yourself.
 lab: $(VENV)/.installed-notebooks

@@ -351,6 +351,32 @@ def test_outputs_are_parsed_within_limits_and_never_unpickled() -> None:
         grading._decode(deep)
 
 
+def test_the_grader_opens_no_link_device_or_oversized_file_the_kernel_left(tmp_path) -> None:
+    secret = tmp_path / "grader_secret.txt"
+    secret.write_text("do not overwrite")
+    link = tmp_path / "out.json"
+    link.symlink_to(secret)
+    assert grading._read_regular(link, 1000) is None
+    assert grading._read_regular(Path("/dev/zero"), 1000) is None
+    big = tmp_path / "big.json"
+    big.write_text("[" + "0," * 600 + "0]")
+    assert grading._read_regular(big, 1000) is None and grading._read_regular(big, 10_000) is not None
+    planted = tmp_path / "in.pkl"
+    planted.symlink_to(secret)
+    with pytest.raises(FileExistsError):
+        grading._write_new(planted, b"data")
+    assert secret.read_text() == "do not overwrite"
+
+
+def test_a_submission_named_with_a_number_in_the_student_id_is_still_its_notebook() -> None:
+    known = [p.name for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")]
+    assert grading.notebook_number({}, Path("student01__02_rc_esdf.ipynb"), known) == "02"
+    assert grading.notebook_number({}, Path("s05__03_anything.ipynb")) == "03"
+    assert grading.notebook_number({}, Path("alice_04_x.ipynb")) == "04"
+    assert grading.student_id({}, Path("student01__02_rc_esdf.ipynb")) == "student01"
+    assert grading.student_id({"metadata": {"cbf_lab": {"student_id": "x9"}}}, Path("a__02_rc_esdf.ipynb")) == "x9"
+
+
 def test_the_hidden_tests_are_outside_the_package() -> None:
     hidden = grading.load_hidden()
     assert Path(hidden.__file__).resolve().parent == ROOT / "grading"

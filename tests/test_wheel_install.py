@@ -95,6 +95,8 @@ def test_wheel_ships_every_data_file_and_nothing_but_the_package(installed) -> N
     assert data, "no package data found in the checkout"
     assert data <= names, f"package data missing from the wheel: {sorted(data - names)}"
     assert all(n.startswith(("cbf_lab/", "cbf_lab-")) for n in names), sorted(names)
+    # the course's hidden tests (grading/) and the instructor notebooks never ship
+    assert not any(n.startswith(("grading/", "notebooks/")) or n.endswith(".ipynb") for n in names)
 
 
 def test_import_comes_from_the_venv_and_loads_no_notebook_library(installed) -> None:

@@ -210,14 +210,22 @@ def load_hidden(tests: Path | None = None) -> Any:
     return module
 
 
-def notebook_number(nb: dict, path: Path) -> str:
-    """The notebook's two-digit number: its metadata (student edition), else its file name."""
+def notebook_number(nb: dict, path: Path, known: list[str] = ()) -> str:
+    """The notebook's two-digit number: its metadata (student edition), else its file name.
+
+    In the file name, a source notebook's name wins (``s01__02_rc_esdf.ipynb`` is 02, not 01),
+    then the part after the student id (``id__``), then the last ``NN_`` in the name.
+    """
     meta = (nb.get("metadata") or {}).get("cbf_lab") or {}
     if re.fullmatch(r"\d\d", str(meta.get("notebook", ""))):
         return str(meta["notebook"])
-    match = re.search(r"(?:^|[^0-9])(\d\d)_", path.name)
-    if match:
-        return match.group(1)
+    for stem in known:
+        if Path(stem).stem in path.name:
+            return Path(stem).name[:2]
+    tail = path.name.split("__")[-1]
+    matches = re.findall(r"(?:^|[^0-9])(\d\d)_", tail)
+    if matches:
+        return matches[0] if "__" in path.name else matches[-1]
     raise CourseError(f"{path}: cannot tell which notebook this is (no cbf_lab metadata, no NN_ in the name)")
 
 
@@ -404,8 +412,9 @@ class Kernel:
                 return [*prefix, sys.executable, "-m", "ipykernel_launcher", "-f", self.connection_file,
                         "--HistoryManager.enabled=False", "--IPKernelApp.parent_handle=0"]
 
-        self.km = _Sandboxed(transport="ipc", ip=str(self.workdir / "k"),
-                             connection_file=str(self.workdir / "kernel.json"))
+        tag = secrets.token_hex(6)  # a fresh name per start: the kernel before cannot have planted a link there
+        self.km = _Sandboxed(transport="ipc", ip=str(self.workdir / f"k{tag}"),
+                             connection_file=str(self.workdir / f"kernel-{tag}.json"))
         self.km.start_kernel(env=self.env, cwd=str(self.workdir), stdin=subprocess.DEVNULL,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.kc = self.km.blocking_client()
@@ -521,26 +530,63 @@ class _Run:
 
     def call(self, name: str, mode: str, specs: tuple[str, ...], args: tuple, timeout: float) -> Any:
         """One harvested call (or read); the decoded output. TimedOut / KernelDied reach the caller."""
-        infile, outfile = self.workdir / "in.pkl", self.workdir / "out.json"
-        outfile.unlink(missing_ok=True)
-        with open(infile, "wb") as fh:
-            pickle.dump(args, fh)  # the grader's data into the kernel: never the other way round
-        self.kernel.run(f"__cbf_lab_harvest({name!r}, {mode!r}, {list(specs)!r}, {str(infile)!r}, {str(outfile)!r})",
-                        timeout)
+        tag = secrets.token_hex(8)  # fresh names: nothing the kernel prepared (a symlink) is opened
+        infile, outfile = self.workdir / f"in-{tag}.pkl", self.workdir / f"out-{tag}.json"
+        _write_new(infile, pickle.dumps(args))  # the grader's data into the kernel: never the other way round
         try:
-            if outfile.stat().st_size > MAX_OUTPUT_BYTES:
-                raise Wrong(f"your function's output is larger than {MAX_OUTPUT_BYTES // 2**20} MB")
-            node = json.loads(outfile.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            raise Wrong("your function's output did not reach the grader (did it exit the kernel or "
-                        "redefine the grader's harvest?)") from None
+            self.kernel.run(f"__cbf_lab_harvest({name!r}, {mode!r}, {list(specs)!r}, {str(infile)!r}, "
+                            f"{str(outfile)!r})", timeout)
+            text = _read_regular(outfile, MAX_OUTPUT_BYTES)
+        finally:
+            for f in (infile, outfile):
+                try:
+                    f.unlink()
+                except OSError:
+                    pass
+        if text is None:
+            raise Wrong("your function's output did not reach the grader (did it exit the kernel, redefine the "
+                        f"grader's harvest, or return more than {MAX_OUTPUT_BYTES // 2**20} MB?)")
+        try:
+            node = json.loads(text)
+        except (ValueError, RecursionError):
+            raise Wrong("your function's output is not something the grader can read") from None
         if isinstance(node, dict) and node.get("t") == "missing":
             raise _Missing()
         if isinstance(node, dict) and node.get("t") == "raised":
             if node.get("notimpl"):
                 raise NotImplementedError(str(node.get("msg", "")))
             raise _StudentRaised(str(node.get("type", "Exception"))[:60], str(node.get("msg", ""))[:300])
-        return _decode(node)
+        try:
+            return _decode(node)
+        except Wrong:
+            raise
+        except Exception:  # noqa: BLE001  (anything off the schema: a wrong type, a huge number, ...)
+            raise Wrong("your function returned something the grader cannot read") from None
+
+
+def _write_new(path: Path, data: bytes) -> None:
+    """Write a file that must not exist yet (never through a link the kernel planted)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+
+
+def _read_regular(path: Path, limit: int) -> str | None:
+    """The text of a regular file of at most ``limit`` bytes (no link, no device, no pipe), else None."""
+    import stat
+
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+    except OSError:
+        return None
+    with os.fdopen(fd, "rb") as fh:
+        info = os.fstat(fh.fileno())
+        if not stat.S_ISREG(info.st_mode) or info.st_size > limit:
+            return None
+        data = fh.read(limit + 1)
+    if len(data) > limit:
+        return None
+    return data.decode("utf-8", errors="replace")
 
 
 class _Missing(Exception):
@@ -657,7 +703,7 @@ def grade(path: Path, timeout: float = CELL_TIMEOUT, *, source: Path | None = No
             raise Ungradable(f"not a readable notebook ({type(exc).__name__})") from None
         out.student = student_id(nb, path)
         try:
-            out.number = notebook_number(nb, path)
+            out.number = notebook_number(nb, path, [p.name for p in source.glob("[0-9][0-9]_*.ipynb")])
         except CourseError as exc:
             raise Ungradable(str(exc)) from None
         expected = exercises_of(out.number)
