@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from cbf_lab.cli import main as cbf_main
-from cbf_lab.course import exercises, grading, sandbox, static
+from cbf_lab.course import exercises, gradescope, grading, sandbox, static
 from cbf_lab.course.exercises import Wrong, compare, note_call
 
 pytestmark = pytest.mark.numbers  # the harvested outputs are compared as floats
@@ -295,6 +295,27 @@ def test_one_notebook_exits_zero_only_when_graded(blank, tmp_path, capsys) -> No
     assert out.startswith("sandbox: ") and "ungradable: the kernel died" in out
 
 
+@pytest.mark.parametrize("level", ["unshare", "plain"])
+def test_the_weaker_levels_grade_and_say_what_they_do_not_prevent(level, tmp_path, capsys) -> None:
+    try:
+        sandbox.choose(level)
+    except ValueError:
+        pytest.skip(f"the {level} level does not work on this machine")
+    outside = tmp_path / "outside" / "pwned.txt"
+    outside.parent.mkdir()
+    (tmp_path / "sub").mkdir()
+    path = tmp_path / "sub" / "02_rc_esdf.ipynb"
+    nbformat.write(_nb(NB02, f"import pathlib\ntry:\n    pathlib.Path({str(outside)!r}).write_text('x')\n"
+                             "except OSError:\n    pass"), path)
+    assert cbf_main(["course", "grade", str(path), "--sandbox", level, "--json", *CAPS]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["score"] == report["total"] == 4 and report["sandbox"].startswith(f"sandbox: {level} (")
+    if level == "unshare":
+        assert not outside.exists()  # /tmp (and the repository, the submissions, home) are covered
+    else:
+        assert "same user" in report["sandbox"] and outside.exists()
+
+
 # ------------------------------------------------------------------ pieces, no kernel
 
 
@@ -401,3 +422,25 @@ def test_the_csv_header_and_a_json_grade_say_the_sandbox_level(tmp_path) -> None
     header = (tmp_path / "g.csv").read_text().splitlines()[0].split(",")
     assert header[:5] == ["student", "file", "notebook", "status", "reason"] and header[-1] == "sandbox"
     assert json.loads(json.dumps(g.to_dict()))["sandbox"].startswith("sandbox: ")
+
+
+def test_the_gradescope_autograder_zip_holds_the_grader_and_the_hidden_tests(tmp_path, capsys) -> None:
+    import zipfile
+
+    out = tmp_path / "autograder.zip"
+    assert cbf_main(["course", "autograder", "--out", str(out)]) == 0
+    names = set(zipfile.ZipFile(out).namelist())
+    assert {"setup.sh", "run_autograder", "source/pyproject.toml", "source/grading/tests.py",
+            "source/cbf_lab/course/grading.py", "source/notebooks/02_rc_esdf.ipynb"} <= names
+    run = zipfile.ZipFile(out).read("run_autograder").decode()
+    assert "course grade /autograder/submission" in run and "--gradescope /autograder/results/results.json" in run
+    assert not any("__pycache__" in n for n in names)
+
+
+def test_gradescope_results_have_one_test_per_exercise() -> None:
+    ex = exercises.registry()["02.1"]
+    g = grading.Grade("02_x.ipynb", student="s", number="02", points={"02.1": (1.0, 1.0)}, sandbox=LEVEL.describe(),
+                      results=[(ex, exercises.Result("02.1", "pass", "ok"))])
+    res = gradescope.results([g])
+    assert res["score"] == 1.0 and res["tests"][0]["max_score"] == 1.0 and res["tests"][0]["name"].startswith("02.1 ")
+    assert res["output"].startswith("sandbox: ")

@@ -8,7 +8,10 @@
 - ``course grade FOLDER --csv grades.csv [--jobs N]``: every ``*.ipynb`` of FOLDER in parallel,
   a CSV row and a feedback file per submission; exit 1 when any could not be graded.
 
-Both print the sandbox level first. Bad input prints one line ``error: ...`` on stderr and exits
+- ``course autograder --out autograder.zip``: the same grader as a Gradescope autograder
+  (``--gradescope results.json`` writes Gradescope's results from ``course grade``).
+
+Both grade commands print the sandbox level first. Bad input prints one line ``error: ...`` on stderr and exits
 with status 2.
 """
 
@@ -36,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--json", action="store_true", help="print the grade as JSON (one notebook)")
     gr.add_argument("--csv", type=Path, help="the gradebook to write (a folder; required there)")
     gr.add_argument("--feedback", type=Path, help="folder of the feedback files (default: <csv stem>_feedback/)")
+    gr.add_argument("--gradescope", type=Path, help="also write Gradescope's results.json here")
     gr.add_argument("--jobs", type=int, default=2, help="submissions graded at once (default 2)")
     gr.add_argument("--timeout", type=float, default=60.0, help="time cap per cell in seconds (default 60)")
     gr.add_argument("--exercise-timeout", type=float, default=30.0,
@@ -45,6 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--sandbox", default="auto", help="auto (default), bwrap, unshare or plain")
     gr.add_argument("--source", type=Path, help="the instructor edition (default: the repository's notebooks/)")
     gr.add_argument("--tests", type=Path, help="the hidden tests (default: the repository's grading/)")
+    ag = sub.add_parser("autograder", help="write the Gradescope autograder zip (the grader, sources, hidden tests)")
+    ag.add_argument("--out", type=Path, required=True, help="the zip to write, e.g. autograder.zip")
+    ag.add_argument("--source", type=Path, help="the instructor edition (default: the repository's notebooks/)")
+    ag.add_argument("--tests", type=Path, help="the hidden tests (default: the repository's grading/)")
     return parser
 
 
@@ -59,6 +67,16 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote the student edition of {len(written)} notebooks to {args.out}")
         elif args.command == "grade":
             return _grade(args)
+        elif args.command == "autograder":
+            from cbf_lab.course import gradescope, grading
+
+            source = args.source or grading.default_source_dir()
+            tests = args.tests or grading.default_tests_dir()
+            grading.load_hidden(tests)
+            if not sorted(Path(source).glob("[0-9][0-9]_*.ipynb")):
+                raise CourseError(f"{source}: no NN_*.ipynb notebooks (pass --source)")
+            names = gradescope.write_autograder(args.out, grading.ROOT, source, tests)
+            print(f"wrote {args.out} ({len(names)} files): upload it as a Gradescope programming assignment")
     except (CbfLabError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -86,6 +104,10 @@ def _grade(args: argparse.Namespace) -> int:
             raise CourseError(f"{args.notebook} is a folder: pass --csv grades.csv")
         print(level.describe(), flush=True)
         grades = grading.grade_folder(args.notebook, args.csv, jobs=args.jobs, feedback=args.feedback, **options)
+        if args.gradescope:
+            from cbf_lab.course import gradescope
+
+            gradescope.write_results(grades, args.gradescope)
         bad = [g for g in grades if not g.graded]
         print(f"graded {len(grades) - len(bad)} of {len(grades)} submissions into {args.csv}")
         for g in bad:
@@ -104,4 +126,8 @@ def _grade(args: argparse.Namespace) -> int:
         print("\n".join(result.lines()))
     if args.csv:
         grading.write_csv([result], args.csv)
+    if args.gradescope:
+        from cbf_lab.course import gradescope
+
+        gradescope.write_results([result], args.gradescope)
     return 0 if result.graded else 1

@@ -756,6 +756,9 @@ def grade(path: Path, timeout: float = CELL_TIMEOUT, *, source: Path | None = No
     except Ungradable as exc:
         out.problem = str(exc)
         results = []
+    except Exception as exc:  # noqa: BLE001  (the kernel machinery failed: this submission only, said so)
+        out.problem = f"the grader could not run it ({type(exc).__name__}: {str(exc)[:200]})"
+        results = []
     finally:
         if run.kernel is not None:
             run.kernel.stop()

@@ -89,7 +89,7 @@ def choose(wanted: str = "auto") -> Sandbox:
     checks = {
         "bwrap": lambda: bool(shutil.which("bwrap")) and _works(
             ["bwrap", "--unshare-all", "--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc", "true"]),
-        "unshare": lambda: bool(shutil.which("unshare")) and _works(
+        "unshare": lambda: bool(shutil.which("unshare")) and Path("/mnt").is_dir() and _works(
             ["unshare", "--user", "--map-root-user", "--net", "--mount", "true"]),
         "plain": lambda: True,
     }
