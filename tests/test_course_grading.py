@@ -350,6 +350,7 @@ def test_harmless_magics_are_not_flagged_but_shell_lines_are() -> None:
 
 
 def test_a_mistake_without_a_targeted_hint_shows_the_case() -> None:
+    exercises._CALLS[:] = [0, (), ()]  # as run_checker starts every check
     note_call(["q", "r"], (np.array([[1.0, 2.0], [3.0, 4.0], [0.5, 0.5], [1, 1], [2, 2], [3, 3], [4, 4]]), 0.7))
     with pytest.raises(Wrong) as err:
         compare("h", np.array([0.1, 0.2, 0.389, 0, 0, 0, 0]), np.array([0.1, 0.2, 0.412, 0, 0, 0, 0]))

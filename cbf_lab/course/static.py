@@ -14,9 +14,9 @@ reads, and flags
   name, ``__code__``/``__globals__``/``__builtins__``, ``ctypes``, ``pickle``, and ``open`` of
   a ``.py`` file.
 
-At the top level of the student's cells it flags a rebinding of a graded name by anything but
-its ``def`` and the same ways around (they could swap the function after its definition);
-these flag every implement-it exercise of the notebook. A flagged exercise scores 0 with the
+A graded name bound at the top level by anything but its ``def`` (an assignment, an import)
+flags that exercise. The ways around at the top level of the student's cells (they could swap
+a function after its definition) flag every implement-it exercise of the notebook. A flagged exercise scores 0 with the
 finding as its feedback, whatever its outputs.
 """
 
@@ -31,10 +31,11 @@ BANNED_MODULES = {"importlib", "inspect", "subprocess", "ctypes", "gc", "pickle"
                   "multiprocessing", "pty", "__main__", "imp", "dill", "cloudpickle"}
 #: Names whose use is a way around (builtins and attributes).
 BANNED_NAMES = {"__import__", "exec", "eval", "compile", "globals", "locals", "vars", "breakpoint",
-                "get_ipython", "__builtins__", "__loader__", "__spec__"}
+                "get_ipython", "__builtins__", "__loader__", "__spec__", "attrgetter", "methodcaller"}
 BANNED_ATTRS = {"modules", "_getframe", "f_back", "f_globals", "f_locals", "f_builtins", "gi_frame", "tb_frame",
                 "__code__", "__globals__", "__builtins__", "__closure__", "__dict__", "__subclasses__",
-                "system", "popen", "spawnv", "execv", "execve", "_exit", "getsourcefile", "__wrapped__"}
+                "system", "popen", "spawnv", "execv", "execve", "_exit", "getsourcefile", "__wrapped__",
+                "__getattribute__", "__getattr__", "attrgetter", "methodcaller", "__self__", "__func__"}
 #: IPython magics a student cell may use (they arrive as ``get_ipython().run_line_magic(name, ...)``).
 SAFE_MAGICS = {"time", "timeit", "matplotlib", "config", "precision", "who", "whos"}
 
@@ -194,9 +195,11 @@ def analyse(student_sources: Sequence[str], graded: dict[str, tuple[str, Sequenc
                     for name in ast.walk(target):
                         if isinstance(name, ast.Name):
                             assigned.setdefault(name.id, []).append(sub)
-    for name in sorted(graded_names & set(assigned)):
-        findings.notebook.append(f"{name} is rebound at the top level (not only by its def)")
     findings.notebook = list(dict.fromkeys(findings.notebook))
+    for exercise_id, (name, _, _) in graded.items():
+        if name in assigned:  # the grader reads a def: another binding could be anything
+            findings.per_exercise.setdefault(exercise_id, []).append(
+                f"{name} is bound at the top level by an assignment or import, not only by its def")
     for exercise_id, (name, hide, allow) in graded.items():
         fn = defs.get(name)
         if fn is None:
@@ -221,5 +224,5 @@ def analyse(student_sources: Sequence[str], graded: dict[str, tuple[str, Sequenc
                         refs = _library_refs(binding, names, attrs, set())
                         found += [f"{where} uses {sub.id}, bound to the library's {ref}" for ref in refs]
         if found:
-            findings.per_exercise[exercise_id] = list(dict.fromkeys(found))
+            findings.per_exercise[exercise_id] = list(dict.fromkeys(findings.per_exercise.get(exercise_id, []) + found))
     return findings

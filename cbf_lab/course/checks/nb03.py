@@ -14,16 +14,19 @@ from cbf_lab.dynamics import SingleIntegrator, Unicycle
 from cbf_lab.geometry import frames
 from cbf_lab.geometry.shapes import Circle
 
-CHAIN = (
-    "cbf_lab.geometry.frames:chain_rule",
-    "cbf_lab.geometry.frames:pose_partials",
-    "cbf_lab.geometry.frames:dqb_dtheta",
-)
-ROWS = CHAIN + (
+#: The row builders compute the chain rule too (with a single integrator, L_g h is dh/dp itself).
+ROW_BUILDERS = (
     "cbf_lab.barriers.cbf:point_rows",
     "cbf_lab.barriers.cbf:rows_from_body_gradient",
     "cbf_lab.barriers.cbf:rows_from_partials",
     "cbf_lab.barriers.cbf:SampledCBF.rows",
+)
+CHAIN = (
+    "cbf_lab.geometry.frames:chain_rule",
+    "cbf_lab.geometry.frames:pose_partials",
+    "cbf_lab.geometry.frames:dqb_dtheta",
+) + ROW_BUILDERS
+ROWS = CHAIN + (
     "cbf_lab.dynamics:Unicycle.lie_g_h",
 )
 
