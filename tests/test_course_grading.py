@@ -332,6 +332,19 @@ def test_locked_cells_come_back_from_the_source(blank) -> None:
     assert not any("BEGIN SOLUTION" in src for src, _ in cells)
 
 
+def test_a_submission_without_cell_ids_keeps_its_solutions() -> None:
+    instructor = nbformat.read(NB02, as_version=4)
+    for cell in instructor.cells:
+        cell.pop("id", None)
+    cells, _ = grading.merge(nbformat.read(NB02, as_version=4), instructor, NB02.name)
+    mine = [src for src, by_student in cells if by_student]
+    assert any("def circle_sdf" in src and "np.hypot" in src for src in mine)
+    assert any('my_choice = "b"' in src for src in mine)
+    assert sum("def rectangle_sdf" in src for src, _ in cells) == 1  # adopted, not also added
+    assert sum('exercises.check("02.1", circle_sdf)' in src for src, _ in cells) == 1  # a locked copy runs once
+    assert len(cells) == sum(c.cell_type == "code" for c in instructor.cells)
+
+
 def test_the_instructors_solutions_raise_no_flag() -> None:
     for path in sorted((ROOT / "notebooks").glob("0[1-6]_*.ipynb")):
         nb = nbformat.read(path, as_version=4)

@@ -248,6 +248,12 @@ def _is_student_cell(student_cell: Any) -> bool:
     return edition.STUB in src or "= None  # your answer" in src
 
 
+def _anchor(source: str) -> str:
+    """What identifies a solution cell without its id: its first ``def name(``, else its check call."""
+    match = re.search(r"^def [A-Za-z_]\w*\(", source, re.MULTILINE) or _CHECK.search(source)
+    return match.group(0) if match else ""
+
+
 def merge(source_nb: Any, submitted: Any, name: str) -> tuple[list[tuple[str, bool]], dict[str, str]]:
     """The code cells to execute: the source's locked cells, the student's solution and added cells.
 
@@ -260,13 +266,27 @@ def merge(source_nb: Any, submitted: Any, name: str) -> tuple[list[tuple[str, bo
     release = edition.student_notebook(source_nb, name)
     theirs = {c.get("id"): c for c in submitted.get("cells", []) if c.get("cell_type") == "code" and c.get("id")}
     known = {c.get("id") for c in release["cells"]}
+    # A solution cell whose id was lost (an editor that drops ids) is found by its anchor: the
+    # def line of its stub, or its check call.
+    mine_cells = [c for c in submitted.get("cells", []) if c.get("cell_type") == "code" and c.get("id") not in known]
+    for cell in release["cells"]:
+        if cell["cell_type"] != "code" or not _is_student_cell(cell) or cell.get("id") in theirs:
+            continue
+        anchor = _anchor(_source(cell))
+        hits = [c for c in mine_cells if anchor and anchor in _source(c)]
+        if hits:
+            theirs[cell.get("id")] = hits[-1]
+            mine_cells = [c for c in mine_cells if c is not hits[-1]]
+    adopted = {id(c) for c in theirs.values()}
+    locked = {_source(c).strip() for c in release["cells"] if c["cell_type"] == "code" and not _is_student_cell(c)}
+    adopted |= {id(c) for c in mine_cells if _source(c).strip() in locked}  # a copy of a locked cell: it runs once
     added_after: dict[str | None, list[str]] = {}
     previous = None
     for cell in submitted.get("cells", []):
         cid = cell.get("id")
         if cid in known:
             previous = cid
-        elif cell.get("cell_type") == "code":
+        elif cell.get("cell_type") == "code" and id(cell) not in adopted:
             added_after.setdefault(previous, []).append(_source(cell))
     cells: list[tuple[str, bool]] = [(src, True) for src in added_after.get(None, [])]
     graded: dict[str, str] = {}
