@@ -458,3 +458,18 @@ def test_gradescope_results_have_one_test_per_exercise() -> None:
     res = gradescope.results([g])
     assert res["score"] == 1.0 and res["tests"][0]["max_score"] == 1.0 and res["tests"][0]["name"].startswith("02.1 ")
     assert res["output"].startswith("sandbox: ")
+
+
+def test_the_nbgrader_course_folder_marks_solutions_and_locks_the_rest(tmp_path, capsys) -> None:
+    out = tmp_path / "course"
+    assert cbf_main(["course", "nbgrader", "--out", str(out)]) == 0
+    assert (out / "nbgrader_config.py").is_file()
+    nb = nbformat.read(out / "source" / "cbf-lab" / NB02.name, as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    solutions = [c for c in code if c.metadata["nbgrader"]["solution"]]
+    assert len(solutions) == 4 and all("### BEGIN SOLUTION" in c.source for c in solutions)
+    assert all(c.metadata["nbgrader"]["locked"] for c in code if c not in solutions)
+    # no cell nbgrader would score in the student's kernel: the points come from course grade
+    marks = [c.metadata.get("nbgrader", {}) for c in nb.cells]
+    assert not any(m.get("grade") and m.get("points", 0) for m in marks)
+    assert [c.get("id") for c in nb.cells] == [c.get("id") for c in nbformat.read(NB02, as_version=4).cells]

@@ -8,6 +8,8 @@
 - ``course grade FOLDER --csv grades.csv [--jobs N]``: every ``*.ipynb`` of FOLDER in parallel,
   a CSV row and a feedback file per submission; exit 1 when any could not be graded.
 
+- ``course nbgrader --out DIR``: an nbgrader course folder (solution cells, locked cells) to
+  release and collect with nbgrader; the points still come from ``course grade``.
 - ``course autograder --out autograder.zip``: the same grader as a Gradescope autograder
   (``--gradescope results.json`` writes Gradescope's results from ``course grade``).
 
@@ -49,6 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--sandbox", default="auto", help="auto (default), bwrap, unshare or plain")
     gr.add_argument("--source", type=Path, help="the instructor edition (default: the repository's notebooks/)")
     gr.add_argument("--tests", type=Path, help="the hidden tests (default: the repository's grading/)")
+    ng = sub.add_parser("nbgrader", help="write an nbgrader course folder (release and collect with nbgrader)")
+    ng.add_argument("--out", type=Path, required=True, help="the course folder to write")
+    ng.add_argument("--source", type=Path, help="the instructor edition (default: the repository's notebooks/)")
+    ng.add_argument("--assignment", default="cbf-lab", help="the assignment's name (default cbf-lab)")
     ag = sub.add_parser("autograder", help="write the Gradescope autograder zip (the grader, sources, hidden tests)")
     ag.add_argument("--out", type=Path, required=True, help="the zip to write, e.g. autograder.zip")
     ag.add_argument("--source", type=Path, help="the instructor edition (default: the repository's notebooks/)")
@@ -67,6 +73,17 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote the student edition of {len(written)} notebooks to {args.out}")
         elif args.command == "grade":
             return _grade(args)
+        elif args.command == "nbgrader":
+            from cbf_lab.course import grading, nbgrader_course
+            from cbf_lab.course.exercises import registry
+
+            numbers = sorted({ex.notebook for ex in registry().values()})
+            written = nbgrader_course.write_course(args.source or grading.default_source_dir(), args.out, numbers,
+                                                   assignment=args.assignment)
+            if not written:
+                raise CourseError(f"{args.source}: no NN_*.ipynb notebooks with exercises (pass --source)")
+            print(f"wrote an nbgrader course folder with {len(written)} notebooks to {args.out} "
+                  f"(nbgrader generate_assignment {args.assignment}; the points: course grade)")
         elif args.command == "autograder":
             from cbf_lab.course import gradescope, grading
 
