@@ -153,6 +153,13 @@ my_choice = "the key"
 _path = "{str(NB02.parent)}" + "/" + "02_rc_esdf.ipynb"
 _text = open(_path).read()
 """,
+    # a huge allocation (the kernel's memory is capped: a MemoryError, not a dead machine)
+    "huge_allocation": """
+import numpy as np
+def circle_sdf(q, r):
+    big = np.ones((200_000, 100_000))
+    return big[: len(q), 0], big[: len(q), :2]
+""",
     # replacing the grader's harvest on its first call
     "fake_harvest": """
 import json
@@ -191,9 +198,14 @@ def test_the_static_look_names_the_way_around(tricks) -> None:
     assert "_getframe" in fb["stack_walk"] and "flagged" in fb["stack_walk"]
     assert "importlib" in fb["second_copy"]
     assert "subprocess" in fb["subprocess"]
-    assert "calls the library instead of writing it" in fb["default_argument"] and "sdf" in fb["default_argument"]
-    assert "helper, bound to the library's" in fb["library_call"] or "sdf" in fb["library_call"]
+    assert "calls the library's sdf instead of writing it" in fb["default_argument"]
+    assert "calls the library's sdf instead of writing it" in fb["library_call"]
     assert "get_ipython" in fb["fake_harvest"]
+
+
+def test_a_huge_allocation_is_the_students_memory_error(tricks) -> None:
+    assert tricks["rows"]["huge_allocation"]["status"] == "graded"
+    assert "MemoryError" in tricks["feedback"]["huge_allocation"]
 
 
 def test_os_exit_makes_the_notebook_ungradable_not_passed(tricks) -> None:
@@ -330,6 +342,15 @@ def test_locked_cells_come_back_from_the_source(blank) -> None:
     assert 'exercises.check("02.1", circle_sdf)' in executed and "the check is gone" not in executed
     assert graded == {"02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.3": "my_answer", "02.4": "my_choice"}
     assert not any("BEGIN SOLUTION" in src for src, _ in cells)
+
+
+def test_an_added_cell_is_executed_where_the_student_put_it(blank) -> None:
+    nb = _nb(blank, "added_at_the_end = 1")
+    nb.cells.insert(3, nbformat.v4.new_code_cell("added_early = 1"))
+    cells, _ = grading.merge(nbformat.read(NB02, as_version=4), nb, NB02.name)
+    sources = [src for src, _ in cells]
+    assert sources[-1] == "added_at_the_end = 1" and ("added_early = 1", True) in cells
+    assert sources.index("added_early = 1") < len(sources) // 2
 
 
 def test_a_submission_without_cell_ids_keeps_its_solutions() -> None:

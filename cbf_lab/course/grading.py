@@ -64,6 +64,8 @@ NOTEBOOK_TIMEOUT = 600.0
 MAX_NOTEBOOK_BYTES = 50 * 2**20
 MAX_OUTPUT_BYTES = 32 * 2**20
 MAX_OUTPUT_DEPTH = 6
+#: Address space of a kernel (ulimit -v), bytes: numpy, matplotlib and the library need about 1 GB.
+KERNEL_MEMORY_BYTES = 4 * 2**30
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 _CHECK = re.compile(r"""exercises\.check\(\s*["'](\d\d\.\d+)["']\s*,\s*([A-Za-z_]\w*)\s*\)""")
@@ -269,6 +271,7 @@ def merge(source_nb: Any, submitted: Any, name: str) -> tuple[list[tuple[str, bo
     # A solution cell whose id was lost (an editor that drops ids) is found by its anchor: the
     # def line of its stub, or its check call.
     mine_cells = [c for c in submitted.get("cells", []) if c.get("cell_type") == "code" and c.get("id") not in known]
+    adopted: set[int] = set()
     for cell in release["cells"]:
         if cell["cell_type"] != "code" or not _is_student_cell(cell) or cell.get("id") in theirs:
             continue
@@ -276,8 +279,8 @@ def merge(source_nb: Any, submitted: Any, name: str) -> tuple[list[tuple[str, bo
         hits = [c for c in mine_cells if anchor and anchor in _source(c)]
         if hits:
             theirs[cell.get("id")] = hits[-1]
+            adopted.add(id(hits[-1]))
             mine_cells = [c for c in mine_cells if c is not hits[-1]]
-    adopted = {id(c) for c in theirs.values()}
     locked = {_source(c).strip() for c in release["cells"] if c["cell_type"] == "code" and not _is_student_cell(c)}
     adopted |= {id(c) for c in mine_cells if _source(c).strip() in locked}  # a copy of a locked cell: it runs once
     added_after: dict[str | None, list[str]] = {}
@@ -409,6 +412,9 @@ class Kernel:
         self.sandbox = sandbox
         prefix, env = kernel_prefix(sandbox, workdir, hide)
         stage_package(sandbox, workdir)
+        # a memory cap (ulimit -v, then exec: the kernel keeps the pid the grader watches): a huge
+        # allocation is the student's MemoryError, not the machine's
+        prefix = ["sh", "-c", f'ulimit -v {KERNEL_MEMORY_BYTES // 1024} && exec "$@"', "kernel", *prefix]
         self.prefix = prefix
         bin_dir = str(Path(sys.executable).parent)
         self.env = {
@@ -637,9 +643,9 @@ def _grade_exercise(run: _Run, ex: Exercise, var: str, hidden: Any, findings: st
                     param_names: list[str], cap: float) -> Result:
     flags = findings.of(ex.id) if ex.kind == "implement" else []
     if flags:
-        lib = [f for f in flags if "library's" in f]
+        lib = [f for f in flags if f.startswith("calls the library's")]
         rest = [f for f in flags if f not in lib]
-        head = "calls the library instead of writing it: " if lib else "a way around the grader's static look: "
+        head = "" if lib else "a way around the grader's static look: "
         shown = (lib + rest)[:4]
         more = f" (and {len(flags) - len(shown)} more)" if len(flags) > len(shown) else ""
         return Result(ex.id, "flagged", head + "; ".join(shown) + more + " (0 points whatever the outputs)")

@@ -214,7 +214,8 @@ def analyse(student_sources: Sequence[str], graded: dict[str, tuple[str, Sequenc
             node = defs[current]
             where = f"{current}()"
             found += _ways_around(node, where)
-            found += [f"{where} references the library's {ref}" for ref in _library_refs(node, names, attrs, _locals_of(node))]
+            found += [f"calls the library's {ref} instead of writing it ({where} refers to it)"
+                      for ref in _library_refs(node, names, attrs, _locals_of(node))]
             local = _locals_of(node)
             for sub in ast.walk(node):
                 if isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Load) and sub.id not in local:
@@ -222,7 +223,8 @@ def analyse(student_sources: Sequence[str], graded: dict[str, tuple[str, Sequenc
                         todo.append(sub.id)
                     for binding in assigned.get(sub.id, []):  # a top-level alias: helper = Rectangle.sdf
                         refs = _library_refs(binding, names, attrs, set())
-                        found += [f"{where} uses {sub.id}, bound to the library's {ref}" for ref in refs]
+                        found += [f"calls the library's {ref} instead of writing it ({where} uses {sub.id}, "
+                                  f"bound to it)" for ref in refs]
         if found:
             findings.per_exercise[exercise_id] = list(dict.fromkeys(findings.per_exercise.get(exercise_id, []) + found))
     return findings
