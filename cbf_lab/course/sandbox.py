@@ -131,21 +131,30 @@ def kernel_prefix(sandbox: Sandbox, workdir: Path, hide: list[Path]) -> tuple[li
     pkg = package_dir()
     if sandbox.level == "bwrap":
         ro = ["/usr", "/bin", "/sbin", "/lib", "/lib64", "/lib32", "/etc", sys.base_prefix, sys.prefix]
-        cmd = ["bwrap", "--unshare-all", "--die-with-parent", "--new-session"]
+        # /tmp first: a Python (a venv) that lives under /tmp is bound on top of the empty /tmp
+        cmd = ["bwrap", "--unshare-all", "--die-with-parent", "--new-session",
+               "--dev", "/dev", "--proc", "/proc", "--tmpfs", "/tmp"]
         for path in dict.fromkeys(str(Path(p)) for p in ro):
             if Path(path).exists():
                 cmd += ["--ro-bind", path, path]
-        cmd += ["--dev", "/dev", "--proc", "/proc", "--tmpfs", "/tmp",
-                "--ro-bind", str(pkg), f"{LIB_MOUNT}/cbf_lab",
+        cmd += ["--ro-bind", str(pkg), f"{LIB_MOUNT}/cbf_lab",
                 "--bind", str(workdir), str(workdir), "--chdir", str(workdir)]
         return cmd, {"PYTHONPATH": LIB_MOUNT}
     lib = workdir / ".lib"
     if sandbox.level == "unshare":
         # bind the work dir aside, cover the hidden paths and /tmp, then move it back in place
-        lines = ["set -e", f"mount --bind '{workdir}' /mnt"]
+        # the work dir and Python's prefixes are bound aside (under a private tmpfs on /mnt), the hidden
+        # paths and /tmp covered, then each is moved back in place: a venv under /tmp or inside the
+        # repository stays usable while the rest of those folders is hidden
+        keep = {str(workdir): "/mnt/w"}
+        for i, prefix in enumerate(dict.fromkeys((sys.prefix, sys.base_prefix))):
+            keep.setdefault(str(Path(prefix).resolve()), f"/mnt/p{i}")
+        lines = ["set -e", "mount -t tmpfs tmpfs /mnt"]
+        lines += [f"mkdir -p '{aside}' && mount --bind '{path}' '{aside}'" for path, aside in keep.items()]
         lines += [f"[ -d '{p}' ] && mount -t tmpfs tmpfs '{p}' || true" for p in dict.fromkeys(map(str, hide))]
-        lines += ["mount -t tmpfs tmpfs /tmp", f"mkdir -p '{workdir}'", f"mount --move /mnt '{workdir}'",
-                  f"cd '{workdir}'", 'exec "$@"']
+        lines += ["mount -t tmpfs tmpfs /tmp"]
+        lines += [f"mkdir -p '{path}' && mount --move '{aside}' '{path}'" for path, aside in keep.items()]
+        lines += [f"cd '{workdir}'", 'exec "$@"']
         script = "\n".join(lines)
         return ["unshare", "--user", "--map-root-user", "--net", "--mount", "sh", "-c", script, "sandbox"], \
             {"PYTHONPATH": str(lib)}
