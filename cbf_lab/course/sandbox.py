@@ -146,10 +146,11 @@ def kernel_prefix(sandbox: Sandbox, workdir: Path, hide: list[Path]) -> tuple[li
         # the work dir and Python's prefixes are bound aside (under a private tmpfs on /mnt), the hidden
         # paths and /tmp covered, then each is moved back in place: a venv under /tmp or inside the
         # repository stays usable while the rest of those folders is hidden
-        keep = {str(workdir): "/mnt/w"}
+        stash = "/mnt"  # the namespace's own tmpfs goes on it; the host's /mnt is untouched
+        keep = {str(workdir): f"{stash}/w"}
         for i, prefix in enumerate(dict.fromkeys((sys.prefix, sys.base_prefix))):
-            keep.setdefault(str(Path(prefix).resolve()), f"/mnt/p{i}")
-        lines = ["set -e", "mount -t tmpfs tmpfs /mnt"]
+            keep.setdefault(str(Path(prefix).resolve()), f"{stash}/p{i}")
+        lines = ["set -e", f"mount -t tmpfs tmpfs {stash}"]
         lines += [f"mkdir -p '{aside}' && mount --bind '{path}' '{aside}'" for path, aside in keep.items()]
         lines += [f"[ -d '{p}' ] && mount -t tmpfs tmpfs '{p}' || true" for p in dict.fromkeys(map(str, hide))]
         lines += ["mount -t tmpfs tmpfs /tmp"]
