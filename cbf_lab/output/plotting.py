@@ -103,22 +103,27 @@ def draw_scene(ax: Axes, record: Record, k: int, *, trail: bool = True, show_poi
     goal = record.goal
     ax.add_patch(CirclePatch(goal[:2], 0.3, color=GOAL_COLOR, zorder=1, label="goal"))
     n_obs = record.obstacle_position.shape[1]
+    path_labelled = points_labelled = False
     for i in range(n_obs):
         outline = record.obstacle_outline(i, k)
         draw_polygon(ax, outline, color=OBSTACLE_COLOR, fill=True, alpha=0.85,
                      label="obstacles" if i == 0 else None)
         if trail and np.ptp(record.obstacle_position[:, i], axis=0).any():
             path = record.obstacle_position[: k + 1, i]
-            ax.plot(path[:, 0], path[:, 1], "-", color=OBSTACLE_COLOR, lw=1)
+            ax.plot(path[:, 0], path[:, 1], "-", color=OBSTACLE_COLOR, lw=1,
+                    label=None if path_labelled else "obstacle path (centre)")
+            path_labelled = True
         if show_points:
             pts = record.collision_points[record.collision_owner == i] + record.obstacle_position[k, i]
-            ax.plot(pts[:, 0], pts[:, 1], ".", color="tab:cyan", ms=3)
+            ax.plot(pts[:, 0], pts[:, 1], ".", color="tab:cyan", ms=3,
+                    label=None if points_labelled else "collision points")
+            points_labelled = True
     if trail:
         ax.plot(record.pose[: k + 1, 0], record.pose[: k + 1, 1], "-", color=ROBOT_COLOR, lw=1.5,
                 label="robot trajectory")
     draw_polygon(ax, record.robot_outline(k), color=ROBOT_COLOR, fill=True, alpha=0.35, label="robot")
     draw_polygon(ax, record.robot_outline(k), color=ROBOT_COLOR)
-    ax.plot(*record.pose[k, :2], "+", color=ROBOT_COLOR, ms=6)
+    ax.plot(*record.pose[k, :2], "+", color=ROBOT_COLOR, ms=6, ls="none", label="robot reference point")
 
 
 def scene_extent(records: Record | Sequence[Record], pad: float = 1.5) -> tuple[np.ndarray, np.ndarray]:

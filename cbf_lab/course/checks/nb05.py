@@ -1,5 +1,6 @@
 """Checkers of notebook 05 (S1, the single integrator): the QP of eq. (24) in standard form, the
-closed loop in about 30 lines (checked equal to :func:`cbf_lab.simulate`), and a question.
+closed loop in about 30 lines (checked equal to :func:`cbf_lab.simulate`), and a question (the
+authors' set's CBF rows per step, which no cell prints).
 
 Besides the checkers, two display helpers show the student's code next to the library's
 (:func:`show_qp`, :func:`show_closed_loop`); like the checkers they never raise.
@@ -97,13 +98,17 @@ def closed_loop(student: Callable[..., Any]) -> str:
         "bit for bit" if worst == 0.0 else f"(largest difference {worst:.1e} m)")
 
 
-@exercise("05.3", "how many CBF rows does the QP of S1 have at every step with the paper's set?", kind="question")
+@exercise("05.3", "how many CBF rows does the QP of S1 have at every step with the authors' set?", kind="question")
 def rows_per_step(answer: Any) -> str:
-    params = load_params("paper", "single_integrator")
-    points = collision_points(load_scenario("single_integrator"), params)
-    n_rows = len(points.owner)
+    scenario = load_scenario("single_integrator")
+    params = load_params("authors", "single_integrator")
+    owner = collision_points(scenario, params).owner
+    n_rows, n_obstacles = len(owner), len(scenario.obstacles)
+    paper = len(collision_points(scenario, load_params("paper", "single_integrator")).owner)
     return number(answer, n_rows, 1e-9, [
-        (params.M, f"{params.M} is per obstacle; S1 has {len(set(points.owner.tolist()))} obstacles"),
+        (paper, f"{paper} is the paper's set; the authors' set differs in M and exact_circles"),
+        (n_obstacles * params.M, f"exact_circles: the circle is one exact row (at its centre), not M = {params.M} points"),
+        (params.M, f"{params.M} is the rectangle's points alone; the circle adds its row"),
         (n_rows + 1, "the CLF row (24b) is not a CBF row"),
     ])
 
