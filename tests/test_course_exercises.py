@@ -50,6 +50,7 @@ SOLUTION_NAMES = {
     "01.1": "cbf_row", "01.2": "point_robot_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf",
     "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "04.1": "V_d_unicycle", "04.2": "V_theta_parts",
     "05.1": "qp_eq24", "05.2": "closed_loop", "06.1": "unicycle_f_g", "06.2": "heading_errors",
+    "06.4": "keep_rows",
 }
 ANSWER_NAMES = {"01.3": "my_answer", "02.3": "my_answer", "02.4": "my_choice", "03.3": "my_answer",
                 "04.3": "my_answer", "05.3": "my_answer", "06.3": "my_choice"}
@@ -212,6 +213,8 @@ CHEATS = {
     "05.2": lambda scenario, params: simulate(scenario, params).state,
     "06.1": lambda x: (_u(x).f(x), _u(x).g(x)),
     "06.2": lambda X, goal: np.array([clf.heading_error(x, goal) for x in X]),
+    "06.4": lambda h, obstacle, k: np.isin(h, cbf.smallest_per_obstacle(
+        cbf.CBFRows(h, 0 * h, np.zeros((len(h), 2)), 0 * h, obstacle), k).h),
 }
 
 
@@ -255,6 +258,13 @@ def test_the_hand_copy_of_the_printed_formula_is_the_librarys() -> None:
     assert np.allclose(_printed(q, 1.0, 0.5), rectangle_sdf_as_printed(q, 1.0, 0.5), atol=1e-12)
 
 
+def _k_smallest_overall(h, k):
+    """06.4's usual mistake: the k smallest rows of all obstacles together (k <= 0: every row)."""
+    keep = np.zeros(len(h), dtype=bool)
+    keep[np.argsort(h)[:k] if k > 0 else slice(None)] = True
+    return keep
+
+
 MISTAKES = {
     "01.1": (_flip_first, "sign"),
     "01.2": (_halve_slack_weight, "factor 2"),
@@ -268,6 +278,7 @@ MISTAKES = {
     "05.2": (lambda out, scenario, params: out[:-1], "records"),
     "06.1": (lambda out, x: (out[0], np.array(out[1])[[1, 0, 2]]), "swapped"),
     "06.2": (lambda out, X, goal: -np.asarray(out), "sign"),
+    "06.4": (lambda out, h, obstacle, k: _k_smallest_overall(h, k), "over all obstacles"),
 }
 
 

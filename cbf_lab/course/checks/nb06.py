@@ -1,5 +1,6 @@
 """Checkers of notebook 06 (S2, the unicycle): f and g of eq. (2), the heading error e of eq. (13)
-vectorised over many states, and a question on what V_d alone asks of omega."""
+vectorised over many states, a question on what V_d alone asks of omega, and the authors' row selection
+(the k rows of smallest h per obstacle)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cbf_lab.barriers import clf
-from cbf_lab.course.exercises import answered_choice, as_array, compare, exercise, rng_for, unpack
+from cbf_lab.barriers import cbf, clf
+from cbf_lab.course.exercises import Wrong, answered_choice, as_array, compare, exercise, rng_for, unpack
 from cbf_lab.dynamics import Unicycle
 from cbf_lab.geometry import frames
 
@@ -66,3 +67,45 @@ def heading_error(student: Callable[..., Any]) -> str:
 @exercise("06.3", "with V_d alone and no CBF active, which omega does the QP choose?", kind="question")
 def omega_without_heading_clf(answer: Any) -> str:
     return answered_choice(answer, "abc")  # the key and its hints are hidden tests (grading/tests.py)
+
+
+SELECTION = ("cbf_lab.barriers.cbf:smallest_per_obstacle",)
+
+
+def _library_mask(h: np.ndarray, obstacle: np.ndarray, k: int) -> np.ndarray:
+    """The rows the library keeps, as a mask (the values of h are distinct in every case drawn)."""
+    rows = cbf.CBFRows(h, np.zeros_like(h), np.zeros((h.size, 2)), np.zeros_like(h), obstacle)
+    return np.isin(h, cbf.smallest_per_obstacle(rows, k).h)
+
+
+@exercise("06.4", "keep the k rows of smallest h per obstacle (the authors' rows_per_obstacle)", hide=SELECTION)
+def keep_rows(student: Callable[..., Any]) -> str:
+    rng = rng_for("06.4")
+    n = 12
+    for i in range(n):
+        n_obs = int(rng.integers(1, 5))
+        N = int(rng.integers(n_obs, 60))
+        obstacle = np.sort(rng.integers(0, n_obs, N)) if i % 2 else rng.integers(0, n_obs, N)
+        h = rng.permutation(np.round(rng.uniform(-0.5, 5.0, N), 6) + np.arange(N) * 1e-7)  # distinct values
+        k = int(rng.integers(-1, 9)) if i else 0
+        want = _library_mask(h, obstacle, k)
+        got = np.asarray(student(h.copy(), obstacle.copy(), k))
+        if got.shape != (N,):
+            raise Wrong(f"return a mask of shape ({N},), one entry per row, got shape {got.shape}")
+        if got.dtype != bool:
+            raise Wrong(f"return a boolean mask (True: the row is kept), got dtype {got.dtype}")
+        if np.array_equal(got, want):
+            continue
+        if k <= 0:
+            raise Wrong(f"k = {k} <= 0 keeps every row (rows_per_obstacle = 0 in the paper's set)")
+        overall = np.zeros(N, dtype=bool)
+        overall[np.argsort(h)[:k]] = True
+        largest = _library_mask(-h, obstacle, k)
+        if np.array_equal(got, overall):
+            raise Wrong(f"that keeps the {k} smallest rows over all obstacles; keep {k} per obstacle")
+        if np.array_equal(got, largest):
+            raise Wrong("that keeps the rows of largest h; the QP needs the closest points, smallest h")
+        bad = int(np.flatnonzero(got != want)[0])
+        raise Wrong(f"case {i + 1}: k = {k}, row {bad} (obstacle {obstacle[bad]}, h = {h[bad]:.6g} m): expected "
+                    f"{bool(want[bad])}, got {bool(got[bad])}")
+    return f"the mask agrees with the library on {n} random sets of rows"
