@@ -53,7 +53,8 @@ SOLUTION_NAMES = {
     "06.4": "keep_rows",
 }
 ANSWER_NAMES = {"01.3": "my_answer", "02.3": "my_answer", "02.4": "my_choice", "03.3": "my_answer",
-                "04.3": "my_answer", "05.3": "my_answer", "06.3": "my_choice"}
+                "04.3": "my_answer", "05.3": "my_answer", "06.3": "my_choice",
+                "09.1": "my_answer"}
 
 
 @pytest.fixture(scope="module")

@@ -668,7 +668,7 @@ def _plot_clearance(ax: Axes, records: Mapping[str, Record], t_mark: float | Non
         if show_h and rec.min_h.size:
             ax.plot(rec.t[: rec.min_h.shape[0]], rec.min_h.min(axis=1), color=colour, ls=":", lw=1.2,
                     label=f"{label}: min CBF value h")
-    ax.axhline(0.0, color="black", lw=1, ls="--")
+    ax.axhline(0.0, color="black", lw=1, ls="--", label="zero distance (contact)")
     if t_mark is not None:
         ax.axvline(t_mark, color="grey", lw=0.8, ls=":")
     ax.set_xlabel("t (s)")
