@@ -140,7 +140,7 @@ def test_the_student_edition_runs_clean_and_grades_zero(number, student_dir) -> 
 @pytest.mark.parametrize("number", WITH_EXERCISES)
 def test_the_instructor_edition_grades_full_marks(number) -> None:
     result = grade(PATHS[number], timeout=600)
-    assert result.errors == [] and result.score == result.total >= 3, result.lines()
+    assert result.errors == [] and result.score == result.total >= 2, result.lines()
 
 
 def test_one_wrong_solution_loses_exactly_that_exercise(tmp_path, capsys) -> None:
@@ -171,7 +171,7 @@ def test_grade_prints_one_line_per_exercise_and_the_score(tmp_path, capsys) -> N
     assert cbf_main(["course", "grade", str(path), "--timeout", "5"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("sandbox: ")
-    assert lines[-1] == "score: 0/3"
+    assert lines[-1] == f"score: 0/{len(exercises.exercises_of('06'))}"  # every exercise of 06, one point each
     assert lines[1].startswith("06.1  FAIL  0/1  not yet implemented")
     assert any(line.startswith("06.3  FAIL  0/1  not yet answered") for line in lines)
     assert any("cell 1: ValueError" in line for line in lines) and any("timed out after 5 s" in line for line in lines)

@@ -24,7 +24,8 @@ from cbf_lab.course.exercises import CourseError, LibraryCallError, evaluate, hi
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
 from cbf_lab.geometry import frames
 from cbf_lab.errata import rectangle_sdf_as_printed
-from cbf_lab.geometry.shapes import Circle, Rectangle
+from cbf_lab.geometry.clearance import clearance
+from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 
@@ -50,7 +51,7 @@ SOLUTION_NAMES = {
     "01.1": "cbf_row", "01.2": "point_robot_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf",
     "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "04.1": "V_d_unicycle", "04.2": "V_theta_parts",
     "05.1": "qp_eq24", "05.2": "closed_loop", "06.1": "unicycle_f_g", "06.2": "heading_errors",
-    "06.4": "keep_rows",
+    "06.4": "keep_rows", "09.2": "polygon_distance",
 }
 ANSWER_NAMES = {"01.3": "my_answer", "02.3": "my_answer", "02.4": "my_choice", "03.3": "my_answer",
                 "04.3": "my_answer", "05.3": "my_answer", "06.3": "my_choice",
@@ -216,6 +217,7 @@ CHEATS = {
     "06.2": lambda X, goal: np.array([clf.heading_error(x, goal) for x in X]),
     "06.4": lambda h, obstacle, k: np.isin(h, cbf.smallest_per_obstacle(
         cbf.CBFRows(h, 0 * h, np.zeros((len(h), 2)), 0 * h, obstacle), k).h),
+    "09.2": lambda A, B: clearance(Polygon(A), Polygon(B)),
 }
 
 
@@ -280,6 +282,7 @@ MISTAKES = {
     "06.1": (lambda out, x: (out[0], np.array(out[1])[[1, 0, 2]]), "swapped"),
     "06.2": (lambda out, X, goal: -np.asarray(out), "sign"),
     "06.4": (lambda out, h, obstacle, k: _k_smallest_overall(h, k), "over all obstacles"),
+    "09.2": (lambda out, A, B: float(np.linalg.norm(A[:, None, :] - B[None], axis=-1).min()), "closest pair of vertices"),
 }
 
 
@@ -388,3 +391,10 @@ def test_the_closed_loop_solution_is_simulate_bit_for_bit(sol) -> None:
     for name in ("paper", "authors"):
         params = load_params(name, "single_integrator")
         assert np.array_equal(sol["05.2"](scenario, params), simulate(scenario, params).state)
+
+
+def test_the_row_selection_takes_the_graders_json_mask(sol) -> None:
+    # the grader reads a student's outputs back as JSON numbers: a mask of 0.0 / 1.0 is still a mask
+    as_numbers = _wrap(sol["06.4"], lambda out, h, obstacle, k: np.asarray(out, dtype=float))
+    assert evaluate("06.4", as_numbers).status == "pass"
+    assert "boolean mask" in evaluate("06.4", lambda h, obstacle, k: np.full(len(h), 0.5)).message

@@ -92,8 +92,10 @@ def keep_rows(student: Callable[..., Any]) -> str:
         got = np.asarray(student(h.copy(), obstacle.copy(), k))
         if got.shape != (N,):
             raise Wrong(f"return a mask of shape ({N},), one entry per row, got shape {got.shape}")
-        if got.dtype != bool:
-            raise Wrong(f"return a boolean mask (True: the row is kept), got dtype {got.dtype}")
+        if got.dtype != bool:  # the grader reads outputs back as JSON numbers: 0/1 is a mask too
+            if not (np.issubdtype(got.dtype, np.number) and np.isin(got, (0, 1)).all()):
+                raise Wrong(f"return a boolean mask (True: the row is kept), got dtype {got.dtype}")
+            got = got.astype(bool)
         if np.array_equal(got, want):
             continue
         if k <= 0:

@@ -1,13 +1,16 @@
-"""Checker of notebook 09 (the exact whole-body CBF): a question that counts the exact rows an obstacle adds."""
+"""Checkers of notebook 09 (the exact whole-body CBF): a question that counts the exact rows an obstacle adds, and
+the vertex lemma (the distance of two disjoint convex polygons from their vertices) vectorised."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from cbf_lab.barriers.exact_cbf import ExactCBF
-from cbf_lab.course.exercises import exercise, number
+from cbf_lab.course.exercises import Wrong, exercise, number, rng_for
+from cbf_lab.geometry import frames
+from cbf_lab.geometry.clearance import clearance
 from cbf_lab.geometry.shapes import Polygon
 from cbf_lab.params import load_params
 from cbf_lab.scenario import load_scenario
@@ -35,3 +38,69 @@ def triangle_rows(answer: Any) -> str:
         (16, "16 is a rectangle's count (4 vertices); a triangle has 3"),
         (24, "24 is the paper's M, the sampled CBF's points; the exact rows need no sampling"),
     ])
+
+
+LEMMA = (
+    "cbf_lab.geometry.clearance:clearance",
+    "cbf_lab.geometry.clearance:clearance_many",
+    "cbf_lab.geometry.shapes:Polygon.sdf",
+    "cbf_lab.geometry.shapes:Rectangle.sdf",
+)
+
+
+def _convex(rng: np.random.Generator, centre: np.ndarray, radius: float) -> np.ndarray:
+    """A random convex polygon (3-7 vertices on a circle, counter-clockwise), (n, 2) in m."""
+    n = int(rng.integers(3, 8))
+    step = 2.0 * np.pi / n
+    angles = rng.uniform(0.0, 2.0 * np.pi) + step * np.arange(n) + rng.uniform(-0.3, 0.3, n) * step
+    return centre + radius * frames.directions(angles)
+
+
+def _to_edges(points: np.ndarray, vertices: np.ndarray) -> float:
+    """Smallest distance from the points (k, 2) to the polygon's edges (a hint's alternative), m."""
+    a, b = vertices, np.roll(vertices, -1, axis=0)
+    ab, ap = b - a, points[:, None, :] - a[None]
+    t = np.clip((ap * ab).sum(-1) / (ab * ab).sum(-1), 0.0, 1.0)
+    return float(np.linalg.norm(ap - t[..., None] * ab, axis=-1).min())
+
+
+@exercise("09.2", "the distance of two disjoint convex polygons from their vertices (the vertex lemma)", hide=LEMMA)
+def polygon_distance(student: Callable[..., Any]) -> str:
+    rng = rng_for("09.2")
+    n = 15
+    for i in range(n):
+        r_a, r_b = rng.uniform(0.3, 2.0, 2)
+        c_a = rng.uniform(-5.0, 5.0, 2)
+        direction = frames.directions(np.array([rng.uniform(0.0, 2.0 * np.pi)]))[0]
+        A = _convex(rng, c_a, r_a)           # within r_a of c_a, B within r_b of its centre: disjoint
+        B = _convex(rng, c_a + direction * (r_a + r_b + rng.uniform(0.05, 2.0)), r_b)
+        want = clearance(Polygon(A), Polygon(B))
+        try:
+            got = float(student(A.copy(), B.copy()))
+        except (TypeError, ValueError):
+            raise Wrong("return the distance as one number (a float, in m)") from None
+        if not np.isfinite(got):
+            raise Wrong(f"case {i + 1}: the distance is a finite number, got {got}")
+        if abs(got - want) <= 1e-9 * max(1.0, want):
+            continue
+        vertex_to_vertex = float(np.linalg.norm(A[:, None, :] - B[None], axis=-1).min())
+        hints = [
+            (_to_edges(A, B), "only A's vertices against B's edges: the distance can be attained at a vertex of B "
+                              "against an edge of A (take the smaller of both directions)"),
+            (_to_edges(B, A), "only B's vertices against A's edges: the distance can be attained at a vertex of A "
+                              "against an edge of B (take the smaller of both directions)"),
+            (vertex_to_vertex, "that is the closest pair of vertices; a vertex's closest point on the other polygon "
+                               "can lie inside an edge (project onto each edge segment)"),
+        ]
+        same = [abs(got - value) <= 1e-9 * max(1.0, value) and abs(value - want) > 1e-9 for value, _ in hints]
+        if same[2] and (same[0] or same[1]):  # both readings fit this case: name both
+            raise Wrong(f"case {i + 1}: that is the closest pair of vertices, and one direction's answer: project each "
+                        f"vertex onto the other polygon's edge segments, in both directions, and take the smallest")
+        if same[2]:
+            raise Wrong(f"case {i + 1}: {hints[2][1]}")
+        for hit, (_, hint) in zip(same, hints):
+            if hit:
+                raise Wrong(f"case {i + 1}: {hint}")
+        raise Wrong(f"case {i + 1}: A = {np.round(A, 3).tolist()}, B = {np.round(B, 3).tolist()}: expected "
+                    f"{want:.9f} m, got {got:.9f} m")
+    return f"the distance agrees with the exact clearance on {n} random pairs of disjoint convex polygons"
