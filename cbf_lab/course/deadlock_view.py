@@ -6,6 +6,7 @@ Imports matplotlib and ipywidgets; nothing in the simulation imports this module
 from __future__ import annotations
 
 import functools
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -133,6 +134,8 @@ def fig_control_plane(pic: StepPicture, title: str = "") -> Figure:
     ax.plot([], [], color="C3", label="active CBF rows (24d) and their normals $-L_gh$")
     ax.fill([], [], color="C0", alpha=0.25, label="CLF half-plane (24b) without slack")
     ax.fill([], [], color="C2", alpha=0.25, label="safe controls (every CBF row, box)")
+    ax.plot([], [], color="k", lw=0.8, label="input box (24e)")
+    ax.plot([], [], color="C0", lw=2, label="$-L_gV$, the CLF's pull")
     ax.set_xlim(-lim, lim)
     ax.set_ylim(-lim, lim)
     ax.set_aspect("equal")
@@ -164,7 +167,9 @@ def fig_escapes(records: dict[str, Record], title: str = "", key: str = "escape"
         ax.set_xlabel("x (m)")
         if j == 0:
             ax.set_ylabel("y (m)")
-        ax.set_title(f"{key} = {name}\n{outcome_text(rec)}", fontsize=8)
+        ax.set_title(f"{key} = {name}\n" + textwrap.fill(outcome_text(rec), 48), fontsize=8)  # wrapped: no overlap
+        if j == 0:
+            ax.legend(loc="lower right", fontsize=6)   # draw_scene labels every line and marker
     fig.suptitle(title or next(iter(records.values())).title)
     return fig
 
