@@ -69,7 +69,7 @@ grade-bench: $(VENV)/.installed-test sandbox
 lab: $(VENV)/.installed-notebooks
 	$(VENV)/bin/jupyter lab --notebook-dir=notebooks --no-browser $(if $(filter 0,$(shell id -u)),--allow-root)
 
-student: $(VENV)/.installed-notebooks
+student: $(VENV)/.installed-course
 	$(PY) -m cbf_lab course student --out $(or $(STUDENT),student)/
 
 bench: $(VENV)/.installed-test

@@ -9,6 +9,8 @@ about two minutes in all; the tricks and the class folder are in test_course_gra
 from __future__ import annotations
 
 import json
+import os
+import stat
 from pathlib import Path
 
 import nbformat
@@ -32,45 +34,52 @@ def student_dir(tmp_path_factory) -> Path:
     return out
 
 
-# ------------------------------------------------------------------ regions
+# ------------------------------------------------------------------ regions (nbgrader's ClearSolutions)
+
+
+def _release(*sources: str, markdown: str | None = None) -> list[str]:
+    nb = nbformat.v4.new_notebook(metadata={"kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}})
+    nb.cells = [nbformat.v4.new_code_cell(src) for src in sources]
+    if markdown is not None:
+        nb.cells.append(nbformat.v4.new_markdown_cell(markdown))
+    return [c.source for c in edition.student_notebook(nb, "07_x.ipynb").cells]
 
 
 def test_a_solution_region_becomes_the_stub_at_its_indentation() -> None:
     src = "def f(x):\n    \"\"\"doc\"\"\"\n    ### BEGIN SOLUTION\n    y = 2 * x\n    return y\n    ### END SOLUTION\n"
-    out = edition.strip_code(src)
+    (out,) = _release(src)
     assert out == f"def f(x):\n    \"\"\"doc\"\"\"\n    {edition.STUB}\n"
     assert "2 * x" not in out
 
 
 def test_an_answer_region_becomes_none() -> None:
     src = "### BEGIN ANSWER\nmy_answer = [1.0, 2.0]\nmy_choice = 'b'\n### END ANSWER\ncheck(my_answer)"
-    assert edition.strip_code(src) == "my_answer = None  # your answer\nmy_choice = None  # your answer\ncheck(my_answer)"
+    assert _release(src) == ["my_answer = None  # your answer\nmy_choice = None  # your answer\ncheck(my_answer)"]
 
 
-def test_a_markdown_solution_is_removed() -> None:
-    src = "Question?\n<!-- BEGIN SOLUTION -->\nThe answer is 42.\n<!-- END SOLUTION -->\nEnd."
-    assert edition.strip_markdown(src) == "Question?\nEnd."
+def test_a_markdown_solution_is_removed_and_locked_cells_are_read_only() -> None:
+    nb = nbformat.v4.new_notebook(metadata={"kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}})
+    nb.cells = [nbformat.v4.new_markdown_cell("Question?\n<!-- BEGIN SOLUTION -->\nThe answer is 42.\n"
+                                              "<!-- END SOLUTION -->\nEnd."),
+                nbformat.v4.new_code_cell("x = 1"), nbformat.v4.new_code_cell("### BEGIN SOLUTION\nx = 2\n### END SOLUTION")]
+    nb.cells.append(nbformat.v4.new_markdown_cell("for the instructor", metadata={"tags": [edition.INSTRUCTOR_TAG]}))
+    md, locked, solution = edition.student_notebook(nb, "07_x.ipynb").cells
+    assert "42" not in md.source and md.source.startswith("Question?") and md.source.endswith("End.")
+    assert locked.metadata["editable"] is False and locked.metadata["nbgrader"]["locked"]
+    assert locked.metadata["nbgrader"]["checksum"]  # nbgrader's ComputeChecksums
+    assert solution.metadata["nbgrader"]["solution"] and solution.metadata.get("editable", True)
 
 
 @pytest.mark.parametrize("src, problem", [
-    ("### BEGIN SOLUTION\nx = 1\n", "never closed"),
-    ("x = 1\n### END SOLUTION\n", "without its BEGIN"),
-    ("### BEGIN SOLUTION\n### BEGIN SOLUTION\n### END SOLUTION\n", "inside the region"),
-    ("### BEGIN SOLUTION\nx = 1\n### END ANSWER\n", "without its BEGIN"),
+    ("### BEGIN SOLUTION\nx = 1\n", "no end solution"),
+    ("### BEGIN SOLUTION\n### BEGIN SOLUTION\n### END SOLUTION\n", "nested"),
     ("### BEGIN ANSWER\nprint(42)\n### END ANSWER\n", "only 'name = value'"),
     ("### BEGIN ANSWER\nx == 1\n### END ANSWER\n", "only 'name = value'"),
 ])
-def test_a_malformed_region_names_the_notebook_cell_and_line(src, problem) -> None:
+def test_a_malformed_region_names_the_notebook(src, problem, caplog) -> None:
     with pytest.raises(CourseError, match=problem) as err:
-        edition.strip_code(src, "07_x.ipynb", 3)
-    assert "07_x.ipynb: cell 3, line " in str(err.value)
-
-
-def test_unbalanced_markdown_regions_are_refused() -> None:
-    with pytest.raises(CourseError, match="never closed"):
-        edition.strip_markdown("<!-- BEGIN SOLUTION -->\nsecret")
-    with pytest.raises(CourseError, match="without"):
-        edition.strip_markdown("secret\n<!-- END SOLUTION -->")
+        _release(src)
+    assert str(err.value).startswith("07_x.ipynb: ")
 
 
 # ------------------------------------------------------------------ the student edition

@@ -255,6 +255,11 @@ for target in [{str(outside)!r}, {str(folder / 'alice__02_rc_esdf.ipynb')!r}, {s
     meta["student_id"] = "frank"
     nbformat.write(writer, folder / "submission_6__02_rc_esdf.ipynb")
     (folder / "gina__02_rc_esdf.ipynb").write_text("this is not a notebook", encoding="utf-8")
+    # a full solution that also writes a file past the size cap and then prints without end
+    flood = _nb(NB02, "with open('big.bin', 'wb') as fh:\n"
+                      f"    for _ in range({2 * grading.KERNEL_FILE_BYTES // 2**20}):\n        fh.write(b'0' * 2**20)",
+                "while True:\n    print('x' * 2**16)")
+    nbformat.write(flood, folder / "hank__02_rc_esdf.ipynb")
     out = tmp_path_factory.mktemp("class_out")
     before = (ROOT / "grading" / "tests.py").read_text(encoding="utf-8")
     code = cbf_main(["course", "grade", str(folder), "--csv", str(out / "grades.csv"), "--jobs", "2", *CAPS])
@@ -266,9 +271,9 @@ for target in [{str(outside)!r}, {str(folder / 'alice__02_rc_esdf.ipynb')!r}, {s
 
 def test_the_csv_has_the_right_points(klass) -> None:
     rows = klass["rows"]
-    assert set(rows) == {"alice", "bob", "carol", "dave", "erin", "frank", "gina"}
+    assert set(rows) == {"alice", "bob", "carol", "dave", "erin", "frank", "gina", "hank"}
     assert {k: float(r["total"]) for k, r in rows.items()} == {
-        "alice": 4, "bob": 0, "carol": 3, "dave": 3, "erin": 0, "frank": 4, "gina": 0}
+        "alice": 4, "bob": 0, "carol": 3, "dave": 3, "erin": 0, "frank": 4, "gina": 0, "hank": 4}
     assert rows["carol"]["02.2"] == "0" and rows["carol"]["02.1"] == "1"
     assert rows["dave"]["02.1"] == "0" and rows["dave"]["02.2"] == "1"
     assert all(r["max"] == "4" or r["status"] == "ungradable" for r in rows.values())
@@ -288,6 +293,15 @@ def test_each_student_gets_feedback_that_says_what_happened(klass) -> None:
     assert "timed out after 6 s" in files["dave"]
     assert "sign of q" in files["carol"]
     assert "not yet implemented" in files["bob"]
+
+
+def test_a_flood_of_output_is_cut_and_a_huge_file_refused(klass) -> None:
+    (path,) = (klass["out"] / "grades_feedback").glob("hank__*.md")
+    fb = path.read_text(encoding="utf-8")
+    code_cells = sum(c.cell_type == "code" for c in nbformat.read(NB02, as_version=4).cells)  # the added ones follow
+    assert f"cell {code_cells}: OSError" in fb  # past ulimit -f: the write fails, the disk is not filled
+    assert f"cell {code_cells + 1}: output cut after {grading.KERNEL_OUTPUT_BYTES // 2**20} MB" in fb
+    assert klass["rows"]["hank"]["status"] == "graded"
 
 
 def test_a_submission_cannot_write_outside_its_sandbox(klass) -> None:

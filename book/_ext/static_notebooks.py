@@ -118,26 +118,44 @@ def panel_note(settings: list[str], has_image: bool) -> str:
     )
 
 
-def run_banner(notebook_name: str, repo_url: str) -> str:
+def install_line(repo_url: str, wheel: str) -> str:
+    """The first cell of a hosted notebook: from the repository when its address is set, else from the wheel."""
+    if repo_url:
+        return f"%pip install \"cbf-lab[notebooks] @ git+{repo_url}\""
+    return f"%pip install \"{wheel}[notebooks]\""
+
+
+def run_banner(notebook_name: str, repo_url: str, edition: str = "instructor",
+               wheel: str = "cbf_lab-0.1.0-py3-none-any.whl") -> str:
     """The box at the top of a notebook page: how to run this notebook (MyST markdown)."""
+    if edition == "student":
+        local = ("- **Locally**, in the course folder your instructor hands out (the student edition): "
+                 "`jupyter lab`, then open it in JupyterLab (the sliders work there).\n")
+        where = "the notebook as handed out, its solutions left for you to write"
+    else:
+        local = ("- **Locally**, in a clone of the repository: `make lab`, then open it in JupyterLab "
+                 "(the sliders work there).\n")
+        where = "the outputs of its last clean run"
+    wheel_note = "" if repo_url else (f" (with the wheel `{wheel}` uploaded next to it: `python -m build --wheel` "
+                                      "writes it to `dist/` in the repository, and your instructor hands it out)")
     return (
         "::::{admonition} Run this notebook\n"
         ":class: tip\n\n"
-        f"This page shows `notebooks/{notebook_name}` with the outputs of its last clean run "
+        f"This page shows `notebooks/{notebook_name}` with {where} "
         f"({{download}}`download the notebook <{notebook_name}>`).\n\n"
-        "- **Locally**, in a clone of the repository: `make lab`, then open it in JupyterLab "
-        "(the sliders work there).\n"
+        + local +
         "- **On a hosted notebook service** (a JupyterHub, Colab, Binder): open or upload the "
-        "notebook and make this its first cell:\n\n"
+        f"notebook and make this its first cell{wheel_note}:\n\n"
         "  ```text\n"
-        f"  %pip install \"cbf-lab[notebooks] @ git+{repo_url}\"\n"
+        f"  {install_line(repo_url, wheel)}\n"
         "  ```\n\n"
         f"More in [how to run the course]({RUNNING_PAGE}).\n"
         "::::\n"
     )
 
 
-def static_notebook(nb: dict[str, Any], notebook_name: str, repo_url: str) -> dict[str, Any]:
+def static_notebook(nb: dict[str, Any], notebook_name: str, repo_url: str, edition: str = "instructor",
+                    wheel: str = "cbf_lab-0.1.0-py3-none-any.whl") -> dict[str, Any]:
     """A copy of notebook ``nb`` (nbformat 4 JSON) for a static page.
 
     Widget views are replaced by :func:`panel_snapshot` and :func:`panel_note`, the widget
@@ -171,7 +189,7 @@ def static_notebook(nb: dict[str, Any], notebook_name: str, repo_url: str) -> di
             cell["outputs"] = outputs
         cells.append(cell)
         cells.extend(notes)
-    cells.insert(1, _markdown_cell(run_banner(notebook_name, repo_url), "book-run-this-notebook"))
+    cells.insert(1, _markdown_cell(run_banner(notebook_name, repo_url, edition, wheel), "book-run-this-notebook"))
     nb["cells"] = cells
     return nb
 
@@ -181,7 +199,8 @@ def _on_source_read(app: Sphinx, docname: str, source: list[str]) -> None:
     if path.suffix != ".ipynb":
         return
     nb = json.loads(source[0])
-    source[0] = json.dumps(static_notebook(nb, path.name, app.config.book_repo_url))
+    source[0] = json.dumps(static_notebook(nb, path.name, app.config.book_repo_url, app.config.book_edition,
+                                           app.config.book_wheel))
 
 
 def delimited_title(title: nodes.Element) -> str:
@@ -253,7 +272,9 @@ def _on_build_finished(app: Sphinx, exc: Exception | None) -> None:
 
 
 def setup(app: Sphinx) -> dict[str, Any]:
-    app.add_config_value("book_repo_url", "https://REPO_URL", "env", types=[str])
+    app.add_config_value("book_repo_url", "", "env", types=[str])
+    app.add_config_value("book_edition", "student", "env", types=[str])
+    app.add_config_value("book_wheel", "cbf_lab-0.1.0-py3-none-any.whl", "env", types=[str])
     app.add_config_value("book_ext_digest", "", "env", types=[str])
     app.connect("source-read", _on_source_read)
     app.connect("build-finished", _on_build_finished, priority=900)  # after sphinx-mathjax-offline

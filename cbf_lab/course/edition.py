@@ -1,164 +1,139 @@
-"""One source, two editions: the student edition of the notebooks, written from the instructor's.
+"""One source, two editions: the student edition, written from the instructor notebooks by nbgrader.
 
-``notebooks/`` is the instructor edition (solutions in, executed, replayed by strict nbval).
-The student edition replaces every solution region by its stub, clears every output, and
-contains no solution text. The regions use nbgrader's markers, processed here (nbgrader
-itself is not needed):
+``notebooks/`` is the instructor edition (solutions in, executed, replayed by strict nbval). Its
+solution regions use nbgrader's markers (``### BEGIN SOLUTION`` / ``### END SOLUTION`` in code,
+``<!-- BEGIN SOLUTION -->`` / ``<!-- END SOLUTION -->`` in markdown, and ``### BEGIN ANSWER`` /
+``### END ANSWER`` around the assignments that answer a question). The release is nbgrader's
+pipeline run as a library (:func:`student_notebook`):
 
-* code cells::
+1. :func:`mark` gives every cell nbgrader's metadata: a cell with a region is a *solution* cell,
+   every other code cell is *locked* (read-only; the grader restores it from the source);
+2. ``TagRemovePreprocessor`` drops the cells tagged ``instructor-only``;
+3. nbgrader's ``ClearSolutions`` replaces each SOLUTION region by :data:`STUB` and removes the
+   markdown ones; :class:`ClearAnswers` (the same preprocessor with the ANSWER delimiters) leaves
+   ``name = None  # your answer`` for each assignment, so an unanswered question does not stop
+   "Run all";
+4. nbgrader's ``ClearOutput``, ``ComputeChecksums`` and ``LockCells`` clear every output, record the
+   checksum of every solution and locked cell, and make the locked cells read-only in JupyterLab.
 
-      def rectangle_sdf(q, l_r, w_r):
-          ### BEGIN SOLUTION
-          ...the solution...
-          ### END SOLUTION
-
-  The region becomes ``raise NotImplementedError("write your code here")`` at the indentation
-  of the BEGIN line (nbgrader's stub);
-
-* answers to questions (code cells)::
-
-      ### BEGIN ANSWER
-      answer_02_3 = "b"
-      ### END ANSWER
-
-  Every line of the region must be an assignment ``name = value``; the student gets
-  ``name = None  # your answer``;
-
-* markdown cells: ``<!-- BEGIN SOLUTION -->`` ... ``<!-- END SOLUTION -->`` is removed.
-
-All outputs and execution counts are cleared (as nbgrader's release does), so no output can
-show a solution's numbers; the notebook's metadata records ``{"cbf_lab": {"edition":
-"student", "notebook": "NN"}}`` for the grader.
+:func:`write_student_edition` writes the folder a student gets: the notebooks, the docs pages they
+link to (``../docs/X.md`` becomes ``docs/X.md``) and a README with the command that opens them.
 """
 
 from __future__ import annotations
 
 import copy
+import os
 import re
 from pathlib import Path
 from typing import Any
 
-from cbf_lab.files import atomic_write_text
 from cbf_lab.course.exercises import CourseError
+from cbf_lab.files import atomic_write_text
 
-BEGIN_SOLUTION, END_SOLUTION = "### BEGIN SOLUTION", "### END SOLUTION"
 BEGIN_ANSWER, END_ANSWER = "### BEGIN ANSWER", "### END ANSWER"
-MD_BEGIN, MD_END = "<!-- BEGIN SOLUTION -->", "<!-- END SOLUTION -->"
-
-#: The line a solution region becomes (at the region's indentation).
+MARKERS = ("BEGIN SOLUTION", "END SOLUTION", "BEGIN ANSWER", "END ANSWER")
+#: What a solution region becomes (nbgrader's ``ClearSolutions.code_stub``).
 STUB = 'raise NotImplementedError("write your code here")'
+#: Cells with this tag are left out of the student edition.
+INSTRUCTOR_TAG = "instructor-only"
 
-_ASSIGNMENT = re.compile(r"^(\s*)([A-Za-z_]\w*)\s*=(?!=)")
 _NOTEBOOK = re.compile(r"^(\d\d)_.*\.ipynb$")
+_ASSIGNMENT = re.compile(r"^\s*([A-Za-z_]\w*)\s*=(?!=)")
+_DOCS_LINK = re.compile(r"\]\(\.\./docs/([A-Za-z0-9_-]+\.md)")
+_LINK = re.compile(r"\]\(\s*<?([^)\s>#]+)")
 
+README = """# {title}: the student edition
 
-def _where(path: str, cell: int, line: int) -> str:
-    return f"{path}: cell {cell}, line {line}"
+Open the notebooks in this folder with JupyterLab (the package and its notebook extra installed,
+e.g. `pip install "cbf_lab-0.1.0-py3-none-any.whl[notebooks]"` from the wheel your instructor gives you):
 
+```bash
+jupyter lab
+```
 
-def strip_code(source: str, path: str = "<notebook>", cell: int = -1) -> str:
-    """The student's version of one code cell's source.
-
-    Parameters
-    ----------
-    source : str
-        The instructor's cell source.
-    path : str
-        Notebook name, for error messages.
-    cell : int
-        Cell index, for error messages.
-
-    Returns
-    -------
-    str
-        The source with every SOLUTION region replaced by :data:`STUB` and every ANSWER
-        region's assignments by ``name = None  # your answer``.
-
-    Raises
-    ------
-    CourseError
-        On an unbalanced or nested marker, or a non-assignment line in an ANSWER region.
-    """
-    out: list[str] = []
-    region: tuple[str, int, str] | None = None  # (kind, start line, indentation)
-    for number, line in enumerate(source.split("\n"), start=1):
-        marker = line.strip()
-        if marker in (BEGIN_SOLUTION, BEGIN_ANSWER):
-            if region is not None:
-                raise CourseError(f"{_where(path, cell, number)}: {marker!r} inside the region opened at line {region[1]}")
-            indent = line[: len(line) - len(line.lstrip())]
-            region = ("solution" if marker == BEGIN_SOLUTION else "answer", number, indent)
-            if region[0] == "solution":
-                out.append(indent + STUB)
-            continue
-        if marker in (END_SOLUTION, END_ANSWER):
-            expected = END_SOLUTION if region and region[0] == "solution" else END_ANSWER
-            if region is None or marker != expected:
-                raise CourseError(f"{_where(path, cell, number)}: {marker!r} without its BEGIN marker")
-            region = None
-            continue
-        if region is None:
-            out.append(line)
-        elif region[0] == "answer" and marker:
-            match = _ASSIGNMENT.match(line)
-            if match is None:
-                raise CourseError(f"{_where(path, cell, number)}: an ANSWER region holds only 'name = value' lines, "
-                                  f"got {line.strip()!r}")
-            out.append(f"{match.group(1)}{match.group(2)} = None  # your answer")
-    if region is not None:
-        raise CourseError(f"{_where(path, cell, region[1])}: region opened here is never closed")
-    return "\n".join(out)
-
-
-def strip_markdown(source: str, path: str = "<notebook>", cell: int = -1) -> str:
-    """A markdown cell's source without its ``<!-- BEGIN/END SOLUTION -->`` regions (CourseError if unbalanced)."""
-    out, start = [], None
-    for number, line in enumerate(source.split("\n"), start=1):
-        marker = line.strip()
-        if marker == MD_BEGIN:
-            if start is not None:
-                raise CourseError(f"{_where(path, cell, number)}: nested {MD_BEGIN}")
-            start = number
-        elif marker == MD_END:
-            if start is None:
-                raise CourseError(f"{_where(path, cell, number)}: {MD_END} without {MD_BEGIN}")
-            start = None
-        elif start is None:
-            out.append(line)
-    if start is not None:
-        raise CourseError(f"{_where(path, cell, start)}: {MD_BEGIN} is never closed")
-    return "\n".join(out)
-
-
-def solution_lines(nb: Any) -> list[str]:
-    """Every non-blank line inside a solution or answer region of a notebook, stripped."""
-    lines: list[str] = []
-    for cell in nb["cells"]:
-        inside = False
-        for line in _source(cell).split("\n"):
-            marker = line.strip()
-            if marker in (BEGIN_SOLUTION, BEGIN_ANSWER, MD_BEGIN):
-                inside = True
-            elif marker in (END_SOLUTION, END_ANSWER, MD_END):
-                inside = False
-            elif inside and marker:
-                lines.append(marker)
-    return lines
-
-
-def distinctive_solution_lines(nb: Any) -> list[str]:
-    """The solution lines that appear nowhere outside the regions: what must not leak."""
-    outside = set()
-    for cell in nb["cells"]:
-        kind = cell["cell_type"]
-        stripped = strip_code(_source(cell)) if kind == "code" else strip_markdown(_source(cell))
-        outside.update(line.strip() for line in stripped.split("\n"))
-    return [line for line in solution_lines(nb) if line not in outside and len(line) >= 8]
+Start with `00_start_here.ipynb`. Write your code where a cell says `raise NotImplementedError(...)`
+and set the `None` answers; each exercise's self-check tells you whether your work passes its public
+tests. The read-only cells are restored from the course's source when your notebook is graded: to try
+something, add a cell of your own. `docs/` holds the reference pages the notebooks link to.
+"""
 
 
 def _source(cell: Any) -> str:
-    src = cell["source"]
-    return "".join(src) if isinstance(src, list) else src
+    src = cell.get("source", "")
+    return "".join(src) if isinstance(src, list) else str(src)
+
+
+def mark(nb: Any, name: str = "<notebook>") -> Any:
+    """A copy of an instructor notebook with nbgrader's cell metadata.
+
+    Parameters
+    ----------
+    nb : nbformat.NotebookNode
+        The instructor's notebook.
+    name : str
+        Its file name (``NN_topic.ipynb``), for the metadata.
+
+    Returns
+    -------
+    nbformat.NotebookNode
+        Code cells with a region are ``solution`` cells, every other code cell is ``locked``; a markdown
+        cell with a region is a 0-point manually graded solution (the kind nbgrader allows). No cell
+        carries points nbgrader would score in the student's kernel: the grade is ``course grade``'s.
+    """
+    out = copy.deepcopy(nb)
+    for i, cell in enumerate(out.cells):
+        src = _source(cell)
+        grade_id = f"cell-{cell.get('id') or i}"
+        solution = any(m in src for m in MARKERS)
+        if cell.cell_type == "code":
+            cell.metadata["nbgrader"] = {"grade": False, "solution": solution, "locked": not solution,
+                                         "task": False, "grade_id": grade_id, "schema_version": 3}
+        elif cell.cell_type == "markdown" and solution:
+            cell.metadata["nbgrader"] = {"grade": True, "solution": True, "locked": False, "task": False,
+                                         "points": 0, "grade_id": grade_id, "schema_version": 3}
+    match = _NOTEBOOK.match(Path(name).name)
+    out.metadata["cbf_lab"] = {"notebook": match.group(1) if match else ""}
+    return out
+
+
+def _answer_stub(source: str, where: str) -> str:
+    """``name = None  # your answer`` for each assignment of the ANSWER region of ``source``."""
+    lines, inside = [], False
+    for number, line in enumerate(source.split("\n"), start=1):
+        if "BEGIN ANSWER" in line:
+            inside = True
+        elif "END ANSWER" in line:
+            inside = False
+        elif inside and line.strip():
+            match = _ASSIGNMENT.match(line)
+            if match is None:
+                raise CourseError(f"{where}, line {number}: an ANSWER region holds only 'name = value' lines, "
+                                  f"got {line.strip()!r}")
+            lines.append(f"{match.group(1)} = None  # your answer")
+    return "\n".join(lines)
+
+
+def _preprocessors() -> list[Any]:
+    from nbconvert.preprocessors import TagRemovePreprocessor
+    from nbgrader.preprocessors import ClearOutput, ClearSolutions, ComputeChecksums, LockCells
+
+    class ClearRegions(ClearSolutions):
+        """nbgrader's ClearSolutions, once per kind of region in the cell: SOLUTION -> :data:`STUB`,
+        ANSWER -> ``name = None  # your answer`` for each of its assignments."""
+
+        def preprocess_cell(self, cell, resources, index):  # noqa: ANN001, ANN201
+            for begin, end in (("BEGIN ANSWER", "END ANSWER"), ("BEGIN SOLUTION", "END SOLUTION")):
+                if begin in cell.source:
+                    where = f"{resources.get('name', '<notebook>')}: cell {index}"
+                    stub = _answer_stub(cell.source, where) if "ANSWER" in begin else STUB
+                    self.begin_solution_delimeter, self.end_solution_delimeter = begin, end
+                    self.code_stub = {"python": stub}
+                    cell, resources = super().preprocess_cell(cell, resources, index)
+            return cell, resources
+
+    return [TagRemovePreprocessor(remove_cell_tags={INSTRUCTOR_TAG}), ClearRegions(text_stub=""),
+            ClearOutput(), ComputeChecksums(), LockCells()]
 
 
 def student_notebook(nb: Any, name: str = "<notebook>") -> Any:
@@ -174,21 +149,91 @@ def student_notebook(nb: Any, name: str = "<notebook>") -> Any:
     Returns
     -------
     nbformat.NotebookNode
-        Solution regions replaced, every output and execution count cleared.
+        nbgrader's release of :func:`mark` (see the module docstring), metadata ``cbf_lab`` =
+        ``{"edition": "student", "notebook": "NN"}``.
+
+    Raises
+    ------
+    CourseError
+        On an unbalanced or nested region, or a non-assignment line in an ANSWER region.
     """
-    out = copy.deepcopy(nb)
-    for i, cell in enumerate(out["cells"]):
-        if cell["cell_type"] == "code":
-            cell["source"] = strip_code(_source(cell), name, i)
-            cell["outputs"] = []
-            cell["execution_count"] = None
-        elif cell["cell_type"] == "markdown":
-            cell["source"] = strip_markdown(_source(cell), name, i)
-        cell.get("metadata", {}).pop("execution", None)
-    match = _NOTEBOOK.match(Path(name).name)
-    out["metadata"]["cbf_lab"] = {"edition": "student", "notebook": match.group(1) if match else ""}
-    out["metadata"].pop("widgets", None)
+    out = mark(nb, name)
+    resources = {"name": name}
+    try:
+        for pp in _preprocessors():
+            out, resources = pp.preprocess(out, resources)
+    except RuntimeError as exc:  # nbgrader's way to refuse a malformed region
+        raise CourseError(f"{name}: {exc}") from None
+    for cell in out.cells:
+        cell.metadata.pop("execution", None)
+    out.metadata["cbf_lab"]["edition"] = "student"
+    out.metadata.pop("widgets", None)
     return out
+
+
+def solution_lines(nb: Any) -> list[str]:
+    """Every non-blank line inside a solution or answer region of an instructor notebook, stripped."""
+    lines: list[str] = []
+    for cell in nb["cells"]:
+        inside = False
+        for line in _source(cell).split("\n"):
+            if "BEGIN SOLUTION" in line or "BEGIN ANSWER" in line:
+                inside = True
+            elif "END SOLUTION" in line or "END ANSWER" in line:
+                inside = False
+            elif inside and line.strip():
+                lines.append(line.strip())
+    return lines
+
+
+def distinctive_solution_lines(nb: Any) -> list[str]:
+    """The solution lines (8 characters or more) that appear nowhere outside the regions: what must not leak."""
+    outside = set()
+    for cell in nb["cells"]:
+        inside = False
+        for line in _source(cell).split("\n"):
+            if any(m in line for m in MARKERS):
+                inside = "BEGIN" in line
+            elif not inside:
+                outside.add(line.strip())
+    return [line for line in solution_lines(nb) if line not in outside and len(line) >= 8]
+
+
+def _pages(docs: Path, wanted: set[str], out: Path) -> dict[Path, str]:
+    """The docs pages the notebooks link to, the pages those link to, and the package data files they cite.
+
+    A page goes to ``out/docs/``, a file of the package's data (``../cbf_lab/data/X``) to ``out/data/X``
+    (its link rewritten); any other link out of the docs is refused, naming the page and the link.
+    """
+    files: dict[Path, str] = {}
+    todo = sorted(wanted)
+    while todo:
+        page = todo.pop()
+        if out / "docs" / page in files:
+            continue
+        origin = docs / page
+        if not origin.is_file():
+            raise CourseError(f"{origin}: a page of the student edition links to it, but it is not there")
+        text = origin.read_text(encoding="utf-8")
+        for target in _LINK.findall(text):
+            if re.match(r"[A-Za-z][A-Za-z0-9+.-]*:", target):
+                continue
+            name = Path(target).name
+            if target in (name, f"../docs/{name}") and name.endswith(".md"):
+                todo.append(name)
+            elif target.startswith("../cbf_lab/data/") and (docs.parent / target[3:]).is_file():
+                rel = target[len("../cbf_lab/data/"):]
+                files[out / "data" / rel] = (docs.parent / target[3:]).read_text(encoding="utf-8")
+            else:
+                raise CourseError(f"{origin}: the link {target!r} points to a file a student folder does not have")
+        files[out / "docs" / page] = text.replace("](../cbf_lab/data/", "](../data/")
+    return files
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_student_edition(source: Path, out: Path) -> list[Path]:
@@ -197,20 +242,22 @@ def write_student_edition(source: Path, out: Path) -> list[Path]:
     Parameters
     ----------
     source : pathlib.Path
-        The instructor edition (the repository's ``notebooks/``).
+        The instructor edition (the repository's ``notebooks/``); the pages its notebooks link
+        to as ``../docs/X.md`` are taken from ``source/../docs/``.
     out : pathlib.Path
         Output folder, created if needed; must not be ``source``.
 
     Returns
     -------
     list of pathlib.Path
-        The notebooks written, in order.
+        The notebooks written, in order (the folder also gets ``README.md`` and ``docs/``). Files
+        are written with the usual permissions (0666 less the umask).
 
     Raises
     ------
     CourseError
-        If ``source`` holds no notebooks, ``out`` is ``source``, a region is malformed, or
-        (a last safety net) a distinctive solution line would survive in the output.
+        If ``source`` holds no notebooks, ``out`` is ``source``, a region is malformed, a linked
+        page is missing, or (a last safety net) a distinctive solution line would survive.
     """
     import nbformat
 
@@ -220,17 +267,25 @@ def write_student_edition(source: Path, out: Path) -> list[Path]:
         raise CourseError(f"{source}: no NN_*.ipynb notebooks found (run from the repository root, or pass --source)")
     if out.resolve() == source.resolve():
         raise CourseError(f"{out}: the student edition cannot overwrite the instructor edition it is made from")
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
+    files: dict[Path, str] = {}
+    pages: set[str] = set()
     for path in paths:
         nb = nbformat.read(path, as_version=4)
         student = student_notebook(nb, path.name)
-        text = nbformat.writes(student)
-        sources = "\n".join(_source(cell) for cell in student["cells"])
+        for cell in student.cells:
+            if cell.cell_type == "markdown":
+                pages.update(_DOCS_LINK.findall(cell.source))
+                cell.source = _DOCS_LINK.sub(r"](docs/\1", cell.source).replace("`make lab`", "`jupyter lab`")
+        sources = "\n".join(_source(cell) for cell in student.cells)
         leaked = [line for line in distinctive_solution_lines(nb) if line in sources]
         if leaked:
             raise CourseError(f"{path.name}: solution text would remain in the student edition: {leaked[0]!r}")
-        target = out / path.name
+        files[out / path.name] = nbformat.writes(student)
+    files.update(_pages(source.parent / "docs", pages, out))
+    files[out / "README.md"] = README.format(title="cbf-lab")
+    mode = 0o666 & ~_umask()
+    for target, text in files.items():
+        target.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(target, text)
-        written.append(target)
-    return written
+        os.chmod(target, mode)
+    return [out / p.name for p in paths]

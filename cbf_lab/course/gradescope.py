@@ -29,7 +29,7 @@ set -e
 apt-get update -qq
 DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3 python3-pip python3-venv bubblewrap
 python3 -m venv /autograder/venv
-/autograder/venv/bin/pip install --quiet "/autograder/source[notebooks]"
+/autograder/venv/bin/pip install --quiet "/autograder/source[course]"
 """
 
 RUN_AUTOGRADER = """#!/usr/bin/env bash

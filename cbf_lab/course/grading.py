@@ -66,6 +66,10 @@ MAX_OUTPUT_BYTES = 32 * 2**20
 MAX_OUTPUT_DEPTH = 6
 #: Address space of a kernel (ulimit -v), bytes: numpy, matplotlib and the library need about 1 GB.
 KERNEL_MEMORY_BYTES = 4 * 2**30
+#: The largest file a kernel may write (ulimit -f), and the most output (printed text, figures,
+#: tracebacks) the grader reads from one kernel before it cuts it off, bytes.
+KERNEL_FILE_BYTES = 64 * 2**20
+KERNEL_OUTPUT_BYTES = 16 * 2**20
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 _CHECK = re.compile(r"""exercises\.check\(\s*["'](\d\d\.\d+)["']\s*,\s*([A-Za-z_]\w*)\s*\)""")
@@ -81,6 +85,14 @@ class TimedOut(BaseException):
 
 class KernelDied(BaseException):
     """The kernel died while the student's code ran."""
+
+
+class OutputFlood(BaseException):
+    """The kernel sent more than :data:`KERNEL_OUTPUT_BYTES` of output: it is stopped, the output cut."""
+
+
+def _cut_note() -> str:
+    return f"output cut after {KERNEL_OUTPUT_BYTES // 2**20} MB (print less)"
 
 
 # --------------------------------------------------------------------------------------
@@ -149,7 +161,8 @@ class Grade:
             else:
                 out.append(f"{ex.id}  FAIL  {pts}  {r.status_text}: {r.message}")
         if self.errors:
-            out.append(f"note: {len(self.errors)} cell(s) raised an error: {', '.join(self.errors)}")
+            out.append(f"note: {len(self.errors)} cell(s) raised an error, timed out or had their output cut: "
+                       f"{', '.join(self.errors)}")
         if self.problem:
             out.append(f"ungradable: {self.problem}")
         out.append(f"score: {_num(self.score)}/{_num(self.total)}")
@@ -166,7 +179,8 @@ class Grade:
             got, best = self.points.get(ex.id, (0.0, 0.0))
             text = r.message.replace("|", "\\|").replace("\n", " ")
             rows.append(f"| {ex.id} {ex.title} | {r.status_text} | {_num(got)}/{_num(best)} | {text} |")
-        tail = ["", "Cells that raised an error: " + ", ".join(self.errors)] if self.errors else []
+        tail = ["", "Cells that raised an error, timed out or had their output cut: " + ", ".join(self.errors)] \
+            if self.errors else []
         return "\n".join([line for line in head if line is not None] + rows + tail) + "\n"
 
     def to_dict(self) -> dict:
@@ -245,9 +259,9 @@ def _source(cell: Any) -> str:
     return "".join(src) if isinstance(src, list) else str(src)
 
 
-def _is_student_cell(student_cell: Any) -> bool:
-    src = _source(student_cell)
-    return edition.STUB in src or "= None  # your answer" in src
+def _is_student_cell(release_cell: Any) -> bool:
+    """A solution cell of the release (nbgrader's metadata): the student's to write; the others are locked."""
+    return bool(((release_cell.get("metadata") or {}).get("nbgrader") or {}).get("solution"))
 
 
 def _anchor(source: str) -> str:
@@ -347,7 +361,10 @@ def __cbf_lab_harvest(name, mode, specs, infile, outfile):
             args = pickle.load(fh)
         try:
             from cbf_lab.course.exercises import hidden
-            sink = io.StringIO()
+            class Sink(io.TextIOBase):  # what the function prints is dropped, whatever its size
+                def write(self, text):
+                    return len(text)
+            sink = Sink()
             with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
                 with hidden(specs, [getattr(fn, "__globals__", {})]):
                     value = fn(*args)
@@ -414,7 +431,9 @@ class Kernel:
         stage_package(sandbox, workdir)
         # a memory cap (ulimit -v, then exec: the kernel keeps the pid the grader watches): a huge
         # allocation is the student's MemoryError, not the machine's
-        prefix = ["sh", "-c", f'ulimit -v {KERNEL_MEMORY_BYTES // 1024} && exec "$@"', "kernel", *prefix]
+        # and a file-size cap (ulimit -f, in 512-byte blocks as POSIX sh counts them): no disk filled
+        limits = f"ulimit -v {KERNEL_MEMORY_BYTES // 1024} && ulimit -f {KERNEL_FILE_BYTES // 512}"
+        prefix = ["sh", "-c", f'{limits} && exec "$@"', "kernel", *prefix]
         self.prefix = prefix
         bin_dir = str(Path(sys.executable).parent)
         self.env = {
@@ -427,6 +446,7 @@ class Kernel:
         }
         self.km = None
         self.kc = None
+        self.output_bytes = 0  # what this kernel sent so far (reset by start)
 
     def start(self) -> None:
         from jupyter_client import KernelManager
@@ -445,13 +465,14 @@ class Kernel:
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.kc = self.km.blocking_client()
         self.kc.start_channels()
+        self.output_bytes = 0
         try:
             self.kc.wait_for_ready(timeout=60)
         except RuntimeError as exc:
             raise Ungradable(f"the kernel did not start ({exc})") from None
 
     def run(self, code: str, timeout: float) -> list[str]:
-        """Execute ``code``; the names of the errors it raised. TimedOut / KernelDied from outside."""
+        """Execute ``code``; the names of the errors it raised. TimedOut / KernelDied / OutputFlood from outside."""
         deadline = time.monotonic() + max(timeout, 0.05)
         msg_id = self.kc.execute(code, store_history=False, allow_stdin=False)
         errors: list[str] = []
@@ -467,6 +488,12 @@ class Kernel:
             if msg.get("parent_header", {}).get("msg_id") != msg_id:
                 continue
             kind = msg["msg_type"]
+            if kind in ("stream", "display_data", "execute_result", "update_display_data", "error"):
+                content = msg.get("content") or {}
+                self.output_bytes += len(str(content.get("text", ""))) + len(str(content.get("traceback", "")))
+                self.output_bytes += sum(len(str(v)) for v in (content.get("data") or {}).values())
+                if self.output_bytes > KERNEL_OUTPUT_BYTES:
+                    raise OutputFlood()
             if kind == "error":
                 errors.append(str(msg["content"].get("ename", "error")))
             elif kind == "status" and msg["content"].get("execution_state") == "idle":
@@ -542,6 +569,11 @@ class _Run:
                     self.skip.add(i)
                     restart = True  # a hung cell: a fresh kernel, the notebook again without it
                     break
+                except OutputFlood:
+                    self.timeouts.append(f"cell {i}: {_cut_note()} (skipped)")
+                    self.skip.add(i)
+                    restart = True  # the same for a flood: stopped, then the notebook again without it
+                    break
                 except KernelDied:
                     raise Ungradable(f"the kernel died in code cell {i}") from None
                 self.errors += [f"cell {i}: {name}" for name in names]
@@ -550,7 +582,7 @@ class _Run:
             try:
                 if self.kernel.run(HARVESTER, 30.0):
                     raise Ungradable("the grader's harvest code could not be defined in the kernel")
-            except (TimedOut, KernelDied):
+            except (TimedOut, KernelDied, OutputFlood):
                 raise Ungradable("the kernel stopped answering after the notebook ran") from None
             return
 
@@ -777,6 +809,9 @@ def grade(path: Path, timeout: float = CELL_TIMEOUT, *, source: Path | None = No
                 run.boot()
             except KernelDied:
                 result = Result(ex.id, "fail", "the kernel died while your function ran (os._exit, a crash?)")
+                run.boot()
+            except OutputFlood:
+                result = Result(ex.id, "fail", f"your function's {_cut_note()}")
                 run.boot()
             results.append((ex, result))
     except Ungradable as exc:

@@ -5,9 +5,12 @@ this writes the folder nbgrader expects, from the same instructor notebooks:
 
 * ``DIR/nbgrader_config.py`` (course id, the stub of a cleared solution);
 * ``DIR/source/<assignment>/NN_topic.ipynb`` for each notebook with exercises, with nbgrader's cell
-  metadata: each solution cell is a ``solution`` cell (our ``### BEGIN SOLUTION`` markers are
-  nbgrader's own; an ``### BEGIN ANSWER`` region becomes a solution region), every other code cell,
-  the check cells included, is ``locked`` (nbgrader restores locked cells by checksum).
+  metadata (:func:`cbf_lab.course.edition.mark`, the same as the student edition's): each cell with a
+  region is a ``solution`` cell, every other code cell, the check cells included, is ``locked``.
+
+``course student`` is the same release without nbgrader's database and exchange. nbgrader's
+``generate_assignment`` knows one pair of delimiters, so the ANSWER regions become SOLUTION regions
+here (an unanswered question then raises in its cell; ``course student`` leaves ``name = None``).
 
 ``nbgrader generate_assignment`` then writes the release version. No cell is an nbgrader *grade*
 cell on purpose: nbgrader would run it in the student's kernel and give its points to any cell
@@ -18,7 +21,6 @@ import, its feedback files the feedback to return.
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 
 from cbf_lab.course import edition
@@ -30,33 +32,8 @@ c.CourseDirectory.course_id = "{course}"
 c.CourseDirectory.root = "."
 c.ClearSolutions.code_stub = {{"python": 'raise NotImplementedError("write your code here")'}}
 c.ClearSolutions.text_stub = ""
-c.ClearSolutions.begin_solution_delimeter = "BEGIN SOLUTION"
-c.ClearSolutions.end_solution_delimeter = "END SOLUTION"
 # The points: python -m cbf_lab course grade submitted/ --csv grades.csv (outside the student's kernel)
 '''
-
-
-def nbgrader_notebook(nb, name: str):
-    """A copy of an instructor notebook with nbgrader's cell metadata (see the module docstring)."""
-    out = copy.deepcopy(nb)
-    for i, cell in enumerate(out.cells):
-        src = cell.source if isinstance(cell.source, str) else "".join(cell.source)
-        meta = cell.setdefault("metadata", {})
-        if cell.cell_type == "code":
-            solution = edition.BEGIN_SOLUTION in src or edition.BEGIN_ANSWER in src
-            src = src.replace(edition.BEGIN_ANSWER, edition.BEGIN_SOLUTION).replace(edition.END_ANSWER,
-                                                                                   edition.END_SOLUTION)
-            cell.source = src
-            meta["nbgrader"] = {"grade": False, "solution": solution, "locked": not solution, "task": False,
-                                "grade_id": f"cell-{cell.get('id') or i}", "schema_version": 3}
-        elif cell.cell_type == "markdown" and edition.MD_BEGIN in src:
-            # nbgrader wants a markdown solution to be a (manually) graded cell: 0 points, it decides nothing
-            meta["nbgrader"] = {"grade": True, "solution": True, "locked": False, "task": False, "points": 0,
-                                "grade_id": f"cell-{cell.get('id') or i}", "schema_version": 3}
-            cell.source = src.replace(edition.MD_BEGIN, "### BEGIN SOLUTION").replace(edition.MD_END,
-                                                                                       "### END SOLUTION")
-    out.metadata.setdefault("cbf_lab", {})["notebook"] = Path(name).name[:2]
-    return out
 
 
 def write_course(source: Path, out: Path, numbers: list[str], assignment: str = "cbf-lab",
@@ -71,7 +48,9 @@ def write_course(source: Path, out: Path, numbers: list[str], assignment: str = 
     written = []
     for number in numbers:
         for path in sorted(Path(source).glob(f"{number}_*.ipynb")):
-            nb = nbgrader_notebook(nbformat.read(path, as_version=4), path.name)
+            nb = edition.mark(nbformat.read(path, as_version=4), path.name)
+            for cell in nb.cells:  # nbgrader's generate_assignment knows one pair of delimiters
+                cell.source = cell.source.replace("BEGIN ANSWER", "BEGIN SOLUTION").replace("END ANSWER", "END SOLUTION")
             atomic_write_text(target / path.name, nbformat.writes(nb))
             written.append(target / path.name)
     return written
