@@ -9,7 +9,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: reproduce test portability browser sandbox lab bench student grade-bench clean-venv book test-book
+.PHONY: reproduce test portability browser sandbox lab bench student grade-bench clean-venv book book-instructor test-book
 .PRECIOUS: $(VENV)/.installed-%
 
 # One stamp per set of extras: each target installs what it needs (the core for reproduce,
@@ -75,9 +75,14 @@ student: $(VENV)/.installed-course
 bench: $(VENV)/.installed-test
 	$(PY) benchmarks/controller.py
 
-# The course site from the notebooks as committed (nothing executed): book/_build/html/index.html
+# The course site from the notebooks as committed (nothing executed). make book: the student
+# edition (no solution, no instructor guide) -> book/_build/html/index.html; make book-instructor:
+# the notebooks with their solutions and the guide -> book/_build/instructor/html/index.html
 book: $(VENV)/.installed-book
 	$(PY) book/build.py
+
+book-instructor: $(VENV)/.installed-book
+	$(PY) book/build.py --instructor
 
 # The site in headless Chromium (needs apt-get install chromium), and a fresh venv from binder/
 test-book: book $(VENV)/.installed-test

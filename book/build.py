@@ -1,7 +1,14 @@
 """Build the course site: ``make book`` runs ``python book/build.py``.
 
-    .venv/bin/python book/build.py            # -> book/_build/html/index.html
-    .venv/bin/python book/build.py -E         # extra arguments go to sphinx-build (-E: from scratch)
+    .venv/bin/python book/build.py                # the student edition -> book/_build/html/index.html
+    .venv/bin/python book/build.py --instructor   # the instructor edition -> book/_build/instructor/html/
+    .venv/bin/python book/build.py -E             # extra arguments go to sphinx-build (-E: from scratch)
+
+The **student** edition (``make book``, the default) shows each notebook as the student edition
+has it (:func:`cbf_lab.course.edition.student_notebook`: no solution, the read-only cells' stored
+outputs kept so the figures are there, the solution and check cells without output) and leaves the
+instructor guide out. The **instructor** edition (``make book-instructor``) shows the notebooks as
+committed, solutions and all, and the guide.
 
 Step 1 lays out the book's sources in ``book/_build/src/``, mirroring the repository so that the
 pages' relative links resolve as they do in the repository:
@@ -40,16 +47,17 @@ ROOT = BOOK.parent
 BUILD = BOOK / "_build"
 SRC = BUILD / "src"
 HTML = BUILD / "html"
+EDITIONS = {"student": (SRC, HTML), "instructor": (BUILD / "instructor" / "src", BUILD / "instructor" / "html")}
 
 
-def sources() -> dict[Path, Path]:
+def sources(edition: str = "student") -> dict[Path, Path]:
     """Book source path (relative to ``SRC``) -> the repository file it is copied from."""
     files = {p.relative_to(BOOK): p for p in sorted(BOOK.glob("*.md"))}
     files[Path("README.md")] = ROOT / "README.md"
     for p in sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")):
         files[Path("notebooks") / p.name] = p
     instructor = ROOT / "notebooks" / "INSTRUCTOR.md"
-    if instructor.is_file():
+    if instructor.is_file() and edition == "instructor":
         files[Path("notebooks") / instructor.name] = instructor
     for p in sorted((ROOT / "docs").glob("*.md")):
         files[Path("docs") / p.name] = p
@@ -98,9 +106,38 @@ def notes_toctree(files: dict[Path, Path]) -> str:
     return "```{toctree}\n:caption: Notes\n:maxdepth: 1\n\n" + "\n".join(notes) + "\n```\n"
 
 
-def page_bytes(rel: Path, origin: Path, files: dict[Path, Path]) -> bytes:
+def student_page(origin: Path) -> bytes:
+    """A notebook as the student book shows it: the student edition with the stored outputs of its read-only cells.
+
+    The solution cells and the cells that call a check keep no output (a check's "passed" would
+    mislead, a solution's output could show its numbers); the widget state stays for the panels' stills.
+    """
+    import nbformat
+
+    from cbf_lab.course.edition import student_notebook
+
+    nb = nbformat.read(origin, as_version=4)
+    out = student_notebook(nb, origin.name)
+    stored = {c.get("id"): c for c in nb.cells if c.cell_type == "code"}
+    for cell in out.cells:
+        locked = cell.metadata.get("nbgrader", {}).get("locked")
+        mine = stored.get(cell.get("id"))
+        if cell.cell_type == "code" and locked and mine is not None and "exercises.check(" not in cell.source:
+            cell.outputs, cell.execution_count = mine.outputs, mine.execution_count
+    if "widgets" in nb.metadata:
+        out.metadata["widgets"] = nb.metadata["widgets"]
+    return nbformat.writes(out).encode()
+
+
+def page_bytes(rel: Path, origin: Path, files: dict[Path, Path], edition: str = "student") -> bytes:
     """The bytes of book source ``rel``: the origin's, with the notes toctree on the landing page."""
+    if edition == "student" and origin.suffix == ".ipynb" and rel.parts[0] == "notebooks":
+        return student_page(origin)
     data = origin.read_bytes()
+    if edition == "student" and origin.suffix == ".md":
+        # the instructor guide is not on the student site: a link to it becomes its name
+        data = re.sub(rb"\[([^\]]+)\]\((?:\.\./)?notebooks/INSTRUCTOR\.md(?:#[^)]*)?\)",
+                      rb"\1 (the instructor guide, in the instructor edition)", data)
     if rel != Path("index.md"):
         return data
     lines = data.decode().splitlines(keepends=True)
@@ -111,7 +148,7 @@ def page_bytes(rel: Path, origin: Path, files: dict[Path, Path]) -> bytes:
     return "".join(lines).encode()
 
 
-def sync(files: dict[Path, Path], dest: Path) -> list[Path]:
+def sync(files: dict[Path, Path], dest: Path, edition: str = "student") -> list[Path]:
     """Copy ``files`` under ``dest``, rewriting only changed files; remove the others.
 
     Returns the paths (relative to ``dest``) that were written.
@@ -119,7 +156,7 @@ def sync(files: dict[Path, Path], dest: Path) -> list[Path]:
     written = []
     for rel, origin in files.items():
         target = dest / rel
-        data = page_bytes(rel, origin, files)
+        data = page_bytes(rel, origin, files, edition)
         if not target.is_file() or target.read_bytes() != data:
             target.parent.mkdir(parents=True, exist_ok=True)
             tmp = target.with_name(target.name + ".tmp")
@@ -136,10 +173,14 @@ def sync(files: dict[Path, Path], dest: Path) -> list[Path]:
 
 
 def main(argv: list[str]) -> int:
-    files = sources()
-    written = sync(files, SRC)
-    print(f"book sources: {len(files)} files in {SRC.relative_to(ROOT)}/ ({len(written)} changed)")
-    return build_main(["-b", "html", "-W", "--keep-going", "-q", "-c", str(BOOK), *argv, str(SRC), str(HTML)])
+    edition = "instructor" if "--instructor" in argv else "student"
+    argv = [a for a in argv if a != "--instructor"]
+    src, html = EDITIONS[edition]
+    files = sources(edition)
+    written = sync(files, src, edition)
+    print(f"book sources ({edition} edition): {len(files)} files in {src.relative_to(ROOT)}/ ({len(written)} changed)")
+    os.environ["CBF_LAB_BOOK_EDITION"] = edition  # read by book/conf.py
+    return build_main(["-b", "html", "-W", "--keep-going", "-q", "-c", str(BOOK), *argv, str(src), str(html)])
 
 
 if __name__ == "__main__":

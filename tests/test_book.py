@@ -31,7 +31,8 @@ from urllib.parse import urldefrag, urlsplit
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-HTML = ROOT / "book" / "_build" / "html"
+HTML = ROOT / "book" / "_build" / "html"  # make book: the student edition
+BOOK_SRC = ROOT / "book" / "_build" / "src"
 SCREENSHOTS = ROOT / "book" / "_build" / "screenshots"
 CHROMIUM = Path("/usr/bin/chromium")
 # Debian's chromium headless as root, every outside host unresolvable (the page must work offline).
@@ -41,7 +42,8 @@ CHROMIUM_ARGS = [
     "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
 ]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
-# The start page is text only (the paper in one page, the map of the series): no figure.
+# The start page is text only (the paper in one page, the map of the series): no figure yet; issue 20
+# asks for one there too, which is the notebook's to add (the book shows the committed outputs).
 TEXT_ONLY = {"00_start_here"}
 
 RUN_BOOK = os.environ.get("CBF_LAB_TEST_BOOK") == "1"
@@ -243,6 +245,7 @@ class Visit:
     ids: set[str] = field(default_factory=set)
     figures: int = 0
     raw_tex: list[str] = field(default_factory=list)
+    tex_errors: list[str] = field(default_factory=list)
     untypeset: int = 0
     typeset: int = 0
     text: str = ""
@@ -294,6 +297,7 @@ _INSPECT = r"""() => {
     text, rawTex,
     untypeset: maths.filter(e => !e.querySelector('mjx-container')).length,
     typeset: root.querySelectorAll('mjx-container').length,
+    texErrors: [...root.querySelectorAll('mjx-merror')].map(e => e.getAttribute('data-mjx-error') || e.textContent),
     figures: figures.length,
     links: [...document.querySelectorAll('a[href]')].map(a => a.href),
     ids: [...document.querySelectorAll('[id]')].map(e => e.id)
@@ -318,6 +322,7 @@ def _visit(page, url: str) -> Visit:
     visit.text, visit.raw_tex = seen["text"], seen["rawTex"]
     visit.untypeset, visit.typeset, visit.figures = seen["untypeset"], seen["typeset"], seen["figures"]
     visit.links, visit.ids = seen["links"], set(seen["ids"])
+    visit.tex_errors = seen["texErrors"]
     return visit
 
 
@@ -357,10 +362,9 @@ def test_every_page_is_there(visits):
                 "search.html"}
     expected |= {f"notebooks/{nb.stem}.html" for nb in NOTEBOOKS}
     expected |= {f"docs/{p.stem}.html" for p in (ROOT / "docs").glob("*.md")}
-    if (ROOT / "notebooks" / "INSTRUCTOR.md").is_file():
-        expected.add("notebooks/INSTRUCTOR.html")
     assert len(NOTEBOOKS) >= 10
     assert expected <= set(visits), f"pages missing from the site: {sorted(expected - set(visits))}"
+    assert "notebooks/INSTRUCTOR.html" not in visits  # the student site: the guide is the instructor book's
 
 
 @needs_book
@@ -397,7 +401,8 @@ def test_every_internal_link_resolves(visits, base_url):
 def test_notebook_pages_show_their_figures(visits):
     static = _static_notebooks()
     for nb_path in NOTEBOOKS:
-        nb = static.static_notebook(json.loads(nb_path.read_text()), nb_path.name, "https://REPO_URL")
+        # what the student book shows: the student edition with the read-only cells' stored outputs
+        nb = static.static_notebook(json.loads((BOOK_SRC / "notebooks" / nb_path.name).read_text()), nb_path.name, "")
         stored = sum("image/png" in out.get("data", {}) for cell in nb["cells"] for out in cell.get("outputs", []))
         visit = visits[f"notebooks/{nb_path.stem}.html"]
         assert visit.figures == stored, f"{nb_path.name}: {visit.figures} figures shown, {stored} stored"
@@ -411,6 +416,7 @@ def test_all_math_is_typeset(visits):
     for name, visit in visits.items():
         assert not visit.raw_tex, f"{name}: TeX left as text: {visit.raw_tex[:3]}"
         assert visit.untypeset == 0, f"{name}: {visit.untypeset} formulas not typeset"
+        assert not visit.tex_errors, f"{name}: TeX errors: {visit.tex_errors[:3]}"  # e.g. an undefined \\bm
     # the pages that carry formulas: the landing page and most of the notebooks
     assert visits["index.html"].typeset >= 5
     assert sum(v.typeset > 0 for k, v in visits.items() if k.startswith("notebooks/")) >= 8
@@ -436,8 +442,36 @@ def test_each_notebook_page_says_how_to_run_it(visits):
     for nb_path in NOTEBOOKS:
         assert "Run this notebook" in visits[f"notebooks/{nb_path.stem}.html"].text, nb_path.name
         html = (HTML / "notebooks" / f"{nb_path.stem}.html").read_text()
-        assert "make lab" in html.replace('<span class="pre">', "").replace("</span>", ""), nb_path.name
-        assert '%pip install "cbf-lab[notebooks] @ git+' in html.replace("&quot;", '"'), nb_path.name
+        plain = html.replace('<span class="pre">', "").replace("</span>", "")
+        box = plain[plain.index("Run this notebook"):][:3000]
+        assert "jupyter lab" in box and "make lab" not in box, nb_path.name  # what a student has
+        first_cell = ('%pip install "cbf-lab[notebooks] @ git+' if os.environ.get("CBF_LAB_REPO_URL")
+                      else '%pip install "cbf_lab-0.1.0-py3-none-any.whl[notebooks]"')
+        assert first_cell in html.replace("&quot;", '"'), nb_path.name
+
+
+@needs_book
+def test_no_published_page_holds_a_placeholder_or_a_solution_line():
+    import html as html_lib
+    import re
+
+    import nbformat
+
+    from cbf_lab.course.edition import distinctive_solution_lines
+
+    pages = {p: html_lib.unescape(re.sub(r"<[^>]+>", "", p.read_text(encoding="utf-8"))) for p in HTML.rglob("*.html")}
+    assert len(pages) >= 20
+    for path, text in pages.items():
+        assert "REPO_URL" not in text, path
+    secrets = [line for nb_path in NOTEBOOKS for line in distinctive_solution_lines(nbformat.read(nb_path, as_version=4))]
+    assert len(secrets) >= 50  # something to look for
+    every_page = "\n".join(pages.values())
+    leaked = [line for line in secrets if line in every_page]
+    assert not leaked, leaked[:5]
+    # and the downloadable notebooks (_downloads/) are the student edition too
+    for nb_path in HTML.rglob("_downloads/*/*.ipynb"):
+        text = "\n".join(c.source for c in nbformat.read(nb_path, as_version=4).cells)
+        assert not [line for line in secrets if line in text], nb_path.name
 
 
 @needs_book

@@ -112,6 +112,31 @@ def test_no_solution_text_anywhere_in_the_student_edition(number, student_dir) -
     assert stubs == sum(ex.kind == "implement" for ex in exercises.exercises_of(number))
 
 
+def test_the_student_edition_is_self_contained_with_normal_permissions(student_dir) -> None:
+    import re
+
+    links = 0
+    for path in [*student_dir.glob("*.ipynb"), *student_dir.glob("docs/*.md")]:
+        if path.suffix == ".ipynb":
+            text = "\n".join(c.source for c in nbformat.read(path, as_version=4).cells if c.cell_type == "markdown")
+        else:
+            text = path.read_text(encoding="utf-8")
+        for target in re.findall(r"\]\(\s*<?([^)\s>#]+)", text):
+            if re.match(r"[a-z]+:", target):
+                continue
+            links += 1
+            assert (path.parent / target).resolve().is_file(), f"{path.name}: {target} is not in the student folder"
+            assert (path.parent / target).resolve().is_relative_to(student_dir.resolve()), target
+    assert links >= 15  # the notebooks' links to the reference notes among them
+    readme = (student_dir / "README.md").read_text(encoding="utf-8")
+    assert "jupyter lab" in readme and "make " not in readme
+    mask = os.umask(0)
+    os.umask(mask)
+    for path in student_dir.rglob("*"):
+        if path.is_file():
+            assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask, path
+
+
 def test_the_student_edition_cannot_overwrite_the_instructors(tmp_path, capsys) -> None:
     assert cbf_main(["course", "student", "--out", str(NOTEBOOKS), "--source", str(NOTEBOOKS)]) == 2
     assert "cannot overwrite" in capsys.readouterr().err

@@ -508,3 +508,24 @@ def test_the_nbgrader_course_folder_marks_solutions_and_locks_the_rest(tmp_path,
     marks = [c.metadata.get("nbgrader", {}) for c in nb.cells]
     assert not any(m.get("grade") and m.get("points", 0) for m in marks)
     assert [c.get("id") for c in nb.cells] == [c.get("id") for c in nbformat.read(NB02, as_version=4).cells]
+
+
+def test_nbgrader_itself_releases_the_course_folder_without_a_solution(tmp_path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    from cbf_lab.course.edition import distinctive_solution_lines
+
+    out = tmp_path / "course"
+    assert cbf_main(["course", "nbgrader", "--out", str(out)]) == 0
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    done = subprocess.run([sys.executable, "-m", "nbgrader", "generate_assignment", "cbf-lab", "--force"], cwd=out,
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    released = sorted((out / "release" / "cbf-lab").glob("*.ipynb"))
+    assert [p.name for p in released] == sorted(p.name for p in (out / "source" / "cbf-lab").glob("*.ipynb"))
+    for path in released:
+        text = "\n".join(c.source for c in nbformat.read(path, as_version=4).cells)
+        secrets = distinctive_solution_lines(nbformat.read(ROOT / "notebooks" / path.name, as_version=4))
+        assert secrets and not [line for line in secrets if line in text], path.name

@@ -99,6 +99,32 @@ def test_wheel_ships_every_data_file_and_nothing_but_the_package(installed) -> N
     assert not any(n.startswith(("grading/", "notebooks/")) or n.endswith(".ipynb") for n in names)
 
 
+#: Solution lines the library or a self-check's hint also writes, word for word: too common to be a
+#: solution (a difference, one rotation, an append, a matrix row). Every other one must not ship.
+COMMON_LINES = {"d = x - c", "R = frames.rotation(theta)", "dx, dy = goal[0] - x[0], goal[1] - x[1]",
+                "states.append(x)", "[0.0, 1.0]])"}
+
+
+def test_the_wheel_holds_no_solution_line_and_no_answer_key(installed) -> None:
+    import nbformat
+
+    from cbf_lab.course.edition import distinctive_solution_lines
+
+    secrets = {line for nb in sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+               for line in distinctive_solution_lines(nbformat.read(nb, as_version=4))} - COMMON_LINES
+    assert len(secrets) >= 50, len(secrets)  # something to look for
+    with zipfile.ZipFile(installed.wheel) as wheel:
+        text = {n: wheel.read(n).decode("utf-8", errors="replace") for n in wheel.namelist()}
+    leaked = sorted((line, n) for line in secrets for n, t in text.items() if line in t)
+    assert not leaked, leaked[:5]
+    # the hidden tests' multiple-choice keys and hints decide grades: not in the wheel either
+    from cbf_lab.course.grading import load_hidden
+
+    hints = [hint for _, _, by_letter in load_hidden(ROOT / "grading").CHOICES.values() for hint in by_letter.values()]
+    assert hints, "no multiple-choice hints found in grading/tests.py"
+    assert not [h for h in hints if any(h in t for t in text.values())]
+
+
 def test_import_comes_from_the_venv_and_loads_no_notebook_library(installed) -> None:
     result = run_probe(installed.python, CORE_PROBE, cwd=str(installed.work), env=installed.env)
     assert Path(result["file"]).resolve().is_relative_to(installed.venv.resolve()), result["file"]

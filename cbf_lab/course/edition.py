@@ -31,7 +31,7 @@ from typing import Any
 from cbf_lab.course.exercises import CourseError
 from cbf_lab.files import atomic_write_text
 
-BEGIN_ANSWER, END_ANSWER = "### BEGIN ANSWER", "### END ANSWER"
+BEGIN_SOLUTION, BEGIN_ANSWER = "### BEGIN SOLUTION", "### BEGIN ANSWER"
 MARKERS = ("BEGIN SOLUTION", "END SOLUTION", "BEGIN ANSWER", "END ANSWER")
 #: What a solution region becomes (nbgrader's ``ClearSolutions.code_stub``).
 STUB = 'raise NotImplementedError("write your code here")'
@@ -166,6 +166,8 @@ def student_notebook(nb: Any, name: str = "<notebook>") -> Any:
         raise CourseError(f"{name}: {exc}") from None
     for cell in out.cells:
         cell.metadata.pop("execution", None)
+        if cell.cell_type == "markdown":  # what a student runs: JupyterLab in the folder, not the repository's make
+            cell.source = cell.source.replace("`make lab`", "`jupyter lab`")
     out.metadata["cbf_lab"]["edition"] = "student"
     out.metadata.pop("widgets", None)
     return out
@@ -275,7 +277,7 @@ def write_student_edition(source: Path, out: Path) -> list[Path]:
         for cell in student.cells:
             if cell.cell_type == "markdown":
                 pages.update(_DOCS_LINK.findall(cell.source))
-                cell.source = _DOCS_LINK.sub(r"](docs/\1", cell.source).replace("`make lab`", "`jupyter lab`")
+                cell.source = _DOCS_LINK.sub(r"](docs/\1", cell.source)
         sources = "\n".join(_source(cell) for cell in student.cells)
         leaked = [line for line in distinctive_solution_lines(nb) if line in sources]
         if leaked:
