@@ -462,8 +462,11 @@ def test_no_published_page_holds_a_placeholder_or_a_solution_line():
     pages = {p: html_lib.unescape(re.sub(r"<[^>]+>", "", p.read_text(encoding="utf-8"))) for p in HTML.rglob("*.html")}
     assert len(pages) >= 20
     for path, text in pages.items():
-        assert "REPO_URL" not in text, path
-    secrets = [line for nb_path in NOTEBOOKS for line in distinctive_solution_lines(nbformat.read(nb_path, as_version=4))]
+        assert not re.search(r"(?<!CBF_LAB_)REPO_URL", text), path  # the placeholder (not the variable's name)
+    # one line of notebook 04's solution is also docs/own_model.md's example of a unicycle model: not a leak
+    common = {"c, s = np.cos(x[2]), np.sin(x[2])"}
+    secrets = [line for nb_path in NOTEBOOKS for line in distinctive_solution_lines(nbformat.read(nb_path, as_version=4))
+               if line not in common]
     assert len(secrets) >= 50  # something to look for
     every_page = "\n".join(pages.values())
     leaked = [line for line in secrets if line in every_page]
