@@ -29,7 +29,6 @@ from cbf_lab.files import atomic_write_text
 CONFIG = '''# nbgrader configuration of the cbf-lab course (written by python -m cbf_lab course nbgrader)
 c = get_config()  # noqa: F821
 c.CourseDirectory.course_id = "{course}"
-c.CourseDirectory.root = "."
 c.ClearSolutions.code_stub = {{"python": 'raise NotImplementedError("write your code here")'}}
 c.ClearSolutions.text_stub = ""
 # The points: python -m cbf_lab course grade submitted/ --csv grades.csv (outside the student's kernel)
