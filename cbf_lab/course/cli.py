@@ -74,11 +74,11 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "grade":
             return _grade(args)
         elif args.command == "nbgrader":
-            from cbf_lab.course import grading, nbgrader_course
+            from cbf_lab.course import edition, grading
             from cbf_lab.course.exercises import registry
 
             numbers = sorted({ex.notebook for ex in registry().values()})
-            written = nbgrader_course.write_course(args.source or grading.default_source_dir(), args.out, numbers,
+            written = edition.write_course(args.source or grading.default_source_dir(), args.out, numbers,
                                                    assignment=args.assignment)
             if not written:
                 raise CourseError(f"{args.source}: no NN_*.ipynb notebooks with exercises (pass --source)")

@@ -10,14 +10,14 @@ pipeline run as a library (:func:`student_notebook`):
    every other code cell is *locked* (read-only; the grader restores it from the source);
 2. ``TagRemovePreprocessor`` drops the cells tagged ``instructor-only``;
 3. nbgrader's ``ClearSolutions`` replaces each SOLUTION region by :data:`STUB` and removes the
-   markdown ones; :class:`ClearAnswers` (the same preprocessor with the ANSWER delimiters) leaves
-   ``name = None  # your answer`` for each assignment, so an unanswered question does not stop
-   "Run all";
+   markdown ones; with the ANSWER delimiters it leaves ``name = None  # your answer`` for each
+   assignment, so an unanswered question does not stop "Run all";
 4. nbgrader's ``ClearOutput``, ``ComputeChecksums`` and ``LockCells`` clear every output, record the
    checksum of every solution and locked cell, and make the locked cells read-only in JupyterLab.
 
 :func:`write_student_edition` writes the folder a student gets: the notebooks, the docs pages they
-link to (``../docs/X.md`` becomes ``docs/X.md``) and a README with the command that opens them.
+link to (``../docs/X.md`` becomes ``docs/X.md``) and a README with the command that opens them;
+:func:`write_course` nbgrader's own course folder.
 """
 
 from __future__ import annotations
@@ -43,10 +43,10 @@ _ASSIGNMENT = re.compile(r"^\s*([A-Za-z_]\w*)\s*=(?!=)")
 _DOCS_LINK = re.compile(r"\]\(\.\./docs/([A-Za-z0-9_-]+\.md)")
 _LINK = re.compile(r"\]\(\s*<?([^)\s>#]+)")
 
-README = """# {title}: the student edition
+README = """# cbf-lab: the student edition
 
 Open the notebooks in this folder with JupyterLab (the package and its notebook extra installed,
-e.g. `pip install "cbf_lab-0.1.0-py3-none-any.whl[notebooks]"` from the wheel your instructor gives you):
+e.g. `pip install "{wheel}[notebooks]"` from the wheel your instructor gives you):
 
 ```bash
 jupyter lab
@@ -55,7 +55,8 @@ jupyter lab
 Start with `00_start_here.ipynb`. Write your code where a cell says `raise NotImplementedError(...)`
 and set the `None` answers; each exercise's self-check tells you whether your work passes its public
 tests. The read-only cells are restored from the course's source when your notebook is graded: to try
-something, add a cell of your own. `docs/` holds the reference pages the notebooks link to.
+something, add a cell of your own. `docs/` holds the reference pages the notebooks link to, `data/`
+the parameter files they cite.
 """
 
 
@@ -232,6 +233,54 @@ def _pages(docs: Path, wanted: set[str], out: Path) -> dict[Path, str]:
     return files
 
 
+CONFIG = '''# nbgrader configuration of the cbf-lab course (written by python -m cbf_lab course nbgrader)
+c = get_config()  # noqa: F821
+c.CourseDirectory.course_id = "{course}"
+c.ClearSolutions.code_stub = {{"python": 'raise NotImplementedError("write your code here")'}}
+c.ClearSolutions.text_stub = ""
+# The points: python -m cbf_lab course grade submitted/ --csv grades.csv (outside the student's kernel)
+'''
+
+
+def write_course(source: Path, out: Path, numbers: list[str], assignment: str = "cbf-lab",
+                 course: str = "cbf-lab") -> list[Path]:
+    """Write an nbgrader course folder (``python -m cbf_lab course nbgrader --out DIR``); the notebooks written.
+
+    ``DIR/nbgrader_config.py`` and ``DIR/source/<assignment>/NN_topic.ipynb`` for each notebook of
+    ``numbers``, marked by :func:`mark`, for a class run with nbgrader (``nbgrader generate_assignment``
+    releases it; collect, formgrader). nbgrader's ``generate_assignment`` knows one pair of delimiters,
+    so the ANSWER regions become SOLUTION regions there (an unanswered question then raises in its
+    cell; ``course student`` leaves ``name = None``). No cell is an nbgrader grade cell: nbgrader would
+    score it in the student's kernel, which a student can forge; the points come from ``course grade``.
+
+    Parameters
+    ----------
+    source : pathlib.Path
+        The instructor edition.
+    out : pathlib.Path
+        The course folder (created if needed).
+    numbers : list of str
+        The notebooks to include (``"02"``, ...).
+    assignment, course : str
+        nbgrader's assignment name and course id.
+    """
+    import nbformat
+
+    out = Path(out)
+    target = out / "source" / assignment
+    target.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "nbgrader_config.py", CONFIG.format(course=course))
+    written = []
+    for number in numbers:
+        for path in sorted(Path(source).glob(f"{number}_*.ipynb")):
+            nb = mark(nbformat.read(path, as_version=4), path.name)
+            for cell in nb.cells:  # nbgrader's generate_assignment knows one pair of delimiters
+                cell.source = cell.source.replace("BEGIN ANSWER", "BEGIN SOLUTION").replace("END ANSWER", "END SOLUTION")
+            atomic_write_text(target / path.name, nbformat.writes(nb))
+            written.append(target / path.name)
+    return written
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -284,7 +333,13 @@ def write_student_edition(source: Path, out: Path) -> list[Path]:
             raise CourseError(f"{path.name}: solution text would remain in the student edition: {leaked[0]!r}")
         files[out / path.name] = nbformat.writes(student)
     files.update(_pages(source.parent / "docs", pages, out))
-    files[out / "README.md"] = README.format(title="cbf-lab")
+    try:
+        from importlib.metadata import version
+
+        wheel = f"cbf_lab-{version('cbf-lab')}-py3-none-any.whl"
+    except Exception:  # noqa: BLE001  (not installed: run from a clone)
+        wheel = "cbf_lab-<version>-py3-none-any.whl"
+    files[out / "README.md"] = README.format(wheel=wheel)
     mode = 0o666 & ~_umask()
     for target, text in files.items():
         target.parent.mkdir(parents=True, exist_ok=True)
