@@ -1,14 +1,15 @@
 """``python -m cbf_lab course student|grade ...``: the course's two commands.
 
-- ``course student --out DIR [--source notebooks]``: write the student edition (every
-  solution replaced by its stub, outputs cleared) of the instructor notebooks into DIR.
+- ``course student --out DIR [--source notebooks]``: write the student edition (nbgrader's release:
+  every solution replaced by its stub, outputs cleared, check cells locked) of the instructor
+  notebooks into DIR, with the docs pages they link to.
 - ``course grade NOTEBOOK.ipynb [--json]``: grade one submission (a sandboxed kernel; the
   verdict is computed outside it, :mod:`cbf_lab.course.grading`) and print one line per
   exercise, then ``score: X/Y``; exit 0 only when it was graded (1 when it could not be).
 - ``course grade FOLDER --csv grades.csv [--jobs N]``: every ``*.ipynb`` of FOLDER in parallel,
   a CSV row and a feedback file per submission; exit 1 when any could not be graded.
 
-- ``course nbgrader --out DIR``: an nbgrader course folder (solution cells, locked cells) to
+- ``course nbgrader --out DIR``: nbgrader's own course folder (solution cells, locked cells) to
   release and collect with nbgrader; the points still come from ``course grade``.
 - ``course autograder --out autograder.zip``: the same grader as a Gradescope autograder
   (``--gradescope results.json`` writes Gradescope's results from ``course grade``).
