@@ -411,3 +411,14 @@ def test_check_heading_exercise(capsys) -> None:
     assert "erratum 2" in capsys.readouterr().out
     assert teaching.check_heading_exercise([1.0, -24.0]) is False
     assert teaching.check_heading_exercise([1.0, 2.0, 3.0], quiet=True) is False
+
+
+def test_the_run_time_of_a_notebook_comes_from_its_timestamps() -> None:
+    stamp = lambda a, b: {"execution": {"iopub.execute_input": a, "shell.execute_reply": b}}
+    nb = {"cells": [
+        {"cell_type": "markdown", "metadata": {}},
+        {"cell_type": "code", "metadata": stamp("2026-01-01T00:00:01.500000Z", "2026-01-01T00:00:03Z")},
+        {"cell_type": "code", "metadata": stamp("2026-01-01T00:00:03Z", "2026-01-01T00:00:12.250000Z")},
+    ]}
+    assert teaching.notebook_run_time(nb) == 10.75
+    assert teaching.notebook_run_time({"cells": [{"cell_type": "code", "metadata": {}}]}) is None

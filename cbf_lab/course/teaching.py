@@ -150,6 +150,35 @@ class PointRobotView(NamedTuple):
 # ======================================================================================
 
 
+def notebook_run_time(nb: Mapping[str, Any]) -> float | None:
+    """Wall time of a notebook's last stored run, from its cells' execution timestamps.
+
+    Parameters
+    ----------
+    nb : mapping
+        A notebook as read by ``json.load`` or nbformat; a code cell executed by nbclient
+        carries ``metadata.execution`` with ``iopub.execute_input`` and ``shell.execute_reply``
+        (ISO 8601, UTC).
+
+    Returns
+    -------
+    float or None
+        Seconds from the first cell's start to the last cell's reply (s); None when no cell
+        carries timestamps (a notebook never run, e.g. the student edition as handed out).
+    """
+    from datetime import datetime
+
+    starts, ends = [], []
+    for cell in nb.get("cells", []):
+        stamps = cell.get("metadata", {}).get("execution", {})
+        if "iopub.execute_input" in stamps and "shell.execute_reply" in stamps:
+            starts.append(datetime.fromisoformat(stamps["iopub.execute_input"].replace("Z", "+00:00")))
+            ends.append(datetime.fromisoformat(stamps["shell.execute_reply"].replace("Z", "+00:00")))
+    if not starts:
+        return None
+    return (max(ends) - min(starts)).total_seconds()
+
+
 def format_table(columns: Mapping[str, Sequence[Any]], decimals: int = 3) -> str:
     """A plain-text table with every float rounded, for deterministic notebook output.
 
