@@ -47,7 +47,7 @@ def solutions(number: str) -> dict:
 
 
 SOLUTION_NAMES = {
-    "01.1": "cbf_row", "01.2": "point_robot_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf",
+    "01.1": "cbf_row", "01.2": "point_robot_qp", "01.4": "clf_only_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf",
     "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "04.1": "V_d_unicycle", "04.2": "V_theta_parts",
     "05.1": "qp_eq24", "05.2": "closed_loop", "06.1": "unicycle_f_g", "06.2": "heading_errors",
 }
@@ -200,6 +200,8 @@ CHEATS = {
     "01.1": lambda x, c, r, alpha: (-teaching.point_robot_rows(x, c, r).Lgh[0], alpha * teaching.point_robot_rows(x, c, r).h[0]),
     "01.2": lambda x, goal, c, r, alpha, gamma, R, w, u_max: CLFCBFQP(SingleIntegrator(u_max=(u_max, u_max)), R, w,
                                                                        gamma, 1.0, alpha).P,
+    "01.4": lambda x, goal, gamma, R, w: CLFCBFQP(SingleIntegrator(u_max=(1e3, 1e3)), tuple(R), w, gamma, 1.0, 1.0).solve(
+        x, goal, teaching.point_robot_rows(x, x + 50.0 * (x - goal), 1.0)).u,
     "02.1": lambda q, r: Circle(r).sdf(q),
     "02.2": lambda q, l, w: Rectangle(l, w).sdf(q),
     "03.1": lambda grad_b, q_w, p, theta: frames.chain_rule(grad_b, q_w, p, theta),
@@ -258,6 +260,7 @@ def test_the_hand_copy_of_the_printed_formula_is_the_librarys() -> None:
 MISTAKES = {
     "01.1": (_flip_first, "sign"),
     "01.2": (_halve_slack_weight, "factor 2"),
+    "01.4": (lambda out, x, goal, gamma, R, w: (out[0], gamma * ((x - goal) @ (x - goal))), "slack of u = 0"),
     "02.1": (lambda out, q, r: (out[0] + r, out[1]), "radius is missing"),
     "02.2": (lambda out, q, l, w: (_printed(q, l, w), out[1]), "erratum 4"),
     "03.1": (_flip_first, "sign"),

@@ -1,4 +1,5 @@
-"""Checkers of notebook 01 (a point robot and a disc): the CBF row, the QP of eq. (24), one question."""
+"""Checkers of notebook 01 (a point robot and a disc): the CBF row, the QP of eq. (24), one question, and the
+CLF row alone in closed form (the effect of the slack weight)."""
 
 from __future__ import annotations
 
@@ -101,3 +102,41 @@ def lgh_by_hand(answer: Any) -> str:
     if np.allclose(a / max(float(np.hypot(*a)), 1e-300), want, atol=1e-3):
         raise Wrong("right direction, wrong length: the gradient of |x - c| is a unit vector")
     raise Wrong("not yet: g(x) is the identity, so L_g h is the gradient of |x - c| - r")
+
+
+@exercise("01.4", "the CLF row alone in closed form: u* and the slack delta* for a slack weight p_s",
+          hide=QP_LIBRARY)
+def clf_only_qp(student: Callable[..., Any]) -> str:
+    rng = rng_for("01.4")
+    n = 20
+    for _ in range(n):
+        x, goal = rng.uniform(-5.0, 5.0, 2), rng.uniform(-5.0, 5.0, 2)
+        e = x - goal
+        if float(np.hypot(*e)) < 0.2:
+            e = np.array([0.5, -0.3])
+            goal = x - e
+        gamma = float(rng.uniform(0.3, 3.0))
+        R = rng.uniform(0.5, 4.0, 2)
+        slack_weight = float(10.0 ** rng.uniform(-2.0, 3.5))
+        # a disc far behind the robot (its CBF row inactive) and a box too wide to bind: the CLF row alone
+        far = x + 50.0 * e / float(np.hypot(*e))
+        controller = CLFCBFQP(SingleIntegrator(u_max=(1e3, 1e3)), tuple(R), slack_weight, gamma_d=gamma,
+                              gamma_theta=1.0, alpha=1.0)
+        solution = controller.solve(x, goal, teaching.point_robot_rows(x, far, 1.0))
+        u_want, delta_want = solution.u, float(np.ravel(solution.delta)[0])
+        u, delta = unpack(student(x.copy(), goal.copy(), gamma, R.copy(), slack_weight), ("u", "delta"))
+        u, delta = as_array(u, "u", (2,)), as_array(delta, "delta", ())
+        a, b = 2.0 * e, gamma * float(e @ e)
+        s = float(a @ (a / R))
+        compare("delta", delta, delta_want, [
+            (b / (1.0 + slack_weight * s), "the derivative of p_s delta^2 is 2 p_s delta: a factor 2 is missing"),
+            (b / (1.0 + 2.0 * slack_weight * float(a @ (a * R))), "R^-1, not R: L_g V R^-1 L_g V^T divides by the weights"),
+            (b, "delta = gamma V is the slack of u = 0: the QP trades some slack for speed"),
+            (0.0, "the slack is never 0 while gamma V > 0: a little slack costs less than the last bit of speed"),
+        ], atol=1e-8)
+        compare("u", u, u_want, [
+            (-u_want, "sign: u* = -2 p_s delta* R^-1 L_g V^T points towards the goal"),
+            (-2.0 * slack_weight * delta_want * a * R, "R^-1, not R: divide by the control weights"),
+            (-slack_weight * delta_want * a / R, "the derivative of p_s delta^2 is 2 p_s delta: a factor 2 is missing"),
+        ], atol=1e-8)
+    return f"u* and delta* agree with the library's QP on {n} random cases"
