@@ -47,7 +47,7 @@ def solutions(number: str) -> dict:
 
 
 SOLUTION_NAMES = {
-    "01.1": "cbf_row", "01.2": "point_robot_qp", "01.4": "clf_only_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf",
+    "01.1": "cbf_row", "01.2": "point_robot_qp", "01.4": "clf_only_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.5": "corner_depth",
     "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "04.1": "V_d_unicycle", "04.2": "V_theta_parts",
     "05.1": "qp_eq24", "05.2": "closed_loop", "06.1": "unicycle_f_g", "06.2": "heading_errors",
 }
@@ -204,6 +204,7 @@ CHEATS = {
         x, goal, teaching.point_robot_rows(x, x + 50.0 * (x - goal), 1.0)).u,
     "02.1": lambda q, r: Circle(r).sdf(q),
     "02.2": lambda q, l, w: Rectangle(l, w).sdf(q),
+    "02.5": lambda s, phi: np.array([0.5 * si - teaching.corner_points_h(0.5 * si, f, si)[1] for si, f in zip(s, phi)]),
     "03.1": lambda grad_b, q_w, p, theta: frames.chain_rule(grad_b, q_w, p, theta),
     "03.2": lambda x, q_w, v_o, h, grad_b, alpha: cbf.rows_from_body_gradient(
         _u(x), x, q_w - x[:2], h, grad_b, np.cos(x[2]), np.sin(x[2]), v_o, np.zeros(len(h), dtype=int)),
@@ -263,6 +264,7 @@ MISTAKES = {
     "01.4": (lambda out, x, goal, gamma, R, w: (out[0], gamma * ((x - goal) @ (x - goal))), "slack of u = 0"),
     "02.1": (lambda out, q, r: (out[0] + r, out[1]), "radius is missing"),
     "02.2": (lambda out, q, l, w: (_printed(q, l, w), out[1]), "erratum 4"),
+    "02.5": (lambda out, s, phi: s / 2.0, "right angle only"),
     "03.1": (_flip_first, "sign"),
     "03.2": (lambda out, x, q_w, v_o, h, grad_b, alpha: (out[0], alpha * h), "dh/dt term is missing"),
     "04.1": (lambda out, x, goal: (out[0], out[1], 2 * (x[:2] - goal)), "single integrator"),

@@ -268,10 +268,10 @@ def test_the_csv_has_the_right_points(klass) -> None:
     rows = klass["rows"]
     assert set(rows) == {"alice", "bob", "carol", "dave", "erin", "frank", "gina"}
     assert {k: float(r["total"]) for k, r in rows.items()} == {
-        "alice": 4, "bob": 0, "carol": 3, "dave": 3, "erin": 0, "frank": 4, "gina": 0}
+        "alice": 5, "bob": 0, "carol": 4, "dave": 4, "erin": 0, "frank": 5, "gina": 0}
     assert rows["carol"]["02.2"] == "0" and rows["carol"]["02.1"] == "1"
     assert rows["dave"]["02.1"] == "0" and rows["dave"]["02.2"] == "1"
-    assert all(r["max"] == "4" or r["status"] == "ungradable" for r in rows.values())
+    assert all(r["max"] == "5" or r["status"] == "ungradable" for r in rows.values())
     assert all(r["sandbox"].startswith(f"sandbox: {LEVEL.level}") for r in rows.values())
 
 

@@ -301,6 +301,11 @@ def test_fig_sdf_panels_and_errors() -> None:
     assert np.allclose(np.asarray(mesh.get_array()).ravel(), rect.sdf(pts)[0])
     with pytest.raises(ValueError):
         teaching.fig_sdf([rect, rect], (-1, 1, -1, 1), ["only one"])
+    # every line and marker has a legend entry, the gold outline under the name it is given
+    fig3 = teaching.fig_sdf(printed, (-2, 2, -1.5, 1.5), "p", resolution=41, outlines=[rect.vertices],
+                            outline_label="the rectangle itself")
+    labels = [t.get_text() for t in fig3.axes[0].get_legend().get_texts()]
+    assert labels == ["h = 0 (zero level set)", "contours every 0.25 m", "the rectangle itself", "gradient dh/dq_b"]
 
 
 def test_fig_map_values_and_log() -> None:
@@ -422,3 +427,13 @@ def test_the_run_time_of_a_notebook_comes_from_its_timestamps() -> None:
     ]}
     assert teaching.notebook_run_time(nb) == 10.75
     assert teaching.notebook_run_time({"cells": [{"cell_type": "code", "metadata": {}}]}) is None
+
+
+def test_a_right_angled_corner_half_the_spacing_deep_has_both_points_on_its_edges() -> None:
+    # independent: the corner's edges are the lines y = -d + |x| (phi = pi/2); a point (x, 0) is |x| - d above them
+    s = 0.25
+    h = teaching.corner_points_h(s / 2, np.pi / 2, s)
+    assert np.allclose(h, 0.0, atol=1e-12)
+    shallow, deep = teaching.corner_points_h(0.05, np.pi / 2, s), teaching.corner_points_h(0.2, np.pi / 2, s)
+    assert np.allclose(shallow, (s / 2 - 0.05) / np.sqrt(2.0), atol=1e-12) and np.all(deep < 0)
+    assert teaching.corner_wedge(0.1, 1.0, s).vertices.shape == (3, 2)

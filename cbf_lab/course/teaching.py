@@ -51,7 +51,7 @@ from cbf_lab.geometry.frames import cos_sin
 from cbf_lab.output.plotting import ROBOT_COLOR, draw_scene, fig1_collision_points
 from cbf_lab.record import Record
 from cbf_lab.errata import rectangle_sdf_as_printed
-from cbf_lab.geometry.shapes import Circle, Rectangle, Shape
+from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, Shape
 
 __all__ = [
     "POINT_SCENE",
@@ -177,6 +177,48 @@ def notebook_run_time(nb: Mapping[str, Any]) -> float | None:
     if not starts:
         return None
     return (max(ends) - min(starts)).total_seconds()
+
+
+def corner_wedge(depth: float, phi: float, s: float) -> Polygon:
+    """A convex robot corner of interior angle ``phi`` whose apex is ``depth`` below the line y = 0.
+
+    Parameters
+    ----------
+    depth : float
+        Depth of the apex below y = 0, metres (the obstacle's edge is the line y = 0).
+    phi : float
+        Interior angle of the corner, rad, in (0, pi).
+    s : float
+        Spacing of the two collision points (+-s/2, 0), metres: the corner is made long enough
+        that both are nearest to its two slanted edges.
+
+    Returns
+    -------
+    cbf_lab.geometry.shapes.Polygon
+        A triangle (counter-clockwise), opening upwards, symmetric about the y axis.
+    """
+    c, s_half = cos_sin(0.5 * phi)
+    length = (abs(depth) + 4.0 * s) / float(c)
+    apex = np.array([0.0, -depth])
+    side = length * np.array([float(s_half), float(c)])
+    return Polygon(np.array([apex, apex + side, apex + side * np.array([-1.0, 1.0])]))
+
+
+def corner_points_h(depth: float, phi: float, s: float) -> np.ndarray:
+    """The corner's field at the two collision points (+-s/2, 0) (notebook 02, the depth behind a gap).
+
+    Parameters
+    ----------
+    depth, phi, s : float
+        As for :func:`corner_wedge` (m, rad, m).
+
+    Returns
+    -------
+    numpy.ndarray
+        (2,) RC-ESDF values h of the two points, metres (0: on the corner's edges), from
+        :meth:`Polygon.sdf`.
+    """
+    return corner_wedge(depth, phi, s).sdf(np.array([[-0.5 * s, 0.0], [0.5 * s, 0.0]]))[0]
 
 
 def format_table(columns: Mapping[str, Sequence[Any]], decimals: int = 3) -> str:
@@ -868,7 +910,8 @@ def _outlines_of(field: FieldLike) -> list[np.ndarray]:
 
 
 def _draw_sdf(ax: Axes, field: FieldLike, extent: Sequence[float], title: str, *, resolution: int,
-              arrows: int, vlim: float | None, outlines: Sequence[np.ndarray]) -> Any:
+              arrows: int, vlim: float | None, outlines: Sequence[np.ndarray],
+              outline_label: str = "the shape's outline") -> Any:
     X, Y, pts = grid_points(extent, resolution)
     if isinstance(field, Shape):
         h, grad = field.sdf(pts)
@@ -882,15 +925,19 @@ def _draw_sdf(ax: Axes, field: FieldLike, extent: Sequence[float], title: str, *
                        vmin=None if norm else -lim, vmax=None if norm else lim)
     ax.contour(X, Y, H, levels=np.arange(-2.0, 4.01, 0.25), colors="black", linewidths=0.3, alpha=0.5)
     ax.contour(X, Y, H, levels=[0.0], colors="black", linewidths=2.0)
-    ax.plot([], [], color="black", lw=2.0, label="h = 0")
+    ax.plot([], [], color="black", lw=2.0, label="h = 0 (zero level set)")
+    ax.plot([], [], color="black", lw=0.3, alpha=0.5, label="contours every 0.25 m")
     for v in outlines:
         _outline_patch(ax, v, color="gold", lw=1.2)
+    if len(outlines):
+        ax.plot([], [], color="gold", lw=1.2, label=outline_label)
     ny, nx = X.shape
     si = max(1, ny // arrows)
     sj = max(1, nx // arrows)
     G = grad.reshape(ny, nx, 2)
     ax.quiver(X[::si, ::sj], Y[::si, ::sj], G[::si, ::sj, 0], G[::si, ::sj, 1], color="black",
-              angles="xy", scale=arrows * 1.6, width=0.004, alpha=0.8)
+              angles="xy", scale=arrows * 1.6, width=0.004, alpha=0.8, label="gradient dh/dq_b")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
     ax.set_aspect("equal")
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
@@ -910,6 +957,7 @@ def fig_sdf(
     arrows: int = 14,
     vlim: float | None = None,
     outlines: Sequence[np.ndarray] | None = None,
+    outline_label: str = "the shape's outline",
 ) -> Figure:
     """Heat map(s) of RC-ESDF fields with the zero level set and gradient arrows.
 
@@ -932,6 +980,9 @@ def fig_sdf(
         Colour limit |h| <= vlim (default: the largest |h| of each panel).
     outlines : sequence of (V, 2) arrays, or None
         Outlines drawn in gold on every panel (default: each Shape's own outline).
+    outline_label : str
+        The outlines' legend entry (each panel's legend also names the zero level set, the
+        contours and the gradient arrows).
 
     Returns
     -------
@@ -948,7 +999,7 @@ def fig_sdf(
     fig, axes = _new_figure(n, width=4.8 * n, height=4.8 * aspect + 0.9)
     for ax, field, title in zip(axes, fl, tl):
         im = _draw_sdf(ax, field, extent, title, resolution=resolution, arrows=arrows, vlim=vlim,
-                       outlines=_outlines_of(field) if outlines is None else outlines)
+                       outlines=_outlines_of(field) if outlines is None else outlines, outline_label=outline_label)
         fig.colorbar(im, ax=ax, label="h (m)", shrink=0.85)
     if suptitle:
         fig.suptitle(suptitle)

@@ -1,5 +1,6 @@
 """Checkers of notebook 02 (the RC-ESDF): the circle field (eq. 21), the rectangle field and its
-closed-form gradient (eq. 22 corrected, errata 4-5), a hand computation and a question on erratum 6."""
+closed-form gradient (eq. 22 corrected, errata 4-5), a hand computation, a question on erratum 6, and
+the depth a robot corner reaches behind the gap between two collision points (the sampling limit)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from cbf_lab.course import teaching
 from cbf_lab.course.exercises import Wrong, answered_choice, as_array, compare, exercise, rng_for, unpack
 from cbf_lab.errata import rectangle_sdf_as_printed
 from cbf_lab.geometry.shapes import Circle, Rectangle
@@ -105,3 +107,29 @@ def by_hand(answer: Any) -> str:
 @exercise("02.4", "erratum 6: where is min(h_1, h_2) the exact signed distance of the L?", kind="question")
 def union_exact(answer: Any) -> str:
     return answered_choice(answer, "abc")  # the key and its hints are hidden tests (grading/tests.py)
+
+
+@exercise("02.5", "the depth a robot corner of angle phi reaches between two collision points s apart",
+          hide=("cbf_lab.geometry.shapes:Polygon.sdf", "cbf_lab.course.teaching:corner_points_h",
+                "cbf_lab.course.teaching:corner_wedge"))
+def corner_depth(student: Callable[..., Any]) -> str:
+    rng = rng_for("02.5")
+    n = 12
+    for _ in range(n):
+        N = int(rng.integers(1, 30))
+        s = rng.uniform(0.05, 1.0, N)
+        phi = rng.uniform(0.6, 2.6, N)
+        if N > 2:
+            phi[0] = 0.5 * np.pi                                    # the right angle of the L is always among them
+        # the library's field at the two points is linear in the depth here: its root from two evaluations
+        h0 = np.array([teaching.corner_points_h(0.0, f, si)[1] for si, f in zip(s, phi)])
+        h1 = np.array([teaching.corner_points_h(si, f, si)[1] for si, f in zip(s, phi)])
+        want = -h0 * s / (h1 - h0)
+        got = as_array(student(s.copy(), phi.copy()), "depth", (N,))
+        compare("depth", got, want, [
+            (s / 2.0, "s/2 is the depth of a right angle only: a corner of angle phi is 2 d tan(phi/2) wide at depth d"),
+            (s / (2.0 * np.tan(phi)), "the half-angle: each edge of the corner makes phi/2 with its bisector"),
+            (0.5 * s * np.tan(0.5 * phi), "depth = half-width / tan(phi/2), not times: a sharper corner goes deeper"),
+            (s / np.tan(0.5 * phi), "the two points are s apart: each is s/2 from the corner's bisector"),
+        ])
+    return f"the depths put both points exactly on the corner's edges (h = 0, library field) in {n} random cases"
