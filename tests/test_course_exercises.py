@@ -48,7 +48,7 @@ def solutions(number: str) -> dict:
 
 SOLUTION_NAMES = {
     "01.1": "cbf_row", "01.2": "point_robot_qp", "01.4": "clf_only_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.5": "corner_depth",
-    "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "04.1": "V_d_unicycle", "04.2": "V_theta_parts",
+    "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "03.4": "margin", "04.1": "V_d_unicycle", "04.2": "V_theta_parts",
     "05.1": "qp_eq24", "05.2": "closed_loop", "06.1": "unicycle_f_g", "06.2": "heading_errors",
 }
 ANSWER_NAMES = {"01.3": "my_answer", "02.3": "my_answer", "02.4": "my_choice", "03.3": "my_answer",
@@ -208,6 +208,7 @@ CHEATS = {
     "03.1": lambda grad_b, q_w, p, theta: frames.chain_rule(grad_b, q_w, p, theta),
     "03.2": lambda x, q_w, v_o, h, grad_b, alpha: cbf.rows_from_body_gradient(
         _u(x), x, q_w - x[:2], h, grad_b, np.cos(x[2]), np.sin(x[2]), v_o, np.zeros(len(h), dtype=int)),
+    "03.4": lambda normals, u_max, v_o: teaching.cbf_margin(normals, u_max, v_o),
     "04.1": lambda x, goal: V_d(_u(x), x, goal),  # the from-import above
     "04.2": lambda x, goal: clf.V_theta(_u(x), x, goal),
     "05.1": lambda x, goal, rows, params: CLFCBFQP(SingleIntegrator(u_max=params.u_max), params.R,
@@ -267,6 +268,7 @@ MISTAKES = {
     "02.5": (lambda out, s, phi: s / 2.0, "right angle only"),
     "03.1": (_flip_first, "sign"),
     "03.2": (lambda out, x, q_w, v_o, h, grad_b, alpha: (out[0], alpha * h), "dh/dt term is missing"),
+    "03.4": (lambda out, normals, u_max, v_o: out - 2 * normals @ v_o, "sign of dh/dt"),
     "04.1": (lambda out, x, goal: (out[0], out[1], 2 * (x[:2] - goal)), "single integrator"),
     "04.2": (lambda out, x, goal: (out[0], 2 * out[1], out[2]), "erratum 2"),  # eq. (14) as printed: 2 t_2 = 4e
     "05.1": (_flip_cbf_rows, "sign of the CBF rows"),

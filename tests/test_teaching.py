@@ -437,3 +437,15 @@ def test_a_right_angled_corner_half_the_spacing_deep_has_both_points_on_its_edge
     shallow, deep = teaching.corner_points_h(0.05, np.pi / 2, s), teaching.corner_points_h(0.2, np.pi / 2, s)
     assert np.allclose(shallow, (s / 2 - 0.05) / np.sqrt(2.0), atol=1e-12) and np.all(deep < 0)
     assert teaching.corner_wedge(0.1, 1.0, s).vertices.shape == (3, 2)
+
+
+def test_the_cbf_margin_is_the_box_support_plus_dh_dt() -> None:
+    # independent: sup over the box of -n . u is reached at the corner u = -sign(n) u_max
+    rng = np.random.default_rng(5)
+    angles = rng.uniform(-np.pi, np.pi, 40)
+    n = np.column_stack((np.cos(angles), np.sin(angles)))
+    u_max, v_o = np.array([2.0, 1.0]), np.array([0.3, -2.5])
+    corners = -np.sign(n) * u_max
+    want = np.einsum("ij,ij->i", -n, corners) + n @ v_o
+    assert np.allclose(teaching.cbf_margin(n, u_max, v_o), want, atol=1e-12)
+    assert teaching.cbf_margin(np.array([[0.0, 1.0]]), (2.0, 2.0), (0.0, -2.0))[0] == pytest.approx(0.0, abs=1e-12)

@@ -221,6 +221,35 @@ def corner_points_h(depth: float, phi: float, s: float) -> np.ndarray:
     return corner_wedge(depth, phi, s).sdf(np.array([[-0.5 * s, 0.0], [0.5 * s, 0.0]]))[0]
 
 
+def cbf_margin(normals: ArrayLike, u_max: ArrayLike, v_o: ArrayLike) -> np.ndarray:
+    """Definition 3's margin on the boundary h = 0 of a single integrator with an input box (notebook 03).
+
+    At a boundary point with unit normal n (the gradient dh/dq_w), the time-varying condition (18)
+    asks for ``sup_{u in U} L_g h u + dh/dt >= 0``; with ``L_g h = -n`` and ``dh/dt = n . v_o`` that
+    is ``m(n) = sum_i |n_i| u_max_i + n . v_o``. Computed here through the library's own CBF rows
+    (:func:`cbf_lab.barriers.cbf.point_rows`) of points on a unit-circle robot.
+
+    Parameters
+    ----------
+    normals : array_like, shape (N, 2)
+        Unit normals n of the robot's boundary (world frame).
+    u_max : array_like, shape (2,)
+        Box bounds |u_x| <= u_max[0], |u_y| <= u_max[1], m/s.
+    v_o : array_like, shape (2,)
+        Velocity of the obstacle point, m/s.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N,) margins m(n), m/s: h is a CBF for this box at that boundary point when m(n) >= 0.
+    """
+    n = np.atleast_2d(np.asarray(normals, dtype=float))
+    box = np.asarray(u_max, dtype=float)
+    rows = point_rows(SingleIntegrator(u_max=(float(box[0]), float(box[1]))), Circle(1.0), np.zeros(2), n,
+                      np.tile(np.asarray(v_o, dtype=float), (len(n), 1)), np.zeros(len(n), dtype=int))
+    return np.abs(rows.Lgh) @ box + rows.dh_dt
+
+
 def format_table(columns: Mapping[str, Sequence[Any]], decimals: int = 3) -> str:
     """A plain-text table with every float rounded, for deterministic notebook output.
 

@@ -1,5 +1,6 @@
 """Checkers of notebook 03 (time-varying CBFs): the chain rule of eqs. (19)-(20), one time-varying
-CBF row with its dh/dt term for the unicycle (eqs. 17-18, 24d), and a question on dh/dt."""
+CBF row with its dh/dt term for the unicycle (eqs. 17-18, 24d), a question on dh/dt, and the
+input-bound margin m(n) of Definition 3 (how fast may an obstacle be before h stops being a CBF)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cbf_lab.barriers.cbf import point_rows, rows_from_body_gradient
+from cbf_lab.course import teaching
 from cbf_lab.course.exercises import as_array, compare, exercise, number, rng_for, unpack
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
 from cbf_lab.geometry import frames
@@ -118,3 +120,27 @@ def escape_speed(answer: Any) -> str:
         (1.9, "alpha h is what h may lose per second: it reduces the speed needed, it does not add to it"),
         (0.4, "that is alpha h; the point still approaches at 1.5 m/s"),
     ])
+
+
+@exercise("03.4", "the input-bound margin m(n) of Definition 3 at the boundary h = 0 (single integrator, box U)",
+          hide=("cbf_lab.course.teaching:cbf_margin",) + ROW_BUILDERS)
+def margin(student: Callable[..., Any]) -> str:
+    rng = rng_for("03.4")
+    n = 15
+    for _ in range(n):
+        N = int(rng.integers(1, 60))
+        normals = frames.directions(rng.uniform(-math.pi, math.pi, N))
+        u_max = rng.uniform(0.5, 3.0, 2)
+        v_o = rng.uniform(-3.0, 3.0, 2)
+        want = teaching.cbf_margin(normals, u_max, v_o)
+        got = as_array(student(normals.copy(), u_max.copy(), v_o.copy()), "m", (N,))
+        compare("m", got, want, [
+            (normals @ u_max + normals @ v_o, "sup over the box: each component gives |n_i| u_max_i (the robot can "
+                                              "push either way)"),
+            (np.abs(normals) @ u_max - normals @ v_o, "sign of dh/dt: a point moving along n, away from the robot, "
+                                                       "raises h, so dh/dt = +n . v_o"),
+            (np.full(N, float(np.hypot(*u_max))) + normals @ v_o, "the box is not a disc: sup_u -n . u over the box "
+                                                                   "is sum_i |n_i| u_max_i"),
+            (np.abs(normals) @ u_max, "the moving point adds dh/dt = n . v_o"),
+        ])
+    return f"m(n) agrees with the library's CBF rows on {n} random boxes, velocities and sets of normals"
