@@ -48,7 +48,7 @@ def solutions(number: str) -> dict:
 
 SOLUTION_NAMES = {
     "01.1": "cbf_row", "01.2": "point_robot_qp", "01.4": "clf_only_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.5": "corner_depth",
-    "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "03.4": "margin", "04.1": "V_d_unicycle", "04.2": "V_theta_parts",
+    "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "03.4": "margin", "04.1": "V_d_unicycle", "04.2": "V_theta_parts", "04.4": "turn_rate",
     "05.1": "qp_eq24", "05.2": "closed_loop", "06.1": "unicycle_f_g", "06.2": "heading_errors",
 }
 ANSWER_NAMES = {"01.3": "my_answer", "02.3": "my_answer", "02.4": "my_choice", "03.3": "my_answer",
@@ -211,6 +211,7 @@ CHEATS = {
     "03.4": lambda normals, u_max, v_o: teaching.cbf_margin(normals, u_max, v_o),
     "04.1": lambda x, goal: V_d(_u(x), x, goal),  # the from-import above
     "04.2": lambda x, goal: clf.V_theta(_u(x), x, goal),
+    "04.4": lambda X, goal, g: np.array([-g * clf.V_theta(_u(x), x, goal)[0] / clf.V_theta(_u(x), x, goal)[2][1] for x in X]),
     "05.1": lambda x, goal, rows, params: CLFCBFQP(SingleIntegrator(u_max=params.u_max), params.R,
                                                    params.slack_weight, 1.0, 1.0, 1.0).P,
     "05.2": lambda scenario, params: simulate(scenario, params).state,
@@ -271,6 +272,7 @@ MISTAKES = {
     "03.4": (lambda out, normals, u_max, v_o: out - 2 * normals @ v_o, "sign of dh/dt"),
     "04.1": (lambda out, x, goal: (out[0], out[1], 2 * (x[:2] - goal)), "single integrator"),
     "04.2": (lambda out, x, goal: (out[0], 2 * out[1], out[2]), "erratum 2"),  # eq. (14) as printed: 2 t_2 = 4e
+    "04.4": (lambda out, X, goal, g: -np.asarray(out), "sign"),
     "05.1": (_flip_cbf_rows, "sign of the CBF rows"),
     "05.2": (lambda out, scenario, params: out[:-1], "records"),
     "06.1": (lambda out, x: (out[0], np.array(out[1])[[1, 0, 2]]), "swapped"),

@@ -1,5 +1,6 @@
 """Checkers of notebook 04 (the CLFs): V_d of the unicycle with its Lie derivatives (eq. 12), V_theta
-with its gradient and L_g V_theta (eqs. 13-14, errata 2-3), and L_g V_theta by hand."""
+with its gradient and L_g V_theta (eqs. 13-14, errata 2-3), L_g V_theta by hand, and the turn rate the
+heading CLF row (24c) asks for (erratum 3 in the closed loop)."""
 
 from __future__ import annotations
 
@@ -116,3 +117,34 @@ def lgv_by_hand(answer: Any) -> str:
     if abs(a[0]) > 1e-3:
         raise Wrong("the first entry: V_theta does not change when the robot drives along its own x axis")
     raise Wrong("not yet: chain rule, dV_theta/dtheta = 2 e de/dtheta, then multiply by g(x)")
+
+
+@exercise("04.4", "the turn rate the heading CLF row (24c) asks for with zero slack, vectorised over N states",
+          hide=CLFS)
+def heading_turn_rate(student: Callable[..., Any]) -> str:
+    rng = rng_for("04.4")
+    n = 12
+    model = Unicycle(u_max=(2.0, 1.0))
+    for _ in range(n):
+        N = int(rng.integers(1, 30))
+        goal = rng.uniform(-5.0, 5.0, 2)
+        # the goal ahead of every state (at least 0.5 m along the heading) and off its line (|e| >= 0.1 m)
+        bearing = rng.uniform(-math.pi, math.pi, N)
+        ahead, lateral = rng.uniform(0.5, 6.0, N), rng.choice([-1.0, 1.0], N) * rng.uniform(0.1, 3.0, N)
+        heading = frames.directions(bearing)
+        side = frames.directions(bearing + 0.5 * math.pi)
+        X = np.column_stack((goal - ahead[:, None] * heading - lateral[:, None] * side, bearing))
+        gamma_theta = float(rng.uniform(0.5, 5.0))
+        parts = [clf.V_theta(model, x, goal) for x in X]
+        want = np.array([-gamma_theta * V / LgV[1] for V, _, LgV in parts])
+        e = np.array([clf.heading_error(x, goal) for x in X])
+        printed = np.array([-gamma_theta * V / errata.LgV_theta_as_printed(x, goal)[1] for (V, _, _), x in zip(parts, X)])
+        got = as_array(student(X.copy(), goal.copy(), gamma_theta), "omega", (N,))
+        compare("omega", got, want, [
+            (printed, "erratum 3: that is the paper's printed L_g V_theta, which misses the factor 2e (and with it the "
+                      "sign of e)"),
+            (-want, "sign: with the goal on the robot's left (e > 0) the row asks for a left turn, omega > 0"),
+            (2.0 * want, "V_theta = e^2, so its omega entry is 2e de/dtheta: a factor 2 is missing"),
+            (gamma_theta * e, "omega = -gamma_theta V_theta / [L_g V_theta]_omega: divide by the omega entry of L_g V_theta"),
+        ])
+    return f"omega agrees with the library's heading CLF on {n} random goals and sets of states"
