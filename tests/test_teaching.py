@@ -449,3 +449,11 @@ def test_the_cbf_margin_is_the_box_support_plus_dh_dt() -> None:
     want = np.einsum("ij,ij->i", -n, corners) + n @ v_o
     assert np.allclose(teaching.cbf_margin(n, u_max, v_o), want, atol=1e-12)
     assert teaching.cbf_margin(np.array([[0.0, 1.0]]), (2.0, 2.0), (0.0, -2.0))[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_fig_map_names_its_outlines_in_a_legend() -> None:
+    rect = Rectangle(1.0, 0.5)
+    fig = teaching.fig_map(lambda q: rect.sdf(q)[0], (-2, 2, -1.5, 1.5), "t", "h (m)", resolution=21,
+                           outlines=[rect.vertices], outline_label="the rectangle")
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["the rectangle"]
+    assert teaching.fig_map(lambda q: rect.sdf(q)[0], (-2, 2, -1.5, 1.5), "t", "h (m)", resolution=21).axes[0].get_legend() is None

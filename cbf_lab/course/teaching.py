@@ -1046,6 +1046,7 @@ def fig_map(
     cmap: str = "viridis",
     resolution: int = 241,
     outlines: Sequence[np.ndarray] = (),
+    outline_label: str = "the shape's outline",
     levels: Sequence[float] | None = None,
     xlabel: str = "q_b,x (m)",
     ylabel: str = "q_b,y (m)",
@@ -1070,6 +1071,8 @@ def fig_map(
         Grid points along x.
     outlines : sequence of (V, 2) arrays
         Drawn in white over the map.
+    outline_label : str
+        The outlines' legend entry (a legend is drawn when there are outlines).
     levels : sequence of float or None
         Contour lines of the (unlogged) values, labelled.
     xlabel, ylabel : str
@@ -1093,6 +1096,9 @@ def fig_map(
         ax.clabel(cs, fontsize=7, fmt="%g")
     for v in outlines:
         _outline_patch(ax, v, color="white", lw=1.2)
+    if len(outlines):
+        ax.plot([], [], color="white", lw=1.2, label=outline_label)
+        ax.legend(loc="upper right", fontsize=7, facecolor="grey", labelcolor="white", framealpha=0.7)
     ax.set_aspect("equal")
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
