@@ -333,6 +333,7 @@ def test_fig_sampling_titles_give_gaps() -> None:
     assert titles == ["M = 8, arc_length: largest gap 0.75 m", "M = 24, arc_length: largest gap 0.25 m",
                       "M = 20, per_edge: largest gap 0.40 m"]
     assert [len(ax.get_lines()[0].get_xdata()) for ax in fig.axes] == [8, 24, 20]
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["obstacle", "collision points (M = 8)"]
 
 
 def test_fig1_view_and_explorer_headless() -> None:

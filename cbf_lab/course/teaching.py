@@ -1153,9 +1153,10 @@ def fig_sampling(
     xmin, ymin, xmax, ymax = shape.bounds
     pad = 0.2 * max(xmax - xmin, ymax - ymin)
     for ax, (M, mode) in zip(axes, settings):
-        ax.add_patch(PolygonPatch(outline, closed=True, facecolor="black", alpha=0.25, edgecolor="black"))
+        ax.add_patch(PolygonPatch(outline, closed=True, facecolor="black", alpha=0.25, edgecolor="black", label="obstacle"))
         pts = shape.sample_boundary(M, mode=mode)
-        ax.plot(pts[:, 0], pts[:, 1], "o", color=ROBOT_COLOR, ms=5, label="collision points")
+        ax.plot(pts[:, 0], pts[:, 1], "o", color=ROBOT_COLOR, ms=5, label=f"collision points (M = {M})")
+        ax.legend(loc="upper center", fontsize=7, ncol=2)
         ax.set_title(f"M = {M}, {mode}: largest gap {max_sample_gap(pts):.2f} m", fontsize=10)
         ax.set_aspect("equal")
         ax.set_xlim(xmin - pad, xmax + pad)
