@@ -458,3 +458,11 @@ def test_fig_map_names_its_outlines_in_a_legend() -> None:
                            outlines=[rect.vertices], outline_label="the rectangle")
     assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["the rectangle"]
     assert teaching.fig_map(lambda q: rect.sdf(q)[0], (-2, 2, -1.5, 1.5), "t", "h (m)", resolution=21).axes[0].get_legend() is None
+
+
+def test_a_scene_names_every_line_and_marker_it_draws() -> None:
+    rec = simulate(load_scenario("single_integrator"), load_params("paper", "single_integrator"))
+    fig = teaching.fig_final_scenes([rec], ["S1"], "t")
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert {"obstacle paths so far", "robot reference point", "robot trajectory", "robot", "obstacles", "goal"} <= set(labels)
+    assert labels.count("obstacle paths so far") == 1

@@ -109,16 +109,18 @@ def draw_scene(ax: Axes, record: Record, k: int, *, trail: bool = True, show_poi
                      label="obstacles" if i == 0 else None)
         if trail and np.ptp(record.obstacle_position[:, i], axis=0).any():
             path = record.obstacle_position[: k + 1, i]
-            ax.plot(path[:, 0], path[:, 1], "-", color=OBSTACLE_COLOR, lw=1)
+            first_path = not any(line.get_label() == "obstacle paths so far" for line in ax.get_lines())
+            ax.plot(path[:, 0], path[:, 1], "-", color=OBSTACLE_COLOR, lw=1,
+                    label="obstacle paths so far" if first_path else None)
         if show_points:
             pts = record.collision_points[record.collision_owner == i] + record.obstacle_position[k, i]
-            ax.plot(pts[:, 0], pts[:, 1], ".", color="tab:cyan", ms=3)
+            ax.plot(pts[:, 0], pts[:, 1], ".", color="tab:cyan", ms=3, label="collision points" if i == 0 else None)
     if trail:
         ax.plot(record.pose[: k + 1, 0], record.pose[: k + 1, 1], "-", color=ROBOT_COLOR, lw=1.5,
                 label="robot trajectory")
     draw_polygon(ax, record.robot_outline(k), color=ROBOT_COLOR, fill=True, alpha=0.35, label="robot")
     draw_polygon(ax, record.robot_outline(k), color=ROBOT_COLOR)
-    ax.plot(*record.pose[k, :2], "+", color=ROBOT_COLOR, ms=6)
+    ax.plot(*record.pose[k, :2], "+", color=ROBOT_COLOR, ms=6, label="robot reference point")
 
 
 def scene_extent(records: Record | Sequence[Record], pad: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
