@@ -340,7 +340,8 @@ def test_locked_cells_come_back_from_the_source(blank) -> None:
     cells, graded = grading.merge(source, nb, NB02.name)
     executed = "\n".join(src for src, _ in cells)
     assert 'exercises.check("02.1", circle_sdf)' in executed and "the check is gone" not in executed
-    assert graded == {"02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.3": "my_answer", "02.4": "my_choice"}
+    assert graded == {"02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.3": "my_answer", "02.4": "my_choice",
+                      "02.5": "corner_depth"}
     assert not any("BEGIN SOLUTION" in src for src, _ in cells)
 
 
