@@ -321,7 +321,7 @@ def test_the_weaker_levels_grade_and_say_what_they_do_not_prevent(level, tmp_pat
                              "except OSError:\n    pass"), path)
     assert cbf_main(["course", "grade", str(path), "--sandbox", level, "--json", *CAPS]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["score"] == report["total"] == 4 and report["sandbox"].startswith(f"sandbox: {level} (")
+    assert report["score"] == report["total"] == 5 and report["sandbox"].startswith(f"sandbox: {level} (")
     if level == "unshare":
         assert not outside.exists()  # /tmp (and the repository, the submissions, home) are covered
     else:
@@ -489,7 +489,7 @@ def test_the_nbgrader_course_folder_marks_solutions_and_locks_the_rest(tmp_path,
     nb = nbformat.read(out / "source" / "cbf-lab" / NB02.name, as_version=4)
     code = [c for c in nb.cells if c.cell_type == "code"]
     solutions = [c for c in code if c.metadata["nbgrader"]["solution"]]
-    assert len(solutions) == 4 and all("### BEGIN SOLUTION" in c.source for c in solutions)
+    assert len(solutions) == 5 and all("### BEGIN SOLUTION" in c.source for c in solutions)
     assert all(c.metadata["nbgrader"]["locked"] for c in code if c not in solutions)
     # no cell nbgrader would score in the student's kernel: the points come from course grade
     marks = [c.metadata.get("nbgrader", {}) for c in nb.cells]
