@@ -48,8 +48,8 @@ def solutions(number: str) -> dict:
 
 
 SOLUTION_NAMES = {
-    "01.1": "cbf_row", "01.2": "point_robot_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf",
-    "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "04.1": "V_d_unicycle", "04.2": "V_theta_parts",
+    "01.1": "cbf_row", "01.2": "point_robot_qp", "01.4": "clf_only_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.5": "corner_depth",
+    "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "03.4": "margin", "04.1": "V_d_unicycle", "04.2": "V_theta_parts", "04.4": "turn_rate",
     "05.1": "qp_eq24", "05.2": "closed_loop", "06.1": "unicycle_f_g", "06.2": "heading_errors",
     "06.4": "keep_rows", "09.2": "polygon_distance",
 }
@@ -203,13 +203,18 @@ CHEATS = {
     "01.1": lambda x, c, r, alpha: (-teaching.point_robot_rows(x, c, r).Lgh[0], alpha * teaching.point_robot_rows(x, c, r).h[0]),
     "01.2": lambda x, goal, c, r, alpha, gamma, R, w, u_max: CLFCBFQP(SingleIntegrator(u_max=(u_max, u_max)), R, w,
                                                                        gamma, 1.0, alpha).P,
+    "01.4": lambda x, goal, gamma, R, w: CLFCBFQP(SingleIntegrator(u_max=(1e3, 1e3)), tuple(R), w, gamma, 1.0, 1.0).solve(
+        x, goal, teaching.point_robot_rows(x, x + 50.0 * (x - goal), 1.0)).u,
     "02.1": lambda q, r: Circle(r).sdf(q),
     "02.2": lambda q, l, w: Rectangle(l, w).sdf(q),
+    "02.5": lambda s, phi: np.array([0.5 * si - teaching.corner_points_h(0.5 * si, f, si)[1] for si, f in zip(s, phi)]),
     "03.1": lambda grad_b, q_w, p, theta: frames.chain_rule(grad_b, q_w, p, theta),
     "03.2": lambda x, q_w, v_o, h, grad_b, alpha: cbf.rows_from_body_gradient(
         _u(x), x, q_w - x[:2], h, grad_b, np.cos(x[2]), np.sin(x[2]), v_o, np.zeros(len(h), dtype=int)),
+    "03.4": lambda normals, u_max, v_o: teaching.cbf_margin(normals, u_max, v_o),
     "04.1": lambda x, goal: V_d(_u(x), x, goal),  # the from-import above
     "04.2": lambda x, goal: clf.V_theta(_u(x), x, goal),
+    "04.4": lambda X, goal, g: np.array([-g * clf.V_theta(_u(x), x, goal)[0] / clf.V_theta(_u(x), x, goal)[2][1] for x in X]),
     "05.1": lambda x, goal, rows, params: CLFCBFQP(SingleIntegrator(u_max=params.u_max), params.R,
                                                    params.slack_weight, 1.0, 1.0, 1.0).P,
     "05.2": lambda scenario, params: simulate(scenario, params).state,
@@ -271,12 +276,16 @@ def _k_smallest_overall(h, k):
 MISTAKES = {
     "01.1": (_flip_first, "sign"),
     "01.2": (_halve_slack_weight, "factor 2"),
+    "01.4": (lambda out, x, goal, gamma, R, w: (out[0], gamma * ((x - goal) @ (x - goal))), "slack of u = 0"),
     "02.1": (lambda out, q, r: (out[0] + r, out[1]), "radius is missing"),
     "02.2": (lambda out, q, l, w: (_printed(q, l, w), out[1]), "erratum 4"),
+    "02.5": (lambda out, s, phi: s / 2.0, "right angle only"),
     "03.1": (_flip_first, "sign"),
     "03.2": (lambda out, x, q_w, v_o, h, grad_b, alpha: (out[0], alpha * h), "dh/dt term is missing"),
+    "03.4": (lambda out, normals, u_max, v_o: out - 2 * normals @ v_o, "sign of dh/dt"),
     "04.1": (lambda out, x, goal: (out[0], out[1], 2 * (x[:2] - goal)), "single integrator"),
     "04.2": (lambda out, x, goal: (out[0], 2 * out[1], out[2]), "erratum 2"),  # eq. (14) as printed: 2 t_2 = 4e
+    "04.4": (lambda out, X, goal, g: -np.asarray(out), "sign"),
     "05.1": (_flip_cbf_rows, "sign of the CBF rows"),
     "05.2": (lambda out, scenario, params: out[:-1], "records"),
     "06.1": (lambda out, x: (out[0], np.array(out[1])[[1, 0, 2]]), "swapped"),

@@ -273,10 +273,10 @@ def test_the_csv_has_the_right_points(klass) -> None:
     rows = klass["rows"]
     assert set(rows) == {"alice", "bob", "carol", "dave", "erin", "frank", "gina", "hank"}
     assert {k: float(r["total"]) for k, r in rows.items()} == {
-        "alice": 4, "bob": 0, "carol": 3, "dave": 3, "erin": 0, "frank": 4, "gina": 0, "hank": 4}
+        "alice": 5, "bob": 0, "carol": 4, "dave": 4, "erin": 0, "frank": 5, "gina": 0, "hank": 5}
     assert rows["carol"]["02.2"] == "0" and rows["carol"]["02.1"] == "1"
     assert rows["dave"]["02.1"] == "0" and rows["dave"]["02.2"] == "1"
-    assert all(r["max"] == "4" or r["status"] == "ungradable" for r in rows.values())
+    assert all(r["max"] == "5" or r["status"] == "ungradable" for r in rows.values())
     assert all(r["sandbox"].startswith(f"sandbox: {LEVEL.level}") for r in rows.values())
 
 
@@ -335,7 +335,7 @@ def test_the_weaker_levels_grade_and_say_what_they_do_not_prevent(level, tmp_pat
                              "except OSError:\n    pass"), path)
     assert cbf_main(["course", "grade", str(path), "--sandbox", level, "--json", *CAPS]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["score"] == report["total"] == 4 and report["sandbox"].startswith(f"sandbox: {level} (")
+    assert report["score"] == report["total"] == 5 and report["sandbox"].startswith(f"sandbox: {level} (")
     if level == "unshare":
         assert not outside.exists()  # /tmp (and the repository, the submissions, home) are covered
     else:
@@ -354,7 +354,8 @@ def test_locked_cells_come_back_from_the_source(blank) -> None:
     cells, graded = grading.merge(source, nb, NB02.name)
     executed = "\n".join(src for src, _ in cells)
     assert 'exercises.check("02.1", circle_sdf)' in executed and "the check is gone" not in executed
-    assert graded == {"02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.3": "my_answer", "02.4": "my_choice"}
+    assert graded == {"02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.3": "my_answer", "02.4": "my_choice",
+                      "02.5": "corner_depth"}
     assert not any("BEGIN SOLUTION" in src for src, _ in cells)
 
 
@@ -502,7 +503,7 @@ def test_the_nbgrader_course_folder_marks_solutions_and_locks_the_rest(tmp_path,
     nb = nbformat.read(out / "source" / "cbf-lab" / NB02.name, as_version=4)
     code = [c for c in nb.cells if c.cell_type == "code"]
     solutions = [c for c in code if c.metadata["nbgrader"]["solution"]]
-    assert len(solutions) == 4 and all("### BEGIN SOLUTION" in c.source for c in solutions)
+    assert len(solutions) == 5 and all("### BEGIN SOLUTION" in c.source for c in solutions)
     assert all(c.metadata["nbgrader"]["locked"] for c in code if c not in solutions)
     # no cell nbgrader would score in the student's kernel: the points come from course grade
     marks = [c.metadata.get("nbgrader", {}) for c in nb.cells]

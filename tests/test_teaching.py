@@ -301,6 +301,11 @@ def test_fig_sdf_panels_and_errors() -> None:
     assert np.allclose(np.asarray(mesh.get_array()).ravel(), rect.sdf(pts)[0])
     with pytest.raises(ValueError):
         teaching.fig_sdf([rect, rect], (-1, 1, -1, 1), ["only one"])
+    # every line and marker has a legend entry, the gold outline under the name it is given
+    fig3 = teaching.fig_sdf(printed, (-2, 2, -1.5, 1.5), "p", resolution=41, outlines=[rect.vertices],
+                            outline_label="the rectangle itself")
+    labels = [t.get_text() for t in fig3.axes[0].get_legend().get_texts()]
+    assert labels == ["h = 0 (zero level set)", "contours every 0.25 m", "the rectangle itself", "gradient dh/dq_b"]
 
 
 def test_fig_map_values_and_log() -> None:
@@ -328,6 +333,7 @@ def test_fig_sampling_titles_give_gaps() -> None:
     assert titles == ["M = 8, arc_length: largest gap 0.75 m", "M = 24, arc_length: largest gap 0.25 m",
                       "M = 20, per_edge: largest gap 0.40 m"]
     assert [len(ax.get_lines()[0].get_xdata()) for ax in fig.axes] == [8, 24, 20]
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["obstacle", "collision points (M = 8)"]
 
 
 def test_fig1_view_and_explorer_headless() -> None:
@@ -411,3 +417,52 @@ def test_check_heading_exercise(capsys) -> None:
     assert "erratum 2" in capsys.readouterr().out
     assert teaching.check_heading_exercise([1.0, -24.0]) is False
     assert teaching.check_heading_exercise([1.0, 2.0, 3.0], quiet=True) is False
+
+
+def test_the_run_time_of_a_notebook_comes_from_its_timestamps() -> None:
+    stamp = lambda a, b: {"execution": {"iopub.execute_input": a, "shell.execute_reply": b}}
+    nb = {"cells": [
+        {"cell_type": "markdown", "metadata": {}},
+        {"cell_type": "code", "metadata": stamp("2026-01-01T00:00:01.500000Z", "2026-01-01T00:00:03Z")},
+        {"cell_type": "code", "metadata": stamp("2026-01-01T00:00:03Z", "2026-01-01T00:00:12.250000Z")},
+    ]}
+    assert teaching.notebook_run_time(nb) == 10.75
+    assert teaching.notebook_run_time({"cells": [{"cell_type": "code", "metadata": {}}]}) is None
+
+
+def test_a_right_angled_corner_half_the_spacing_deep_has_both_points_on_its_edges() -> None:
+    # independent: the corner's edges are the lines y = -d + |x| (phi = pi/2); a point (x, 0) is |x| - d above them
+    s = 0.25
+    h = teaching.corner_points_h(s / 2, np.pi / 2, s)
+    assert np.allclose(h, 0.0, atol=1e-12)
+    shallow, deep = teaching.corner_points_h(0.05, np.pi / 2, s), teaching.corner_points_h(0.2, np.pi / 2, s)
+    assert np.allclose(shallow, (s / 2 - 0.05) / np.sqrt(2.0), atol=1e-12) and np.all(deep < 0)
+    assert teaching.corner_wedge(0.1, 1.0, s).vertices.shape == (3, 2)
+
+
+def test_the_cbf_margin_is_the_box_support_plus_dh_dt() -> None:
+    # independent: sup over the box of -n . u is reached at the corner u = -sign(n) u_max
+    rng = np.random.default_rng(5)
+    angles = rng.uniform(-np.pi, np.pi, 40)
+    n = np.column_stack((np.cos(angles), np.sin(angles)))
+    u_max, v_o = np.array([2.0, 1.0]), np.array([0.3, -2.5])
+    corners = -np.sign(n) * u_max
+    want = np.einsum("ij,ij->i", -n, corners) + n @ v_o
+    assert np.allclose(teaching.cbf_margin(n, u_max, v_o), want, atol=1e-12)
+    assert teaching.cbf_margin(np.array([[0.0, 1.0]]), (2.0, 2.0), (0.0, -2.0))[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_fig_map_names_its_outlines_in_a_legend() -> None:
+    rect = Rectangle(1.0, 0.5)
+    fig = teaching.fig_map(lambda q: rect.sdf(q)[0], (-2, 2, -1.5, 1.5), "t", "h (m)", resolution=21,
+                           outlines=[rect.vertices], outline_label="the rectangle")
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["the rectangle"]
+    assert teaching.fig_map(lambda q: rect.sdf(q)[0], (-2, 2, -1.5, 1.5), "t", "h (m)", resolution=21).axes[0].get_legend() is None
+
+
+def test_a_scene_names_every_line_and_marker_it_draws() -> None:
+    rec = simulate(load_scenario("single_integrator"), load_params("paper", "single_integrator"))
+    fig = teaching.fig_final_scenes([rec], ["S1"], "t")
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert {"obstacle paths so far", "robot reference point", "robot trajectory", "robot", "obstacles", "goal"} <= set(labels)
+    assert labels.count("obstacle paths so far") == 1

@@ -51,7 +51,7 @@ from cbf_lab.geometry.frames import cos_sin
 from cbf_lab.output.plotting import ROBOT_COLOR, draw_scene, fig1_collision_points
 from cbf_lab.record import Record
 from cbf_lab.errata import rectangle_sdf_as_printed
-from cbf_lab.geometry.shapes import Circle, Rectangle, Shape
+from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, Shape
 
 __all__ = [
     "POINT_SCENE",
@@ -148,6 +148,106 @@ class PointRobotView(NamedTuple):
 # ======================================================================================
 # small shared helpers
 # ======================================================================================
+
+
+def notebook_run_time(nb: Mapping[str, Any]) -> float | None:
+    """Wall time of a notebook's last stored run, from its cells' execution timestamps.
+
+    Parameters
+    ----------
+    nb : mapping
+        A notebook as read by ``json.load`` or nbformat; a code cell executed by nbclient
+        carries ``metadata.execution`` with ``iopub.execute_input`` and ``shell.execute_reply``
+        (ISO 8601, UTC).
+
+    Returns
+    -------
+    float or None
+        Seconds from the first cell's start to the last cell's reply (s); None when no cell
+        carries timestamps (a notebook never run, e.g. the student edition as handed out).
+    """
+    from datetime import datetime
+
+    starts, ends = [], []
+    for cell in nb.get("cells", []):
+        stamps = cell.get("metadata", {}).get("execution", {})
+        if "iopub.execute_input" in stamps and "shell.execute_reply" in stamps:
+            starts.append(datetime.fromisoformat(stamps["iopub.execute_input"].replace("Z", "+00:00")))
+            ends.append(datetime.fromisoformat(stamps["shell.execute_reply"].replace("Z", "+00:00")))
+    if not starts:
+        return None
+    return (max(ends) - min(starts)).total_seconds()
+
+
+def corner_wedge(depth: float, phi: float, s: float) -> Polygon:
+    """A convex robot corner of interior angle ``phi`` whose apex is ``depth`` below the line y = 0.
+
+    Parameters
+    ----------
+    depth : float
+        Depth of the apex below y = 0, metres (the obstacle's edge is the line y = 0).
+    phi : float
+        Interior angle of the corner, rad, in (0, pi).
+    s : float
+        Spacing of the two collision points (+-s/2, 0), metres: the corner is made long enough
+        that both are nearest to its two slanted edges.
+
+    Returns
+    -------
+    cbf_lab.geometry.shapes.Polygon
+        A triangle (counter-clockwise), opening upwards, symmetric about the y axis.
+    """
+    c, s_half = cos_sin(0.5 * phi)
+    length = (abs(depth) + 4.0 * s) / float(c)
+    apex = np.array([0.0, -depth])
+    side = length * np.array([float(s_half), float(c)])
+    return Polygon(np.array([apex, apex + side, apex + side * np.array([-1.0, 1.0])]))
+
+
+def corner_points_h(depth: float, phi: float, s: float) -> np.ndarray:
+    """The corner's field at the two collision points (+-s/2, 0) (notebook 02, the depth behind a gap).
+
+    Parameters
+    ----------
+    depth, phi, s : float
+        As for :func:`corner_wedge` (m, rad, m).
+
+    Returns
+    -------
+    numpy.ndarray
+        (2,) RC-ESDF values h of the two points, metres (0: on the corner's edges), from
+        :meth:`Polygon.sdf`.
+    """
+    return corner_wedge(depth, phi, s).sdf(np.array([[-0.5 * s, 0.0], [0.5 * s, 0.0]]))[0]
+
+
+def cbf_margin(normals: ArrayLike, u_max: ArrayLike, v_o: ArrayLike) -> np.ndarray:
+    """Definition 3's margin on the boundary h = 0 of a single integrator with an input box (notebook 03).
+
+    At a boundary point with unit normal n (the gradient dh/dq_w), the time-varying condition (18)
+    asks for ``sup_{u in U} L_g h u + dh/dt >= 0``; with ``L_g h = -n`` and ``dh/dt = n . v_o`` that
+    is ``m(n) = sum_i |n_i| u_max_i + n . v_o``. Computed here through the library's own CBF rows
+    (:func:`cbf_lab.barriers.cbf.point_rows`) of points on a unit-circle robot.
+
+    Parameters
+    ----------
+    normals : array_like, shape (N, 2)
+        Unit normals n of the robot's boundary (world frame).
+    u_max : array_like, shape (2,)
+        Box bounds |u_x| <= u_max[0], |u_y| <= u_max[1], m/s.
+    v_o : array_like, shape (2,)
+        Velocity of the obstacle point, m/s.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N,) margins m(n), m/s: h is a CBF for this box at that boundary point when m(n) >= 0.
+    """
+    n = np.atleast_2d(np.asarray(normals, dtype=float))
+    box = np.asarray(u_max, dtype=float)
+    rows = point_rows(SingleIntegrator(u_max=(float(box[0]), float(box[1]))), Circle(1.0), np.zeros(2), n,
+                      np.tile(np.asarray(v_o, dtype=float), (len(n), 1)), np.zeros(len(n), dtype=int))
+    return np.abs(rows.Lgh) @ box + rows.dh_dt
 
 
 def format_table(columns: Mapping[str, Sequence[Any]], decimals: int = 3) -> str:
@@ -839,7 +939,8 @@ def _outlines_of(field: FieldLike) -> list[np.ndarray]:
 
 
 def _draw_sdf(ax: Axes, field: FieldLike, extent: Sequence[float], title: str, *, resolution: int,
-              arrows: int, vlim: float | None, outlines: Sequence[np.ndarray]) -> Any:
+              arrows: int, vlim: float | None, outlines: Sequence[np.ndarray],
+              outline_label: str = "the shape's outline") -> Any:
     X, Y, pts = grid_points(extent, resolution)
     if isinstance(field, Shape):
         h, grad = field.sdf(pts)
@@ -853,15 +954,19 @@ def _draw_sdf(ax: Axes, field: FieldLike, extent: Sequence[float], title: str, *
                        vmin=None if norm else -lim, vmax=None if norm else lim)
     ax.contour(X, Y, H, levels=np.arange(-2.0, 4.01, 0.25), colors="black", linewidths=0.3, alpha=0.5)
     ax.contour(X, Y, H, levels=[0.0], colors="black", linewidths=2.0)
-    ax.plot([], [], color="black", lw=2.0, label="h = 0")
+    ax.plot([], [], color="black", lw=2.0, label="h = 0 (zero level set)")
+    ax.plot([], [], color="black", lw=0.3, alpha=0.5, label="contours every 0.25 m")
     for v in outlines:
         _outline_patch(ax, v, color="gold", lw=1.2)
+    if len(outlines):
+        ax.plot([], [], color="gold", lw=1.2, label=outline_label)
     ny, nx = X.shape
     si = max(1, ny // arrows)
     sj = max(1, nx // arrows)
     G = grad.reshape(ny, nx, 2)
     ax.quiver(X[::si, ::sj], Y[::si, ::sj], G[::si, ::sj, 0], G[::si, ::sj, 1], color="black",
-              angles="xy", scale=arrows * 1.6, width=0.004, alpha=0.8)
+              angles="xy", scale=arrows * 1.6, width=0.004, alpha=0.8, label="gradient dh/dq_b")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
     ax.set_aspect("equal")
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
@@ -881,6 +986,7 @@ def fig_sdf(
     arrows: int = 14,
     vlim: float | None = None,
     outlines: Sequence[np.ndarray] | None = None,
+    outline_label: str = "the shape's outline",
 ) -> Figure:
     """Heat map(s) of RC-ESDF fields with the zero level set and gradient arrows.
 
@@ -903,6 +1009,9 @@ def fig_sdf(
         Colour limit |h| <= vlim (default: the largest |h| of each panel).
     outlines : sequence of (V, 2) arrays, or None
         Outlines drawn in gold on every panel (default: each Shape's own outline).
+    outline_label : str
+        The outlines' legend entry (each panel's legend also names the zero level set, the
+        contours and the gradient arrows).
 
     Returns
     -------
@@ -919,7 +1028,7 @@ def fig_sdf(
     fig, axes = _new_figure(n, width=4.8 * n, height=4.8 * aspect + 0.9)
     for ax, field, title in zip(axes, fl, tl):
         im = _draw_sdf(ax, field, extent, title, resolution=resolution, arrows=arrows, vlim=vlim,
-                       outlines=_outlines_of(field) if outlines is None else outlines)
+                       outlines=_outlines_of(field) if outlines is None else outlines, outline_label=outline_label)
         fig.colorbar(im, ax=ax, label="h (m)", shrink=0.85)
     if suptitle:
         fig.suptitle(suptitle)
@@ -937,6 +1046,7 @@ def fig_map(
     cmap: str = "viridis",
     resolution: int = 241,
     outlines: Sequence[np.ndarray] = (),
+    outline_label: str = "the shape's outline",
     levels: Sequence[float] | None = None,
     xlabel: str = "q_b,x (m)",
     ylabel: str = "q_b,y (m)",
@@ -961,6 +1071,8 @@ def fig_map(
         Grid points along x.
     outlines : sequence of (V, 2) arrays
         Drawn in white over the map.
+    outline_label : str
+        The outlines' legend entry (a legend is drawn when there are outlines).
     levels : sequence of float or None
         Contour lines of the (unlogged) values, labelled.
     xlabel, ylabel : str
@@ -984,6 +1096,9 @@ def fig_map(
         ax.clabel(cs, fontsize=7, fmt="%g")
     for v in outlines:
         _outline_patch(ax, v, color="white", lw=1.2)
+    if len(outlines):
+        ax.plot([], [], color="white", lw=1.2, label=outline_label)
+        ax.legend(loc="upper right", fontsize=7, facecolor="grey", labelcolor="white", framealpha=0.7)
     ax.set_aspect("equal")
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
@@ -1038,9 +1153,10 @@ def fig_sampling(
     xmin, ymin, xmax, ymax = shape.bounds
     pad = 0.2 * max(xmax - xmin, ymax - ymin)
     for ax, (M, mode) in zip(axes, settings):
-        ax.add_patch(PolygonPatch(outline, closed=True, facecolor="black", alpha=0.25, edgecolor="black"))
+        ax.add_patch(PolygonPatch(outline, closed=True, facecolor="black", alpha=0.25, edgecolor="black", label="obstacle"))
         pts = shape.sample_boundary(M, mode=mode)
-        ax.plot(pts[:, 0], pts[:, 1], "o", color=ROBOT_COLOR, ms=5, label="collision points")
+        ax.plot(pts[:, 0], pts[:, 1], "o", color=ROBOT_COLOR, ms=5, label=f"collision points (M = {M})")
+        ax.legend(loc="upper center", fontsize=7, ncol=2)
         ax.set_title(f"M = {M}, {mode}: largest gap {max_sample_gap(pts):.2f} m", fontsize=10)
         ax.set_aspect("equal")
         ax.set_xlim(xmin - pad, xmax + pad)
