@@ -103,7 +103,10 @@ def draw_scene(ax: Axes, record: Record, k: int, *, trail: bool = True, show_poi
     goal = record.goal
     ax.add_patch(CirclePatch(goal[:2], 0.3, color=GOAL_COLOR, zorder=1, label="goal"))
     n_obs = record.obstacle_position.shape[1]
-    path_labelled = points_labelled = False
+    # one legend entry per kind, also when several runs are drawn on the same axes
+    labelled = {line.get_label() for line in ax.get_lines()}
+    path_labelled = "obstacle paths so far" in labelled
+    points_labelled = "collision points" in labelled
     for i in range(n_obs):
         outline = record.obstacle_outline(i, k)
         draw_polygon(ax, outline, color=OBSTACLE_COLOR, fill=True, alpha=0.85,
@@ -111,7 +114,7 @@ def draw_scene(ax: Axes, record: Record, k: int, *, trail: bool = True, show_poi
         if trail and np.ptp(record.obstacle_position[:, i], axis=0).any():
             path = record.obstacle_position[: k + 1, i]
             ax.plot(path[:, 0], path[:, 1], "-", color=OBSTACLE_COLOR, lw=1,
-                    label=None if path_labelled else "obstacle path (centre)")
+                    label=None if path_labelled else "obstacle paths so far")
             path_labelled = True
         if show_points:
             pts = record.collision_points[record.collision_owner == i] + record.obstacle_position[k, i]
