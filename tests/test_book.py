@@ -44,7 +44,7 @@ CHROMIUM_ARGS = [
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 # The start page is text only (the paper in one page, the map of the series): no figure yet; issue 20
 # asks for one there too, which is the notebook's to add (the book shows the committed outputs).
-TEXT_ONLY = {"00_start_here"}
+TEXT_ONLY: set[str] = set()  # every notebook page shows a figure (00: the S1 animation)
 
 RUN_BOOK = os.environ.get("CBF_LAB_TEST_BOOK") == "1"
 needs_book = pytest.mark.skipif(not RUN_BOOK, reason="the course site is tested by `make test-book` "
