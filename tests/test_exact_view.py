@@ -1,4 +1,4 @@
-"""Notebook 09's helpers (cbf_lab.course.exact_view): close-ups, row checks, method runs, and the explorer, headless.
+"""Notebook 09's helpers (cbf_lab.course.exact_view): close-ups, clearance over time, and the explorer, headless.
 
 In plain pytest (no kernel) ipywidgets.interactive_output calls the callback once when the
 panel is built and again on every change of a control's value (ipywidgets 8, widgets/interaction.py), so the
@@ -16,9 +16,11 @@ from matplotlib.figure import Figure
 
 from cbf_lab import load_params, load_scenario, simulate
 from cbf_lab.course import exact_view as ev
-from cbf_lab.barriers.exact_cbf import discrete_guard_margin
+from cbf_lab.barriers.exact_cbf import ExactCBF, discrete_guard_margin
+from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.study.generator import random_scenario
-from cbf_lab.geometry.shapes import Circle, Rectangle, paper_L
+from cbf_lab.geometry.shapes import Circle, paper_L
+from cbf_lab.study.methods import method_params
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 
@@ -28,8 +30,14 @@ SEEDS = [(26, "single_integrator"), (5, "unicycle")]
 @pytest.fixture(scope="module")
 def seed26():
     scenario = random_scenario(26, "single_integrator")
-    params = ev.method_params(scenario, load_params("paper", "single_integrator"), "M24")
+    params = method_params(scenario, load_params("paper", "single_integrator"), "M24")
     return scenario, params, simulate(scenario, params)
+
+
+def closeup_rows(cu):
+    """The exact rows at a close-up's configuration (as notebook 09 builds them)."""
+    cbf = ExactCBF(SingleIntegrator((1.0, 1.0), heading=float(cu.pose[2])), cu.robot_field, [cu.obstacle])
+    return cbf.rows(cu.pose[:2].copy(), cu.obstacle_position[None, :], np.zeros((1, 2)))
 
 
 # ---------------------------------------------------------------------------- close-ups
@@ -59,12 +67,12 @@ def test_minimal_corner_example_deeper_than_half_the_spacing_reaches_a_sample() 
 
 def test_closeup_rows_see_the_overlap_and_the_gap() -> None:
     cu = ev.minimal_corner_example(depth=0.2)
-    assert ev.closeup_rows(cu).h.min() == pytest.approx(cu.clearance, abs=1e-9)
+    assert closeup_rows(cu).h.min() == pytest.approx(cu.clearance, abs=1e-9)
     # lift the robot 0.5 m: disjoint, and the smallest row is the clearance (0.3 m)
     lifted = ev.corner_closeup(cu.robot_field, cu.robot_polygon, cu.pose + np.array([0.0, 0.5, 0.0]), cu.obstacle,
                                cu.obstacle_position, cu.obstacle.sample_boundary(24))
     assert lifted.clearance == pytest.approx(0.3, abs=1e-9) and len(lifted.overlap) == 0
-    assert ev.closeup_rows(lifted).h.min() == pytest.approx(lifted.clearance, abs=1e-9)
+    assert closeup_rows(lifted).h.min() == pytest.approx(lifted.clearance, abs=1e-9)
 
 
 def test_corner_closeup_of_a_circle_and_offsets() -> None:
@@ -85,7 +93,7 @@ def test_closeup_from_run_at_the_studys_worst_m24_run(seed26) -> None:
     assert cu.min_h >= -1e-6 and cu.clearance < -0.14
     assert cu.depth == pytest.approx(-cu.clearance, abs=1e-9) and cu.depth < cu.spacing / 2
     assert np.all(cu.h[list(cu.between)] > 0)
-    assert ev.closeup_rows(cu).h.min() == pytest.approx(cu.clearance, abs=1e-9)
+    assert closeup_rows(cu).h.min() == pytest.approx(cu.clearance, abs=1e-9)
     # an explicit state and obstacle give the same close-up
     k = int(np.argmin(rec.clearance.min(axis=1)))
     same = ev.closeup_from_run(scenario, params, rec, k=k, obstacle=3)
@@ -104,89 +112,22 @@ def test_fig_corner_closeup_is_a_figure_with_the_numbers_in_its_title() -> None:
     assert ev.fig_corner_closeup(cu, title="mine").axes[0].get_title() == "mine"
 
 
-# ---------------------------------------------------------------------------- rows, checked
-@pytest.mark.parametrize("name,dyn", [("single_integrator", "single_integrator"), ("unicycle", "unicycle")])
-def test_rows_vs_clearance_equal_when_disjoint(name, dyn) -> None:
-    scenario, params = load_scenario(name), load_params("paper", dyn)
-    h_min, gap = ev.rows_vs_clearance(scenario, params, n=60, seed=3)
-    assert h_min.shape == gap.shape == (60, len(scenario.obstacles))
-    apart = gap > 0
-    assert apart.sum() > 40 and (~apart).sum() > 0
-    np.testing.assert_allclose(h_min[apart], gap[apart], atol=1e-9)
-    assert np.all(h_min[~apart] <= 1e-12)
-    # the same seed gives the same poses
-    np.testing.assert_array_equal(ev.rows_vs_clearance(scenario, params, n=60, seed=3)[0], h_min)
-
-
-def test_exact_rows_at_the_start_of_s1() -> None:
-    scenario, params = load_scenario("single_integrator"), load_params("paper", "single_integrator")
-    positions = np.array([o.position for o in scenario.obstacles])
-    rows = ev.exact_rows_at(scenario, params, scenario.initial_state(), positions)
-    np.testing.assert_array_equal(rows.dh_dt, 0.0)  # no velocities given: static
-    rec = simulate(scenario, dataclasses.replace(params, t_max=0.1))
-    np.testing.assert_allclose(rows.min_per_obstacle(2), rec.clearance[0], atol=1e-9)
-    moving = ev.exact_rows_at(scenario, params, scenario.initial_state(), positions,
-                              np.array([o.velocity for o in scenario.obstacles]))
-    assert np.any(moving.dh_dt != 0)
-
-
-@pytest.mark.parametrize("obstacle", [Rectangle(1.0, 0.5), Rectangle(1.2, 0.4).transformed((0.3, -0.2), 0.7)])
-def test_vertex_row_check_formula_differences_and_library_agree(obstacle) -> None:
-    rng = np.random.default_rng(7)
-    verts = np.asarray(paper_L("polygon").vertices)
-    for _ in range(10):
-        pose = np.array([*rng.uniform(-3.0, 3.0, size=2), rng.uniform(-math.pi, math.pi)])
-        v_b = verts[rng.integers(len(verts))]
-        chk = ev.vertex_row_check(obstacle, np.zeros(2), rng.normal(scale=0.6, size=2), v_b, pose)
-        assert chk.max_error < 1e-6
-        np.testing.assert_allclose(chk.dh_dp, chk.g)
-        assert np.hypot(*chk.g) == pytest.approx(1.0)
-
-
-def test_one_step_loss_single_integrator_loses_nothing_and_needs_an_exact_run() -> None:
-    scenario, params = load_scenario("single_integrator"), load_params("paper", "single_integrator")
-    exact = ev.method_params(scenario, params, "exact")
-    rec = simulate(scenario, dataclasses.replace(exact, t_max=6.0))
-    loss = ev.one_step_loss(scenario, exact, rec)
-    assert loss.shape == (rec.steps,)
-    assert np.isfinite(loss).any() and np.nanmax(loss) < 1e-9
-    with pytest.raises(ValueError, match="exact"):
-        ev.one_step_loss(scenario, params, rec)
-
-
-# ---------------------------------------------------------------------------- methods and comparisons
+# ---------------------------------------------------------------------------- methods and runs over time
 def test_method_params_follow_the_study() -> None:
     uni = random_scenario(5, "unicycle")
     p = load_params("paper", "unicycle")
-    guarded = ev.method_params(uni, p, "exact_guard")
+    guarded = method_params(uni, p, "exact_guard")
     expected = discrete_guard_margin(uni.dynamics_model(p), uni.robot_shape(p.body_model), p.dt, p.alpha,
                                      [o.shape for o in uni.obstacles])
     assert guarded.cbf == "exact" and guarded.discrete_guard == pytest.approx(expected) and expected > 0.05
     assert guarded.name == "paper + exact_guard"
     si = load_scenario("single_integrator")
-    assert ev.method_params(si, load_params("paper", "single_integrator"), "exact_guard").discrete_guard == 0.0
-    m8 = ev.method_params(uni, p, "M8")
+    assert method_params(si, load_params("paper", "single_integrator"), "exact_guard").discrete_guard == 0.0
+    m8 = method_params(uni, p, "M8")
     assert (m8.cbf, m8.M) == ("sampled", 8)
-    assert ev.method_params(uni, p, "exact_guard0.01").discrete_guard == 0.01
+    assert method_params(uni, p, "exact_guard0.01").discrete_guard == 0.01
     with pytest.raises(ValueError, match="unknown method"):
-        ev.method_params(uni, p, "nonsense")
-
-
-def test_comparison_rows_and_markdown() -> None:
-    scenario, params = load_scenario("single_integrator"), load_params("paper", "single_integrator")
-    runs = {"M24": ev.run_method(scenario, params, "M24"),
-            "M8, 3 s": simulate(scenario, dataclasses.replace(ev.method_params(scenario, params, "M8"), t_max=3.0))}
-    rows = ev.comparison_rows(runs)
-    assert [r["run"] for r in rows] == ["M24", "M8, 3 s"]
-    assert rows[0]["outcome"] == "arrived" and rows[0]["arrival_s"] == 13.5 and rows[0]["min_clearance"] == 0.47
-    assert rows[1]["arrival_s"] is None and rows[1]["min_clearance"] < 0
-    for r in rows:
-        assert r["min_clearance"] == round(r["min_clearance"], 3)
-    text = ev.comparison_markdown(runs)
-    lines = text.splitlines()
-    assert len(lines) == 4 and lines[0].startswith("| run |")
-    assert "| M24 | arrived | 13.5 |" in text and f"**{rows[1]['min_clearance']:.3f}**" in text
-    assert "| M8, 3 s | collided | - |" in text and runs["M8, 3 s"].loop_outcome == "timed_out"
+        method_params(uni, p, "nonsense")
 
 
 def test_fig_clearance_runs() -> None:
@@ -202,13 +143,6 @@ def test_fig_clearance_runs() -> None:
 
 
 # ---------------------------------------------------------------------------- the explorer
-def test_seed_options() -> None:
-    opts = ev.seed_options(SEEDS)
-    assert opts == [("seed 26, single integrator", (26, "single_integrator")), ("seed 5, unicycle", (5, "unicycle"))]
-    full = ev.seed_options()
-    assert len(full) == 60 and full[0][1] == (0, "single_integrator")
-
-
 def test_draw_pair_three_panels() -> None:
     scenario, params = load_scenario("unicycle"), load_params("paper", "unicycle")
     short = dataclasses.replace(params, t_max=3.0)
@@ -243,6 +177,8 @@ def test_exact_explorer_headless() -> None:
     assert isinstance(panel, ev.ExactExplorer)
     assert panel.runs == 1 and panel.sampled is not None and panel.exact is not None
     assert set(panel.controls) == {"scenario_key", "M", "exact_method", "focus", "t"}
+    assert tuple(panel.controls["scenario_key"].options) == (
+        ("seed 26, single integrator", (26, "single_integrator")), ("seed 5, unicycle", (5, "unicycle")))
     assert not panel.controls["M"].continuous_update and not panel.controls["t"].continuous_update
     first_fig, first_exact = panel.figure, panel.exact
 

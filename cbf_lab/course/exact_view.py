@@ -1,27 +1,21 @@
-"""Views of the exact whole-body CBF (notebook 09, beyond the paper): close-ups, checks, explorer.
+"""Views of the exact whole-body CBF (notebook 09, beyond the paper): close-ups, clearance over time, explorer.
 
-The exact rows are built by :mod:`cbf_lab.barriers.exact_cbf`; this module only looks at them:
+The exact rows are built by :mod:`cbf_lab.barriers.exact_cbf`; this module only draws them
+(the notebook checks them itself, in a few lines of the library's API):
 
-- :func:`corner_closeup`, :func:`closeup_from_run` and :func:`minimal_corner_example` collect
-  what the close-up figure of a robot corner between two collision points needs (the
-  sampled h of every point, the signed distance of every robot vertex in the obstacle's
-  field, the exact clearance, the overlap); :func:`fig_corner_closeup` draws it;
-- :func:`exact_rows_at`, :func:`rows_vs_clearance` and :func:`vertex_row_check` check the rows
-  numerically: their smallest h against the exact clearance, and one row's derivatives
-  against central differences;
-- :func:`one_step_loss` measures what a forward-Euler step loses against the linearised rows
-  (the discrete-time guard of :mod:`cbf_lab.barriers.exact_cbf`);
-- :func:`method_params`, :func:`run_method`, :func:`comparison_markdown` and
-  :func:`fig_clearance_runs` run a scenario under the study's method names and compare runs;
-- :func:`explorer_view` is the callback of :func:`exact_explorer`: a scenario of the seed
-  set, a sampled run at a chosen M beside an exact run, with the exact clearance over time.
+- :func:`closeup_from_run` and :func:`minimal_corner_example` collect what the close-up figure
+  of a robot corner between two collision points needs (:class:`CornerCloseup`: the sampled h
+  of every point, the signed distance of every robot vertex in the obstacle's field, the exact
+  clearance, the overlap); :func:`fig_corner_closeup` draws it;
+- :func:`fig_clearance_runs` draws the exact clearance of several runs over time;
+- :func:`exact_explorer` is the panel: a scenario of the seed set, a sampled run at a chosen M
+  beside an exact run (:func:`explorer_view`, drawn by :func:`draw_pair`).
 
 Nothing here uses pyplot: figures are :class:`matplotlib.figure.Figure` objects.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from collections.abc import Mapping, Sequence
@@ -34,27 +28,22 @@ import shapely
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from cbf_lab.barriers.cbf import CBFRows
-from cbf_lab.geometry.clearance import clearance, clearance_many
-from cbf_lab.geometry.frames import body_to_world, cos_sin, rotation, rotation_derivative, world_to_body
-from cbf_lab.dynamics import SingleIntegrator, Unicycle
-from cbf_lab.barriers.exact_cbf import ExactCBF, robot_vertex_rows
+from cbf_lab.geometry.clearance import clearance
+from cbf_lab.geometry.frames import body_to_world, rotation, world_to_body
 from cbf_lab.study.generator import load_seed_set, random_scenario
 from cbf_lab.params import MODELS, Params, load_params
 from cbf_lab.output.plotting import draw_polygon, draw_scene, scene_extent
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
 from cbf_lab.geometry.shapes import Polygon, Rectangle, Shape, paper_L
-from cbf_lab.simulation import collision_points, make_cbf, simulate
+from cbf_lab.simulation import collision_points, simulate
 from cbf_lab.study.methods import Method, method_params
 from cbf_lab.course.panel import Panel
 from cbf_lab.course.widgets import min_clearance, outcome_text
 
 __all__ = [
-    "CornerCloseup", "ExactExplorer", "VertexRowCheck", "closeup_from_run", "closeup_rows", "comparison_markdown",
-    "comparison_rows", "corner_closeup", "exact_explorer", "exact_rows_at", "explorer_view", "fig_clearance_runs",
-    "fig_corner_closeup", "draw_pair", "method_params", "minimal_corner_example", "one_step_loss",
-    "rows_vs_clearance", "run_method", "seed_options", "vertex_row_check",
+    "CornerCloseup", "ExactExplorer", "closeup_from_run", "corner_closeup", "draw_pair", "exact_explorer",
+    "explorer_view", "fig_clearance_runs", "fig_corner_closeup", "minimal_corner_example",
 ]
 
 
@@ -288,26 +277,6 @@ def minimal_corner_example(
                           f"static example, M = {M}")
 
 
-def closeup_rows(closeup: CornerCloseup) -> CBFRows:
-    """The exact rows (a) and (b) at a close-up's configuration (robot and obstacle held still).
-
-    Parameters
-    ----------
-    closeup : CornerCloseup
-
-    Returns
-    -------
-    CBFRows
-        The rows of :class:`cbf_lab.barriers.exact_cbf.ExactCBF` for the close-up's robot field and
-        obstacle (a single integrator at the close-up's heading; no margin, no guard). Their
-        smallest h is the exact clearance when the shapes are disjoint, and minus the depth of
-        the deepest vertex when they overlap.
-    """
-    model = SingleIntegrator((1.0, 1.0), heading=float(closeup.pose[2]))
-    cbf = ExactCBF(model, closeup.robot_field, [closeup.obstacle])
-    return cbf.rows(closeup.pose[:2].copy(), closeup.obstacle_position[None, :], np.zeros((1, 2)))
-
-
 def fig_corner_closeup(closeup: CornerCloseup, *, pad: float = 0.55, title: str | None = None) -> Figure:
     """Zoomed figure of a robot corner between two collision points.
 
@@ -360,307 +329,7 @@ def fig_corner_closeup(closeup: CornerCloseup, *, pad: float = 0.55, title: str 
     return fig
 
 
-# ----------------------------------------------------------------------------- the rows, checked
-def exact_rows_at(
-    scenario: Scenario, params: Params, x: np.ndarray, positions: np.ndarray, velocities: np.ndarray | None = None
-) -> CBFRows:
-    """All exact rows (a) and (b) of a scenario at one state.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    params : Params
-        Parameter set (its ``cbf`` is taken as ``"exact"``; margin and guard as given).
-    x : numpy.ndarray
-        (n,) robot state.
-    positions : numpy.ndarray
-        (n_obs, 2) obstacle reference points, metres.
-    velocities : numpy.ndarray, optional
-        (n_obs, 2) their velocities, m/s (default: zero).
-
-    Returns
-    -------
-    CBFRows
-        See :meth:`cbf_lab.barriers.exact_cbf.ExactCBF.rows`.
-    """
-    exact = dataclasses.replace(params, cbf="exact")
-    model = scenario.dynamics_model(exact)
-    cbf = make_cbf(scenario, exact, model, scenario.robot_shape(exact.body_model))
-    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
-    velocities = np.zeros_like(positions) if velocities is None else np.asarray(velocities, dtype=float)
-    return cbf.rows(np.asarray(x, dtype=float), positions, velocities)
-
-
-def rows_vs_clearance(
-    scenario: Scenario, params: Params, n: int = 200, seed: int = 0, spread: float = 1.5
-) -> tuple[np.ndarray, np.ndarray]:
-    """Smallest exact row per obstacle against the exact clearance, at random robot poses.
-
-    Each pose puts the robot's reference point uniformly in the bounding box of one obstacle
-    (picked at random, at its start position) widened by ``spread`` metres, with a random
-    heading for the unicycle (the scenario's fixed heading for the single integrator).
-
-    Parameters
-    ----------
-    scenario : Scenario
-    params : Params
-        Parameter set (margin and guard should be 0 to compare h with distances).
-    n : int
-        Number of poses.
-    seed : int
-        Seed of ``numpy.random.default_rng``.
-    spread : float
-        Widening of the obstacle's box, metres.
-
-    Returns
-    -------
-    h_min : numpy.ndarray
-        (n, n_obs) smallest h of each obstacle's exact rows, metres.
-    gap : numpy.ndarray
-        (n, n_obs) exact clearance of the robot's polygon to each obstacle, metres
-        (:func:`cbf_lab.geometry.clearance.clearance`; negative where they overlap).
-    """
-    rng = np.random.default_rng(seed)
-    exact = dataclasses.replace(params, cbf="exact")
-    model = scenario.dynamics_model(exact)
-    cbf = make_cbf(scenario, exact, model, scenario.robot_shape(exact.body_model))
-    shapes = [o.shape for o in scenario.obstacles]
-    positions = np.array([o.position for o in scenario.obstacles], dtype=float).reshape(-1, 2)
-    velocities = np.zeros_like(positions)
-    placed = [s.transformed(positions[i], 0.0) for i, s in enumerate(shapes)]
-    robot = Polygon(scenario.robot_vertices)
-    n_obs = len(shapes)
-    h_min, gap = np.empty((n, n_obs)), np.empty((n, n_obs))
-    for j in range(n):
-        i = int(rng.integers(n_obs))
-        xmin, ymin, xmax, ymax = placed[i].bounds
-        xy = rng.uniform((xmin - spread, ymin - spread), (xmax + spread, ymax + spread))
-        if model.n == 3:
-            theta = float(rng.uniform(-math.pi, math.pi))
-            x = np.array([xy[0], xy[1], theta])
-        else:
-            theta = float(scenario.start_heading)
-            x = xy
-        h_min[j] = cbf.rows(x, positions, velocities).min_per_obstacle(n_obs)
-        gap[j] = clearance_many(robot.transformed(xy, theta), placed)
-    return h_min, gap
-
-
-@dataclass(frozen=True)
-class VertexRowCheck:
-    """One row (b) (a robot vertex in an obstacle's field): its partials by formula and by differences.
-
-    Attributes
-    ----------
-    h : float
-        ``sdf_O(p + R(theta) v_b - o(t))``, metres.
-    g : numpy.ndarray
-        (2,) gradient of sdf_O at the vertex (world axes).
-    dh_dp, fd_dh_dp : numpy.ndarray
-        (2,) ``g`` and its central difference in p.
-    dh_dtheta, fd_dh_dtheta : float
-        ``g . R'(theta) v_b`` and its central difference in theta, m/rad.
-    dh_dt, fd_dh_dt : float
-        ``-g . v_o`` and its central difference in t (the obstacle moving at v_o), m/s.
-    lib_Lgh : numpy.ndarray
-        (2,) the row's L_g h from :func:`cbf_lab.barriers.exact_cbf.robot_vertex_rows` for a unicycle.
-    Lgh : numpy.ndarray
-        (2,) ``[dh/dp . (cos theta, sin theta), dh/dtheta]`` from the formulas above.
-    lib_dh_dt : float
-        The row's dh/dt from :func:`robot_vertex_rows`, m/s.
-    """
-
-    h: float
-    g: np.ndarray
-    dh_dp: np.ndarray
-    fd_dh_dp: np.ndarray
-    dh_dtheta: float
-    fd_dh_dtheta: float
-    dh_dt: float
-    fd_dh_dt: float
-    lib_Lgh: np.ndarray
-    Lgh: np.ndarray
-    lib_dh_dt: float
-
-    @property
-    def max_error(self) -> float:
-        """Largest absolute difference between formula, differences and library, in their units."""
-        return float(max(np.abs(self.dh_dp - self.fd_dh_dp).max(), abs(self.dh_dtheta - self.fd_dh_dtheta),
-                         abs(self.dh_dt - self.fd_dh_dt), np.abs(self.lib_Lgh - self.Lgh).max(),
-                         abs(self.lib_dh_dt - self.dh_dt)))
-
-
-def vertex_row_check(
-    obstacle: Shape,
-    obstacle_position: np.ndarray,
-    obstacle_velocity: np.ndarray,
-    vertex_b: np.ndarray,
-    pose: np.ndarray,
-    eps: float = 1e-6,
-) -> VertexRowCheck:
-    """Check one row (b)'s derivatives: the closed form against central differences.
-
-    ``h(p, theta, t) = sdf_O(p + R(theta) v_b - o(t))`` with ``o(t) = o + t v_o``;
-    ``dh/dp = g``, ``dh/dtheta = g . R'(theta) v_b``, ``dh/dt = -g . v_o``.
-
-    Parameters
-    ----------
-    obstacle : Shape
-        Obstacle in its own frame.
-    obstacle_position, obstacle_velocity : numpy.ndarray
-        (2,) o at t = 0 (metres) and v_o (m/s).
-    vertex_b : numpy.ndarray
-        (2,) robot vertex in the body frame, metres.
-    pose : numpy.ndarray
-        (3,) robot pose (x, y, theta). Pick a vertex away from the obstacle's corners'
-        diagonals and medial axis, where sdf_O is smooth.
-    eps : float
-        Difference step (metres, radians, seconds).
-
-    Returns
-    -------
-    VertexRowCheck
-    """
-    o = np.asarray(obstacle_position, dtype=float)
-    v_o = np.asarray(obstacle_velocity, dtype=float)
-    v_b = np.asarray(vertex_b, dtype=float)
-    pose = np.asarray(pose, dtype=float)
-
-    def h_of(p: np.ndarray, theta: float, t: float) -> float:
-        return float(obstacle.sdf((p + rotation(theta) @ v_b - o - t * v_o)[None, :])[0][0])
-
-    p, theta = pose[:2], float(pose[2])
-    h, g = obstacle.sdf((p + rotation(theta) @ v_b - o)[None, :])
-    h, g = float(h[0]), g[0]
-    c, s = cos_sin(theta)
-    dh_dtheta = float(g @ (rotation_derivative(theta) @ v_b))
-    dh_dt = float(-(g @ v_o))
-    e = np.eye(2) * eps
-    fd_p = np.array([(h_of(p + e[i], theta, 0.0) - h_of(p - e[i], theta, 0.0)) / (2 * eps) for i in range(2)])
-    fd_th = (h_of(p, theta + eps, 0.0) - h_of(p, theta - eps, 0.0)) / (2 * eps)
-    fd_t = (h_of(p, theta, eps) - h_of(p, theta, -eps)) / (2 * eps)
-    rows = robot_vertex_rows(Unicycle((2.0, 1.0)), pose, v_b[None, :], obstacle, o, v_o, obstacle=0)
-    Lgh = np.array([g @ np.array((c, s)), dh_dtheta])
-    return VertexRowCheck(h, g, g.copy(), fd_p, dh_dtheta, float(fd_th), dh_dt, float(fd_t), rows.Lgh[0],
-                          Lgh, float(rows.dh_dt[0]))
-
-
-def one_step_loss(scenario: Scenario, params: Params, record: Record, near: float = 0.2) -> np.ndarray:
-    """What each forward-Euler step of an exact run lost against its linearised rows.
-
-    For every step k and row, ``e = h_k + dt (L_f h + L_g h u_k + dh/dt) - h_{k+1}``: the
-    row's linear prediction minus its value at the next recorded state (module docstring of
-    :mod:`cbf_lab.barriers.exact_cbf`, "Discrete time: the guard"). Positive e is lost safety.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    params : Params
-        The run's parameters (``cbf = "exact"``).
-    record : Record
-        The run.
-    near : float
-        Only rows with ``h_k < near`` metres count (near contact).
-
-    Returns
-    -------
-    numpy.ndarray
-        (steps,) the largest e per step over the rows near contact, metres (NaN where none
-        is near contact).
-
-    Raises
-    ------
-    ValueError
-        If ``params`` is not an exact CBF.
-    """
-    if params.cbf != "exact":
-        raise ValueError(f"one_step_loss needs an exact run, got cbf = {params.cbf!r}")
-    model = scenario.dynamics_model(params)
-    cbf = make_cbf(scenario, params, model, scenario.robot_shape(params.body_model))
-    dt = params.dt
-    out = np.full(record.steps, np.nan)
-    nxt = cbf.rows(record.state[0], record.obstacle_position[0], record.obstacle_velocity[0])
-    for k in range(record.steps):
-        now = nxt
-        nxt = cbf.rows(record.state[k + 1], record.obstacle_position[k + 1], record.obstacle_velocity[k + 1])
-        pred = now.h + dt * (now.Lfh + now.Lgh @ record.control[k] + now.dh_dt)
-        mask = now.h < near
-        if mask.any():
-            out[k] = float((pred - nxt.h)[mask].max())
-    return out
-
-
-# ----------------------------------------------------------------------------- runs under the study's methods
-def run_method(scenario: Scenario, params: Params, method: Method | str) -> Record:
-    """Simulate a scenario under one study method (see :func:`method_params`).
-
-    Parameters
-    ----------
-    scenario : Scenario
-    params : Params
-    method : Method or str
-        The method, or its label ("M24", "exact", "exact_guard", ...).
-
-    Returns
-    -------
-    Record
-    """
-    return simulate(scenario, method_params(scenario, params, method))
-
-
-def comparison_rows(records: Mapping[str, Record]) -> list[dict[str, Any]]:
-    """One row of numbers per run, rounded to 3 decimals (deterministic: no timing).
-
-    Parameters
-    ----------
-    records : mapping of str to Record
-        Runs by label.
-
-    Returns
-    -------
-    list of dict
-        Keys ``run``, ``outcome``, ``arrival_s`` (None if it did not arrive), ``steps``,
-        ``min_h`` (smallest CBF value the controller saw, m), ``min_clearance`` (smallest
-        exact clearance, m), ``at_s`` (its time, s) and ``obstacle`` (its obstacle's name).
-    """
-    out = []
-    for label, rec in records.items():
-        k, i = np.unravel_index(int(np.argmin(rec.clearance)), rec.clearance.shape)
-        out.append({
-            "run": label,
-            "outcome": rec.outcome,
-            "arrival_s": None if rec.arrival_time is None else _r3(rec.arrival_time),
-            "steps": rec.steps,
-            "min_h": _r3(rec.min_h.min()) if rec.min_h.size else None,
-            "min_clearance": _r3(rec.clearance[k, i]),
-            "at_s": _r3(rec.t[k]),
-            "obstacle": rec.obstacle_names[i],
-        })
-    return out
-
-
-def comparison_markdown(records: Mapping[str, Record]) -> str:
-    """The runs of :func:`comparison_rows` as a Markdown table.
-
-    Parameters
-    ----------
-    records : mapping of str to Record
-
-    Returns
-    -------
-    str
-    """
-    lines = ["| run | outcome | arrival (s) | steps | min CBF value h (m) | min exact clearance (m) | at t (s) "
-             "| obstacle |", "|---|---|---|---|---|---|---|---|"]
-    for r in comparison_rows(records):
-        arrival = "-" if r["arrival_s"] is None else f"{r['arrival_s']:.1f}"
-        min_h = "-" if r["min_h"] is None else f"{r['min_h']:.3f}"
-        gap = f"**{r['min_clearance']:.3f}**" if r["outcome"] == "collided" else f"{r['min_clearance']:.3f}"
-        lines.append(f"| {r['run']} | {r['outcome']} | {arrival} | {r['steps']} | {min_h} | {gap} | {r['at_s']:.1f} "
-                     f"| {r['obstacle']} |")
-    return "\n".join(lines)
-
-
+# ----------------------------------------------------------------------------- runs over time
 def _plot_clearance(ax: Axes, records: Mapping[str, Record], t_mark: float | None = None, show_h: bool = True) -> None:
     for j, (label, rec) in enumerate(records.items()):
         colour = f"C{j}"
@@ -709,23 +378,6 @@ def fig_clearance_runs(
 
 
 # ----------------------------------------------------------------------------- the explorer
-def seed_options(seeds: Sequence[tuple[int, str]] | None = None) -> list[tuple[str, tuple[int, str]]]:
-    """Dropdown options for the scenarios of a seed set.
-
-    Parameters
-    ----------
-    seeds : sequence of (int, str), optional
-        ``(seed, dynamics)`` pairs (default :func:`cbf_lab.study.generator.load_seed_set`).
-
-    Returns
-    -------
-    list of (str, (int, str))
-        ``("seed 26, single integrator", (26, "single_integrator"))``, ... in the given order.
-    """
-    seeds = load_seed_set() if seeds is None else seeds
-    return [(f"seed {seed}, {dyn.replace('_', ' ')}", (int(seed), dyn)) for seed, dyn in seeds]
-
-
 def _method_label(record: Record) -> str:
     """Short name of a run's CBF: "sampled, M = 24", "sampled, 0.1 m spacing", "exact", "exact + guard 0.054 m"."""
     prm = record.params
@@ -806,7 +458,7 @@ def explorer_view(
     M : int
         Collision points per obstacle of the sampled run.
     exact_method : {"exact", "exact_guard"}
-        The exact run's method (see :func:`method_params`).
+        The exact run's method (see :func:`cbf_lab.study.methods.method_params`).
     focus : {"closest", "slider"}
         Scene state: the sampled run's smallest exact clearance (both panels at that time),
         or the time ``t``.
@@ -840,7 +492,7 @@ def explorer_view(
         key = (int(seed), dyn, method.label, params)
         if key not in cache:
             scenario = random_scenario(int(seed), dyn)
-            cache[key] = run_method(scenario, load_params(params, dyn), method)
+            cache[key] = simulate(scenario, method_params(scenario, load_params(params, dyn), method))
         runs.append(cache[key])
     sampled, exact = runs
     if focus == "closest":
@@ -914,7 +566,8 @@ def exact_explorer(
     ValueError
         If ``start`` is not among the options.
     """
-    options = seed_options(seeds)
+    seeds = load_seed_set() if seeds is None else seeds
+    options = [(f"seed {seed}, {dyn.replace('_', ' ')}", (int(seed), dyn)) for seed, dyn in seeds]
     values = [v for _, v in options]
     start = values[0] if start is None else (int(start[0]), start[1])
     if start not in values:

@@ -12,21 +12,23 @@ Plain, tested functions behind the widgets:
 - :func:`state_at` the recorded state shown at a time (clamped to the run; says if clamped);
 - :func:`params_with` the :class:`~cbf_lab.params.Params` of a set of slider values;
 - :func:`draw_at` the panel's figure (scene, CBF values, controls) at a time;
-- :func:`scrub_panel` the widget.
+- :func:`scrub_view` the panel's view: the run of a set of slider values (reused while only
+  the time changes) and :func:`draw_at`;
+- :func:`scrub_panel` the widget, a :class:`cbf_lab.course.panel.Panel` (the series' one
+  panel mechanism).
 """
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
 
 import ipywidgets as widgets
-import numpy as np
 from matplotlib.figure import Figure
 
-from cbf_lab.course.panel import figure_output
+from cbf_lab.course.panel import Panel
 from cbf_lab.course.widgets import SLIDERS as PANEL_SLIDERS
 from cbf_lab.course.widgets import draw, make_slider, rerun
 from cbf_lab.errors import StateError
@@ -35,7 +37,7 @@ from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
 
 __all__ = ["EXTRA_SLIDERS", "SLIDERS", "ScrubPanel", "draw_at", "make_extra_slider", "params_with", "scrub_panel",
-           "state_at"]
+           "scrub_view", "state_at"]
 
 #: Controls this module adds to those of :func:`cbf_lab.course.widgets.make_slider`.
 EXTRA_SLIDERS = ("gamma_theta", "R_1", "R_2")
@@ -176,34 +178,71 @@ def draw_at(record: Record, t: float, *, title: str | None = None) -> Figure:
     return fig
 
 
-class ScrubPanel(widgets.VBox):
-    """The widget :func:`scrub_panel` returns.
+def scrub_view(
+    scenario: Scenario,
+    params: Params,
+    *,
+    t: float,
+    title: str | None = None,
+    fixed: dict[str, Any] | None = None,
+    last: dict[tuple, Record] | None = None,
+    **values: Any,
+) -> tuple[Record, Figure]:
+    """The scrub panel's view: the run of the slider ``values``, drawn at time ``t``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    params : Params
+        The parameter set the panel started from.
+    t : float
+        Time of the scene, s (>= 0).
+    title : str or None
+        Figure title (None: the scenario's title).
+    fixed : dict or None
+        Further keywords for every :func:`cbf_lab.course.widgets.rerun`.
+    last : dict or None
+        The latest run by its slider values: a time change draws it again without a new
+        simulation; other values replace it.
+    **values
+        Parameter slider values by name (:data:`SLIDERS`).
+
+    Returns
+    -------
+    record : Record
+    figure : matplotlib.figure.Figure
+        :func:`draw_at` of the run at ``t``.
+
+    Raises
+    ------
+    cbf_lab.errors.StateError
+        For an unknown slider, a bad R entry or a bad time.
+    """
+    last = {} if last is None else last
+    key = tuple(sorted(values.items()))
+    if key not in last:
+        run = rerun(scenario, params, **params_with(params, values), **(fixed or {}))
+        last.clear()
+        last[key] = run
+    record = last[key]
+    return record, draw_at(record, t, title=title)
+
+
+class ScrubPanel(Panel):
+    """The widget :func:`scrub_panel` returns: a :class:`cbf_lab.course.panel.Panel` whose view is :func:`scrub_view`.
 
     Attributes
     ----------
-    controls : dict of str to ipywidgets.ValueWidget
-        Parameter sliders by name; ``controls["t"]`` is the time slider.
-    output : ipywidgets.Output
-        Where the figure is shown.
-    record : Record or None
-        The run of the current parameter values.
-    figure : matplotlib.figure.Figure or None
-        The figure last drawn.
-    runs : int
-        Simulations run so far (a time change does not simulate).
-    draws : int
-        Figures drawn so far.
+    record : Record
+        The run of the current parameter values (the same object while only the time changes).
+    controls, output, figure, runs
+        As in :class:`cbf_lab.course.panel.Panel`; ``controls["t"]`` is the time slider.
     """
 
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.controls: dict[str, widgets.ValueWidget] = {}
-        self.output = widgets.Output()
-        self.record: Record | None = None
-        self.figure: Figure | None = None
-        self.runs = 0
-        self.draws = 0
-        self._key: tuple | None = None
+    @property
+    def record(self) -> Record:
+        """The run of the current parameter values."""
+        return self.result[0]
 
 
 def scrub_panel(
@@ -249,28 +288,13 @@ def scrub_panel(
     t0 = float(t0)
     if not (math.isfinite(t0) and 0 <= t0 <= params.t_max):
         raise StateError(f"scrub: t0 must be in [0, {params.t_max:g}] s, got {t0!r}")
-    panel = ScrubPanel()
     start = {"obstacle_speed_scale": 1.0, "R_1": params.R[0], "R_2": params.R[1]}
+    controls = {}
     for name in sliders:
         value = start[name] if name in start else getattr(params, name)
-        panel.controls[name] = make_extra_slider(name, value) if name in EXTRA_SLIDERS else make_slider(name, value)
-    panel.controls["t"] = widgets.FloatSlider(
+        controls[name] = make_extra_slider(name, value) if name in EXTRA_SLIDERS else make_slider(name, value)
+    controls["t"] = widgets.FloatSlider(
         value=t0, min=0.0, max=params.t_max, step=params.dt, description="time t (s)", readout_format=".1f",
         continuous_update=False, style={"description_width": "11em"}, layout=widgets.Layout(width="30em"))
-
-    def refresh(_change: Any = None) -> None:
-        values = {name: panel.controls[name].value for name in sliders}
-        key = tuple(sorted(values.items()))
-        if key != panel._key:
-            panel.record = rerun(scenario, params, **params_with(params, values), **fixed)
-            panel._key = key
-            panel.runs += 1
-        panel.figure = draw_at(panel.record, panel.controls["t"].value, title=title)
-        panel.draws += 1
-        panel.output.outputs = (figure_output(panel.figure),)  # the series' one way to show a figure
-
-    for control in panel.controls.values():
-        control.observe(refresh, names="value")
-    panel.children = (widgets.VBox(list(panel.controls.values())), panel.output)
-    refresh()
-    return panel
+    view = functools.partial(scrub_view, scenario, params, title=title, fixed=fixed, last={})
+    return ScrubPanel(view, controls)
