@@ -43,7 +43,6 @@ def test_step_picture_of_a_free_step_is_outside_the_cone(pocket):
 def test_figures_of_runs(pocket):
     sc, p, rec = pocket
     assert len(view.fig_escapes({"none": rec, "again": rec}).axes) == 2
-    assert "deadlocked" in view.fig_liveness(rec).axes[0].get_title()
 
 
 def test_escape_panel_reruns_on_change(pocket):
@@ -53,4 +52,4 @@ def test_escape_panel_reruns_on_change(pocket):
     panel.controls["escape"].value = "planner"
     assert panel.runs == 2 and panel.record.params.escape == "planner" and panel.record.outcome == "arrived"
     with pytest.raises(ValueError, match="unknown scenario"):
-        view.run_choice({"pocket": (sc, p)}, "elsewhere", "none")
+        view.escape_view({"pocket": (sc, p)}, "elsewhere", "none")

@@ -27,8 +27,8 @@ from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
 from cbf_lab.simulation import make_cbf, simulate
 
-__all__ = ["StepPicture", "step_picture", "fig_control_plane", "fig_escapes", "fig_liveness", "run_choice",
-           "escape_panel", "escape_view", "EscapePanel"]
+__all__ = ["StepPicture", "step_picture", "fig_control_plane", "fig_escapes", "escape_panel", "escape_view",
+           "EscapePanel"]
 
 
 @dataclass
@@ -174,24 +174,6 @@ def fig_escapes(records: dict[str, Record], title: str = "", key: str = "escape"
     return fig
 
 
-def fig_liveness(record: Record, title: str = "") -> Figure:
-    """Distance to the goal and the detector's class of every step (deadlocked steps shaded)."""
-    fig = Figure(figsize=(8.0, 3.2), layout="constrained")
-    ax = fig.add_subplot(1, 1, 1)
-    dist = np.hypot(*(record.state[:, :2] - record.goal[:2]).T)
-    ax.plot(record.t, dist, color="C0", label="distance to goal")
-    dead = np.flatnonzero(record.liveness == 1)
-    if dead.size:
-        ax.fill_between(record.t[:-1], 0, dist.max(), where=record.liveness == 1, step="post", color="C3",
-                        alpha=0.2, label="detector: deadlocked")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("distance to goal (m)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title or f"{record.title}: {record.outcome} (step {record.outcome_step})", fontsize=10)
-    return fig
-
-
 class EscapePanel(Panel):
     """The panel :func:`escape_panel` returns: two dropdowns above the run's figure.
 
@@ -210,17 +192,18 @@ class EscapePanel(Panel):
 
 
 def escape_view(scenarios: dict[str, tuple[Scenario, Params]], label: str, escape: str) -> tuple[Record, Figure]:
-    """The view of :func:`escape_panel`: the run of scenario ``label`` under ``escape`` and its figure."""
-    record = run_choice(scenarios, label, escape)
-    return record, draw(record, title=f"{label}, escape = {escape}")
+    """The view of :func:`escape_panel`: the run of scenario ``label`` under its parameters and ``escape``, and its figure.
 
-
-def run_choice(scenarios: dict[str, tuple[Scenario, Params]], label: str, escape: str) -> Record:
-    """The run a panel shows: scenario ``label`` under its parameters and ``escape``."""
+    Raises
+    ------
+    ValueError
+        For a label not in ``scenarios``.
+    """
     if label not in scenarios:
         raise ValueError(f"unknown scenario {label!r}; known: {', '.join(scenarios)}")
     scenario, params = scenarios[label]
-    return simulate(scenario, params, escape=escape)
+    record = simulate(scenario, params, escape=escape)
+    return record, draw(record, title=f"{label}, escape = {escape}")
 
 
 def escape_panel(scenarios: dict[str, tuple[Scenario, Params]], escapes: Sequence[str] = tuple(ESCAPES),
