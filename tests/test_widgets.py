@@ -1,4 +1,4 @@
-"""The notebooks' explorer panels (cbf_lab.course.panel, cbf_lab.course.widgets), headless.
+"""The notebooks' explorer panels (cbf_lab.course.panel, cbf_lab.course.widgets, with and without a time slider), headless.
 
 A panel calls its view once when it is built and again on every change of a control's
 value, also in plain pytest (no kernel), and puts the figure as PNG into its Output
@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import functools
+import math
 import struct
 
 import ipywidgets as widgets
@@ -19,10 +20,11 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from cbf_lab.errors import ScenarioError
+from cbf_lab.errors import ScenarioError, StateError
 from cbf_lab.params import load_params
 from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario
+from cbf_lab.simulation import simulate
 from cbf_lab.course.panel import Panel, error_output, figure_of, figure_output
 from cbf_lab.course.widgets import (
     SLIDERS,
@@ -381,3 +383,80 @@ def test_panel_rejects_unknown_names(s1) -> None:
         scenario_panel(scenario, params, sliders=("beta",))
     with pytest.raises(ValueError, match="focus"):
         scenario_panel(scenario, params, focus="middle")
+
+
+# ---------------------------------------------------------------------------- the time slider (scrub through a run)
+@pytest.fixture(scope="module")
+def s1_record(s1):
+    return simulate(*s1)
+
+
+def test_view_at_a_time_marks_it_and_the_end(s1, s1_record) -> None:
+    scenario, params = s1
+    last: dict = {}
+    view = scenario_view(scenario, params, t=4.5, last=last)
+    np.testing.assert_array_equal(view.record.state, s1_record.state)
+    assert view.figure.axes[0].get_title() == "scene at t = 4.5 s"
+    vlines = [ln.get_xdata()[0] for ln in view.figure.axes[1].lines if ln.get_linestyle() == ":"]
+    assert 4.5 in vlines
+    late = scenario_view(scenario, params, t=18.0, last=last)   # S1 arrives at 13.5 s
+    assert late.record is view.record                           # the same changes: no new simulation
+    assert late.figure.axes[0].get_title() == f"scene at t = {s1_record.t[-1]:.1f} s (run ended; asked for t = 18.0 s)"
+    at_end = scenario_view(scenario, params, t=float(s1_record.t[-1]), last=last)
+    assert "run ended" not in at_end.figure.axes[0].get_title()
+
+
+@pytest.mark.parametrize("t", [math.nan, math.inf, -0.1, "soon"])
+def test_view_refuses_bad_times(s1, t) -> None:
+    with pytest.raises(StateError, match="time"):
+        scenario_view(*s1, t=t)
+
+
+def test_rerun_sets_one_entry_of_R(s1) -> None:
+    scenario, params = s1
+    assert params.R == (2.0, 2.0)
+    short = dataclasses.replace(params, t_max=0.5)
+    assert rerun(scenario, short, R_2=0.5).params.R == (2.0, 0.5)
+    assert rerun(scenario, short, R_1=1.0, R_2=3.0).params.R == (1.0, 3.0)
+    for bad in ({"R_1": 0.0}, {"R_2": -1.0}, {"R_1": math.nan}, {"R_2": math.inf}):
+        with pytest.raises(ScenarioError, match="'R'"):
+            rerun(scenario, short, **bad)
+
+
+def test_time_slider_redraws_without_rerunning(s1) -> None:
+    scenario, params = s1
+    panel = scenario_panel(scenario, params, sliders=("alpha",), t0=2.3)
+    assert list(panel.controls) == ["alpha", "t"] and panel.runs == 1   # the time slider last; one figure
+    assert panel.figure.axes[0].get_title() == "scene at t = 2.3 s"
+    first, png = panel.record, shown_png(panel)
+    panel.controls["t"].value = 4.5
+    assert panel.runs == 2 and panel.record is first                   # redrawn, not rerun
+    assert panel.figure.axes[0].get_title() == "scene at t = 4.5 s" and shown_png(panel) != png
+    panel.controls["alpha"].value = 0.5                                 # a parameter reruns and keeps the time
+    assert panel.runs == 3 and panel.record is not first and panel.record.params.alpha == 0.5
+    assert panel.figure.axes[0].get_title() == "scene at t = 4.5 s"
+
+
+def test_panel_record_with_an_R_slider_equals_a_direct_simulation(s1) -> None:
+    scenario, params = s1
+    panel = scenario_panel(scenario, params, sliders=("gamma_d", "R_1"), t0=0.0)
+    panel.controls["R_1"].value = 1.0
+    direct = simulate(scenario, dataclasses.replace(params, R=(1.0, 2.0)))
+    np.testing.assert_array_equal(panel.record.state, direct.state)
+
+
+def test_unicycle_panel_has_gamma_theta_and_R_sliders() -> None:
+    scenario, params = load_scenario("unicycle"), load_params("paper", "unicycle")
+    panel = scenario_panel(scenario, params, sliders=("gamma_theta", "R_2"), t0=5.4)
+    assert panel.controls["gamma_theta"].value == params.gamma_theta
+    assert panel.controls["R_2"].value == pytest.approx(params.R[1])
+    assert all(not c.continuous_update for c in panel.controls.values())
+    panel.controls["gamma_theta"].value = 1.0
+    assert panel.record.params.gamma_theta == 1.0 and panel.runs == 2
+
+
+def test_panel_refuses_times_outside_the_run(s1) -> None:
+    scenario, params = s1
+    for t0 in (-1.0, 25.0, math.nan):
+        with pytest.raises(StateError, match="t0"):
+            scenario_panel(scenario, params, t0=t0)

@@ -13,10 +13,12 @@ a browser:
   scene, the CBF values and the controls), for any outcome: a run that timed out or ended
   in an infeasible QP is drawn up to its last step and the title says what happened;
 - :func:`scenario_view` is the panels' view: :func:`rerun`, then :func:`draw` at the state
-  asked for;
+  asked for (the end, the closest approach, or a time);
 - :func:`scenario_panel` wires sliders to :func:`scenario_view` with the series' one panel
   mechanism, :class:`cbf_lab.course.panel.Panel` (sliders with ``continuous_update=False``,
-  so a run starts when the slider is released, not on every pixel of the drag).
+  so a run starts when the slider is released, not on every pixel of the drag). With a
+  time slider (``t0``), moving it only redraws the scene at that time (no new simulation);
+  moving a parameter slider reruns the scenario and keeps the time.
 
 Nothing here uses pyplot: figures are :class:`matplotlib.figure.Figure` objects.
 """
@@ -33,7 +35,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from cbf_lab.course.panel import Panel
-
+from cbf_lab.errors import StateError
 from cbf_lab.params import Params
 from cbf_lab.output.plotting import draw_scene, plot_cbf, plot_controls, scene_extent
 from cbf_lab.record import Record
@@ -45,8 +47,10 @@ __all__ = [
     "scenario_panel", "scenario_view", "sweep", "with_obstacle_speed",
 ]
 
-#: Names :func:`scenario_panel` knows how to make a control for, in display order.
-SLIDERS = ("alpha", "gamma_d", "slack_weight", "M", "obstacle_speed_scale", "dh_dt")
+#: Names :func:`scenario_panel` knows how to make a control for, in display order: the gains of
+#: eqs. (24b)-(24d), the slack weight, M, the obstacles' speed, dh/dt on or off, and the entries of
+#: the control weight ``R = diag(R_1, R_2)`` of eq. (24a) (``R_1``: v_x or v, ``R_2``: v_y or omega).
+SLIDERS = ("alpha", "gamma_d", "slack_weight", "M", "obstacle_speed_scale", "dh_dt", "gamma_theta", "R_1", "R_2")
 
 
 def with_obstacle_speed(scenario: Scenario, scale: float) -> Scenario:
@@ -92,6 +96,8 @@ def rerun(
     M: int | None = None,
     obstacle_speed_scale: float | None = None,
     dh_dt: bool | None = None,
+    R_1: float | None = None,
+    R_2: float | None = None,
     solver: str | None = None,
     **overrides: Any,
 ) -> Record:
@@ -111,6 +117,8 @@ def rerun(
         Multiply every obstacle's speed (see :func:`with_obstacle_speed`); None or 1 keeps it.
     dh_dt : bool or None
         False drops the time-varying term dh/dt of eq. (17).
+    R_1, R_2 : float or None
+        New first or second diagonal entry of the control weight ``R`` of eq. (24a).
     solver : str or None
         qpsolvers backend (None: ``params.solver``).
     **overrides
@@ -134,6 +142,8 @@ def rerun(
                if v is not None}
     # No casts: Params checks the types (M = 24.9 or dh_dt = "no" is refused, not truncated or coerced).
     changes.update(overrides)
+    if R_1 is not None or R_2 is not None:
+        changes["R"] = (params.R[0] if R_1 is None else R_1, params.R[1] if R_2 is None else R_2)
     changed = [f"{k}={_fmt(v)}" for k, v in changes.items() if k != "name" and getattr(params, k, v) != v]
     if obstacle_speed_scale is not None and float(obstacle_speed_scale) != 1.0:
         scenario = with_obstacle_speed(scenario, obstacle_speed_scale)
@@ -282,7 +292,8 @@ def make_slider(name: str, value: Any) -> widgets.ValueWidget:
     name : str
         One of :data:`SLIDERS`.
     value : float, int or bool
-        Initial value (for ``slack_weight``, the slack weight p between 1 and 1e5, on a log slider).
+        Initial value (for ``slack_weight``, the slack weight p between 1 and 1e5, and for
+        ``R_1`` / ``R_2`` a weight between 0.01 and 100, on log sliders).
 
     Returns
     -------
@@ -311,6 +322,11 @@ def make_slider(name: str, value: Any) -> widgets.ValueWidget:
                                    **common)
     if name == "dh_dt":
         return widgets.Checkbox(value=bool(value), description="include dh/dt", style=style, layout=layout)
+    if name == "gamma_theta":
+        return widgets.FloatSlider(value=value, min=0.1, max=10.0, step=0.1, description="gamma_theta (1/s)", **common)
+    if name in ("R_1", "R_2"):
+        return widgets.FloatLogSlider(value=value, base=10, min=-2, max=2, step=0.1,
+                                      description=f"R entry {name[-1]} (weight)", readout_format=".3g", **common)
     raise ValueError(f"no slider for {name!r}; known: {', '.join(SLIDERS)}")
 
 
@@ -326,7 +342,9 @@ def scenario_view(
     params: Params,
     *,
     focus: str = "end",
+    t: float | None = None,
     title: str | None = None,
+    last: dict[str, Record] | None = None,
     **changes: Any,
 ) -> ScenarioView:
     """The explorers' view: rerun the scenario with some parameters changed and draw the run.
@@ -337,12 +355,18 @@ def scenario_view(
     params : Params
         The parameter set to start from (not modified).
     focus : {"end", "closest"}
-        State drawn in the scene panel: the last one, or the one with the smallest exact
-        clearance (where a collision is deepest).
+        State drawn in the scene panel when ``t`` is None: the last one, or the one with the
+        smallest exact clearance (where a collision is deepest).
+    t : float or None
+        Time of the scene, s (>= 0): the recorded state closest to it; after the end of the
+        run the last state is drawn and the scene's title says so.
     title : str or None
         Title of the figure (None: the scenario's title).
+    last : dict or None
+        The latest run by its changes: the same changes draw it again without a new
+        simulation (a time slider's move); other changes replace it.
     **changes
-        Keywords of :func:`rerun` (``alpha``, ``M``, ``obstacle_speed_scale``, ``dh_dt``, ...).
+        Keywords of :func:`rerun` (``alpha``, ``M``, ``obstacle_speed_scale``, ``dh_dt``, ``R_1``, ...).
 
     Returns
     -------
@@ -353,16 +377,32 @@ def scenario_view(
     ------
     ValueError
         For an unknown focus.
+    cbf_lab.errors.StateError
+        If ``t`` is not a finite number >= 0.
     cbf_lab.errors.ScenarioError
         If a changed value is invalid.
     """
     if focus not in ("end", "closest"):
         raise ValueError(f"focus must be 'end' or 'closest', got {focus!r}")
-    record = rerun(scenario, params, **changes)
+    if t is not None and not (isinstance(t, (int, float)) and np.isfinite(t) and t >= 0):
+        raise StateError(f"scenario view: time must be a finite number >= 0 s, got {t!r}")
+    key = repr(sorted(changes.items()))
+    if last is None or key not in last:
+        record = rerun(scenario, params, **changes)
+        if last is not None:
+            last.clear()
+            last[key] = record
+    record = last[key] if last is not None else record
     k = None
-    if focus == "closest" and record.clearance.size:
+    if t is not None:
+        k = record.index_at(t)
+    elif focus == "closest" and record.clearance.size:
         k = int(np.argmin(record.clearance.min(axis=1)))
-    return ScenarioView(record, draw(record, k, title=title))
+    fig = draw(record, k, title=title)
+    if t is not None and t > record.t[-1] + record.params.dt / 2:
+        ax = fig.axes[0]
+        ax.set_title(f"{ax.get_title()} (run ended; asked for t = {float(t):.1f} s)")
+    return ScenarioView(record, fig)
 
 
 class ScenarioPanel(Panel):
@@ -391,6 +431,7 @@ def scenario_panel(
     sliders: Sequence[str] = ("alpha", "gamma_d", "slack_weight", "M", "obstacle_speed_scale"),
     *,
     focus: str = "end",
+    t0: float | None = None,
     title: str | None = None,
     **fixed: Any,
 ) -> ScenarioPanel:
@@ -400,11 +441,16 @@ def scenario_panel(
     ----------
     scenario : Scenario
     params : Params
-        Starting values of the sliders (``obstacle_speed_scale`` starts at 1).
+        Starting values of the sliders (``obstacle_speed_scale`` starts at 1, ``R_1`` and
+        ``R_2`` at the entries of ``params.R``).
     sliders : sequence of str
         Which controls to show, from :data:`SLIDERS`.
     focus : {"end", "closest"}
-        State drawn in the scene panel (see :func:`scenario_view`).
+        State drawn in the scene panel (see :func:`scenario_view`) without a time slider.
+    t0 : float or None
+        With a number, a time slider (last, from 0 to ``params.t_max``, starting at ``t0`` s)
+        scrubs through the run: moving it only redraws; a parameter slider reruns and keeps
+        the time.
     title : str or None
         Title of the figure (None: the scenario's title).
     **fixed
@@ -420,15 +466,24 @@ def scenario_panel(
     ------
     ValueError
         For an unknown slider name or focus.
+    cbf_lab.errors.StateError
+        For a ``t0`` outside [0, t_max].
     """
     if focus not in ("end", "closest"):
         raise ValueError(f"focus must be 'end' or 'closest', got {focus!r}")
-    start = {"obstacle_speed_scale": 1.0}
+    start = {"obstacle_speed_scale": 1.0, "R_1": params.R[0], "R_2": params.R[1]}
     controls = {}
     for name in sliders:
         if name not in SLIDERS:
             raise ValueError(f"no slider for {name!r}; known: {', '.join(SLIDERS)}")
         value = start[name] if name in start else getattr(params, name)
         controls[name] = make_slider(name, value)
-    view = functools.partial(scenario_view, scenario, params, focus=focus, title=title, **fixed)
+    if t0 is not None:
+        if not (isinstance(t0, (int, float)) and np.isfinite(t0) and 0 <= t0 <= params.t_max):
+            raise StateError(f"scenario panel: t0 must be in [0, {params.t_max:g}] s, got {t0!r}")
+        controls["t"] = widgets.FloatSlider(
+            value=float(t0), min=0.0, max=params.t_max, step=params.dt, description="time t (s)",
+            readout_format=".1f", continuous_update=False, style={"description_width": "11em"},
+            layout=widgets.Layout(width="30em"))
+    view = functools.partial(scenario_view, scenario, params, focus=focus, title=title, last={}, **fixed)
     return ScenarioPanel(view, controls)
