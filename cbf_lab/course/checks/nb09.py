@@ -57,11 +57,12 @@ def _convex(rng: np.random.Generator, centre: np.ndarray, radius: float) -> np.n
 
 
 def _to_edges(points: np.ndarray, vertices: np.ndarray) -> float:
-    """Smallest distance from the points (k, 2) to the polygon's edges (a hint's alternative), m."""
-    a, b = vertices, np.roll(vertices, -1, axis=0)
-    ab, ap = b - a, points[:, None, :] - a[None]
-    t = np.clip((ap * ab).sum(-1) / (ab * ab).sum(-1), 0.0, 1.0)
-    return float(np.linalg.norm(ap - t[..., None] * ab, axis=-1).min())
+    """Smallest distance from the points (k, 2) to the polygon's edges (a hint's alternative), m.
+
+    Through the library's polygon field (|sdf| is the distance to the boundary), so that the checker
+    does not ship a line of the exercise's solution.
+    """
+    return float(np.abs(Polygon(vertices).sdf(points)[0]).min())
 
 
 @exercise("09.2", "the distance of two disjoint convex polygons from their vertices (the vertex lemma)", hide=LEMMA)
