@@ -10,6 +10,11 @@
   Both studies check every flag and every run (the horizon's steps, each method's rows and
   memory on each scenario) in this process before the first run starts, and run locally
   (``--n-jobs``) or on a Dask cluster (``--scheduler``).
+- ``fleet FILE.toml --out DIR [--mode M] [--params ...] [--sensing R] [--resolve rhr|none]
+  [--no-animation]``: a fleet scene (:mod:`cbf_lab.fleet`); writes NAME.npz (the FleetRecord),
+  NAME.gif (the animation) and NAME_summary.json.
+- ``study fleet --out DIR [--seeds 0-19] [--ns 2,4,8,16,32] [--modes ...]``: the fleet study on the
+  antipodal swap (fleet.md, fleet.json, fleet.png; :mod:`cbf_lab.study.fleet`).
 - ``course student|grade ...``: the course's student edition and grading (:mod:`cbf_lab.course.cli`).
 
 Every input is checked before anything is written. ``reproduce`` writes into a staging folder
@@ -34,6 +39,7 @@ import numpy as np
 
 from cbf_lab.config import CBF_METHODS, ESCAPES
 from cbf_lab.errors import ArgumentError, CbfLabError, ScenarioError
+from cbf_lab.fleet.modes import MODES as FLEET_MODES
 from cbf_lab.files import atomic_write, check_out_dir, check_targets, results_folder, safe_name, write_files
 from cbf_lab.params import Params, load_params
 from cbf_lab.record import Record
@@ -71,9 +77,10 @@ exit status:
   {EXIT_INFEASIBLE}    simulate: the QP of eq. (24) became infeasible (the record up to that step is written)
   {EXIT_SOLVER_FAILURE}    simulate: the QP backend failed on a feasible QP (the record is written)
   {EXIT_TIMED_OUT}    simulate: timed out at t_max without reaching the goal (a failure of the task:
-       the record is written)
+       the record is written); fleet: a robot had not arrived at t_max
   {EXIT_UNSAFE}    simulate: the run collided (the robot's body overlapped an obstacle: exact clearance
-       below -{COLLISION_TOL:g} m, outcome "collided") or holds a NaN or an infinity; takes precedence over 3-5
+       below -{COLLISION_TOL:g} m, outcome "collided") or holds a NaN or an infinity; takes precedence over 3-5;
+       fleet: a robot collided with another robot or an obstacle (the same verdict)
   130  interrupted by Ctrl-C (SIGINT), 143 by SIGTERM; no partial results are left behind
 """
 
@@ -252,6 +259,57 @@ def simulate_file(path: Path, out: Path, params_name: str = "paper", solver: str
     write_files(dict(zip(targets, writers)), before_commit=_stop_if_signalled)
     _progress(name, rec)
     return rec
+
+
+def fleet_file(path: str, out: Path, mode: str | None = None, params_name: str = "paper", sensing: float | None = None,
+               resolve: str = "rhr", animation: bool = True):
+    """``fleet``: simulate a fleet scene and write NAME.npz, NAME.gif and NAME_summary.json as one unit.
+
+    The scene, the flags, ``out`` and the targets are checked before the run; the files are
+    written together (:func:`cbf_lab.files.write_files`): all new, or on any failure all old.
+    Returns the :class:`~cbf_lab.fleet.record.FleetRecord`.
+    """
+    import json
+
+    from cbf_lab.fleet import load_fleet, simulate_fleet
+    from cbf_lab.fleet.simulate import SENSING_RADIUS
+
+    fleet = load_fleet(path)
+    check_out_dir(out)
+    name = safe_name(fleet.name, str(path))
+    targets = [out / f"{name}.npz", out / f"{name}_summary.json", *((out / f"{name}.gif",) if animation else ())]
+    check_targets(targets)
+    rec = simulate_fleet(fleet, params_name, mode, sensing=SENSING_RADIUS if sensing is None else sensing,
+                         resolve=resolve)
+    summary = rec.summary()
+    text = json.dumps(summary, indent=2) + "\n"
+    writers = [rec.write_npz, lambda fh: fh.write(text.encode())]
+    if animation:
+        from cbf_lab.output.fleet_animation import encode
+
+        data = encode(rec, "gif")
+        writers.append(lambda fh: fh.write(data))
+    out.mkdir(parents=True, exist_ok=True)
+    write_files(dict(zip(targets, writers)), before_commit=_stop_if_signalled)
+    t_goal = summary["time_to_goal_max_s"]
+    print(f"{name}: {rec.n} robots, mode {rec.mode}: safety {summary['safety_rate']:.3f}, arrival "
+          f"{summary['arrival_rate']:.3f}, success {summary['success_rate']:.3f}; last arrival "
+          f"{'-' if t_goal is None else f'{t_goal:.1f} s'}; median step {summary['agent_step_ms_median']:.3f} ms "
+          f"per agent; wrote {', '.join(p.name for p in targets)} to {out}")
+    return rec
+
+
+def fleet_outcome(rec) -> tuple[int, str]:
+    """Exit status and reason of a fleet run: 6 when a robot collided, 5 when one had not arrived, else 0."""
+    if rec.collided.any():
+        first = next(c for c in rec.collisions if c is not None)
+        who = rec.names[int(np.flatnonzero(rec.collided)[0])]
+        return EXIT_UNSAFE, f"robot {who!r} {first.message}"
+    if not rec.reached.all():
+        late = [rec.names[r] for r in np.flatnonzero(~rec.reached)]
+        return EXIT_TIMED_OUT, (f"{len(late)} of {rec.n} robots had not arrived at t_max = {rec.t[-1]:.1f} s: "
+                                f"{', '.join(late[:8])}{' ...' if len(late) > 8 else ''}")
+    return EXIT_OK, ""
 
 
 def run_outcome(rec: Record) -> tuple[int, str]:
@@ -447,6 +505,19 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"sampling: the escape every method uses (one of {', '.join(ESCAPES)}; default none); "
                          "bakeoff: comma-separated escapes (default: all)")
     st.add_argument("--sets", default=None, help="bakeoff: comma-separated sets of study,paper,deadlock (default: all)")
+    fp = sub.add_parser("fleet", help="simulate a fleet scene of whole-body robots", epilog=EXIT_CODES,
+                        formatter_class=fmt,
+                        description="Simulate a fleet scene (cbf_lab.fleet) and write NAME.npz, NAME.gif and "
+                                    "NAME_summary.json into --out (NAME: the scene's name).")
+    fp.add_argument("scene", type=_nonempty("the scene file"), help="fleet scene .toml file (or a shipped name)")
+    fp.add_argument("--out", type=_folder, required=True, help="output folder")
+    fp.add_argument("--mode", choices=FLEET_MODES, default=None, help="fleet mode (default: exact-reciprocal)")
+    fp.add_argument("--params", type=_nonempty("--params"), default="paper",
+                    help="parameter set of each robot's dynamics: paper (default), authors")
+    fp.add_argument("--sensing", type=float, default=None, help="sensing radius in metres, at most 6 (default 5)")
+    fp.add_argument("--resolve", choices=("rhr", "none"), default="rhr",
+                    help="deadlock resolution: right-hand rule and stall escape (default), or none")
+    fp.add_argument("--no-animation", action="store_true", help="write the record and the summary only")
     sub.add_parser("course", add_help=False, help="the course: student edition and grading (see course --help)")
     return parser
 
@@ -478,6 +549,12 @@ def main(argv: list[str] | None = None) -> int:
                                                        args.escape, not args.no_figures))
             if status:
                 print(f"{args.scenario}: {reason}", file=sys.stderr)
+            return status
+        elif args.command == "fleet":
+            status, reason = fleet_outcome(fleet_file(args.scene, args.out, args.mode, args.params, args.sensing,
+                                                      args.resolve, not args.no_animation))
+            if status:
+                print(f"{args.scene}: {reason}", file=sys.stderr)
             return status
         elif args.command == "study":
             run_study(args.kind, args.out, args.seeds, args.methods, args.n_jobs, args.scheduler, args.t_max,

@@ -810,3 +810,8 @@ def _members(fh: BinaryIO, file: str) -> dict[str, tuple[tuple[int, ...], np.dty
                                         "damaged file")
             out[name] = (tuple(int(n) for n in shape), dtype)
     return out
+
+
+#: The shape and dtype each member of an ``.npz`` declares, checked against the archive before any
+#: array is read (public for the other saved records of the package: :mod:`cbf_lab.fleet.record`).
+npz_members = _members

@@ -186,7 +186,7 @@ class Scenario:
         assert polygon is not None
         if self.robot_parts:
             given = (shown or {}).get("robot_parts", self.robot_parts)
-            _check_parts_cover(file, polygon, np.asarray(self.robot_parts), given)
+            check_parts_cover(file, polygon, np.asarray(self.robot_parts), given)
         robot_w = polygon.transformed(self.start, self.start_heading)
         for i, obs in enumerate(self.obstacles):
             placed = obs.shape.transformed(obs.position, 0.0)
@@ -399,7 +399,7 @@ def read_scenario_fields(data: Mapping[str, Any], file: str) -> tuple[dict[str, 
     goal = top.table("goal")
     goal.allow(_GOAL_KEYS, _GOAL_REFUSED)
     values["goal"] = read(goal, "position", "goal", MISSING, "a list of 2 numbers")
-    values["obstacles"] = tuple(_obstacle(t) for t in top.tables("obstacles"))
+    values["obstacles"] = tuple(obstacle_from_table(t) for t in top.tables("obstacles"))
     values["source"] = file
     return values, {"robot_parts": parts.tolist()}
 
@@ -433,8 +433,11 @@ def checked_scenario(file: str, values: Mapping[str, Any], shown: Mapping[str, A
     return scenario
 
 
-def _check_parts_cover(file: str, polygon: Polygon, parts_b: np.ndarray, shown: Any) -> None:
-    """Refuse ``[robot].parts`` whose union is not the polygon of ``[robot].vertices`` (both in one frame)."""
+def check_parts_cover(file: str, polygon: Polygon, parts_b: np.ndarray, shown: Any, key: str = FILE_KEYS["robot_parts"],
+                      vertices_key: str = "[robot].vertices") -> None:
+    """Refuse ``[robot].parts`` whose union is not the polygon of ``[robot].vertices`` (both in one frame).
+
+    ``key`` and ``vertices_key`` name the two keys in the message (a fleet's ``robots[i].parts``)."""
     union = shapely.union_all(shapely.box(parts_b[:, 0], parts_b[:, 1], parts_b[:, 2], parts_b[:, 3]))
     outline = shapely.Polygon(polygon.vertices)
     # Discrete Hausdorff distance of the outlines, densified so that edges count, not only vertices;
@@ -444,15 +447,16 @@ def _check_parts_cover(file: str, polygon: Polygon, parts_b: np.ndarray, shown: 
     outside = float(union.difference(outline).area)
     if not (gap <= PARTS_TOLERANCE and uncovered + outside <= PARTS_TOLERANCE * outline.length):
         raise ScenarioError(
-            file, FILE_KEYS["robot_parts"], [list(map(float, p)) for p in shown],
-            f"the union of the parts is not the robot polygon [robot].vertices (outlines {gap:.3g} m apart; "
+            file, key, [list(map(float, p)) for p in shown],
+            f"the union of the parts is not the robot polygon {vertices_key} (outlines {gap:.3g} m apart; "
             f"{uncovered:.3g} m^2 of the robot uncovered, {outside:.3g} m^2 of parts outside it): the CBF would "
             f"protect a different robot; give parts whose union is the polygon, in the same frame as the vertices")
 
 
-def _obstacle(t: Table) -> MovingObstacle:
+def obstacle_from_table(t: Table) -> MovingObstacle:
     """One ``[[obstacles]]`` table, each value read with the check its obstacle field has
-    (:class:`~cbf_lab.dynamics.MovingObstacle` runs the same checks again)."""
+    (:class:`~cbf_lab.dynamics.MovingObstacle` runs the same checks again); a fleet's scene reads its
+    obstacles with it too (:mod:`cbf_lab.fleet.scene`)."""
     kind = t.choice("shape", OBSTACLE_SHAPES)
     t.allow(_OBSTACLE_KEYS[kind])
     name = t.read("name", check_label, t.path, "a string")

@@ -145,6 +145,7 @@ FORBIDDEN = {
     "geometry": ("cbf_lab.barriers", "cbf_lab.liveness", "cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
     "barriers": ("cbf_lab.liveness", "cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
     "liveness": ("cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
+    "fleet": ("cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
     "study": ("cbf_lab.course",),
 }
 
