@@ -11,9 +11,10 @@ resolve it with a right-hand-rule perturbation. Here two rules act on the goal e
    to its goal direction turned clockwise by :data:`RH_ANGLE`, as far away as the goal. Every
    robot does the same, so the swap becomes a roundabout; a robot that has arrived (or a parked
    one) is not oncoming, so the rule does not make robots circle an arrived neighbour;
-2. **stall escape, after one** (:class:`Resolver`): a robot that has moved less than
-   :data:`STALL_SPEED` x dt per step for :data:`STALL_TIME` s while farther than its arrival
-   tolerance + :data:`STALL_NEAR` from its goal steers for :data:`ESCAPE_TIME` s to its goal
+2. **stall escape, after one** (:class:`Resolver`): a robot that has come less than
+   :data:`STALL_SPEED` x :data:`STALL_TIME` closer to its goal in the last :data:`STALL_TIME` s
+   while farther than its arrival tolerance + :data:`STALL_NEAR` from it (stalled, or crawling
+   in a knot of robots) steers for :data:`ESCAPE_TIME` s to its goal
    direction turned by a right angle, clockwise first, anticlockwise on its next stall (the
    perturbation of :mod:`cbf_lab.liveness.perturb`, per robot).
 
@@ -44,8 +45,8 @@ RH_CONE = math.radians(60.0)
 RH_ONCOMING = math.radians(60.0)
 #: No turn within this distance of the goal, metres (so the rule never keeps a robot from arriving).
 RH_NEAR = 1.5
-#: A robot slower than this is stalled, m/s.
-STALL_SPEED = 0.05
+#: A robot whose distance to its goal shrinks slower than this is stalled, m/s.
+STALL_SPEED = 0.1
 #: ... after this long, s.
 STALL_TIME = 2.0
 #: ... unless it is within its arrival tolerance plus this of its goal, metres.
@@ -118,11 +119,11 @@ class Resolver:
         self.rule = rule
         self.dt = dt
         self.tolerance = np.asarray(tolerance, dtype=float)
-        self.still = np.zeros(n, dtype=int)          # consecutive stalled steps
         self.until = np.full(n, -1)                  # last step of the current escape
         self.side = np.ones(n)                       # +1 clockwise, -1 anticlockwise
         self.stall_steps = max(1, int(round(STALL_TIME / dt)))
         self.escape_steps = max(1, int(round(ESCAPE_TIME / dt)))
+        self.history = np.full((self.stall_steps + 1, n), np.nan)   # distance to the goal, the last steps
         self.escapes = 0
 
     def goals(self, k: int, positions: np.ndarray, velocities: np.ndarray, goals: np.ndarray, i: np.ndarray,
@@ -133,15 +134,15 @@ class Resolver:
         seen = right_hand_goals(positions, goals, i, j, gap)
         d = goals - positions
         dist = np.hypot(d[:, 0], d[:, 1])
-        slow = np.hypot(velocities[:, 0], velocities[:, 1]) < STALL_SPEED
+        self.history = np.roll(self.history, -1, axis=0)
+        self.history[-1] = dist
+        progress = self.history[0] - dist                        # NaN during the first STALL_TIME
         far = dist > self.tolerance + STALL_NEAR
-        self.still = np.where(slow & far & (k > self.until), self.still + 1, 0)
-        start = self.still >= self.stall_steps
+        start = far & (progress < STALL_SPEED * STALL_TIME) & (k > self.until + self.stall_steps)
         if start.any():
-            again = start & (k - self.until <= self.escape_steps + self.stall_steps) & (self.until >= 0)
+            again = start & (k - self.until <= self.escape_steps + 2 * self.stall_steps) & (self.until >= 0)
             self.side[again] = -self.side[again]
             self.until[start] = k + self.escape_steps
-            self.still[start] = 0
             self.escapes += int(start.sum())
         on = k <= self.until
         for sign in (1.0, -1.0):
