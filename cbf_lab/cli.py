@@ -397,6 +397,8 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
                                                     "by single commas, e.g. M24,exact")
         return items
 
+    if kind == "fleet":
+        raise ArgumentError(source, "kind", kind, "the fleet study has its own flags; call run_fleet_study")
     if kind == "bakeoff":
         check_out_dir(out)
         return _run_bakeoff(out, split("--methods", methods), split("--escape", escape), split("--sets", sets), seeds,
@@ -414,6 +416,44 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
     print(result.table_markdown())
     print(f"wrote {', '.join(p.name for p in paths.values())} to {out} "
           f"({result.meta['scenarios']} scenarios x {len(result.methods)} methods, "
+          f"{result.meta['backend']}, {result.meta['wall_time_s']:.1f} s)")
+    return result
+
+
+def run_fleet_study(out: Path, seeds: str | None = None, ns: str | None = None, modes: str | None = None,
+                    scenes: str | None = None, n_jobs: int | None = None, scheduler: str | None = None,
+                    t_max: float | None = None, partial: Path | None = None, progress: bool = True):
+    """``study fleet``: seeds x N x mode on the antipodal swap and the doorway (fleet.md, fleet.json, fleet.png).
+
+    With ``--partial FILE`` every finished run is appended to FILE (JSON lines) as it comes and a
+    run already there is skipped, so the same command resumes an interrupted study.
+    """
+    from cbf_lab.study.fleet import FLEET_NS, FLEET_SEEDS, SCENES, fleet_study, parse_seeds
+
+    source = "study fleet"
+    check_out_dir(out)
+
+    def names(flag: str, text: str | None, default):
+        if text is None:
+            return tuple(default)
+        items = tuple(v.strip() for v in text.split(","))
+        if not all(items):
+            raise ArgumentError(source, flag, text, "holds an empty name between commas")
+        return items
+
+    try:
+        n_list = tuple(int(v) for v in names("--ns", ns, map(str, FLEET_NS)))
+    except ValueError:
+        raise ArgumentError(source, "--ns", ns, "give robot counts as a comma list, e.g. 2,4,8") from None
+    seed_list = FLEET_SEEDS if seeds is None else parse_seeds(str(seeds), source)
+    if t_max is not None and not (np.isfinite(t_max) and 0 < t_max <= 3600):
+        raise ArgumentError(source, "--t-max", t_max, "must be a number of seconds in (0, 3600]")
+    result = fleet_study(seed_list, n_list, names("--modes", modes, FLEET_MODES), scenes=names("--scenes", scenes, SCENES),
+                         t_max=60.0 if t_max is None else t_max, n_jobs=n_jobs, client=scheduler, partial=partial,
+                         progress=progress)
+    paths = result.save(out)
+    print(result.markdown())
+    print(f"wrote {', '.join(p.name for p in paths.values())} to {out} ({result.meta['runs']} runs, "
           f"{result.meta['backend']}, {result.meta['wall_time_s']:.1f} s)")
     return result
 
@@ -487,11 +527,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-figures", action="store_true", help="write the record only (no figures, no matplotlib)")
     st = sub.add_parser("study", help="run a study over the seeded random scenarios", epilog=EXIT_CODES,
                         formatter_class=fmt)
-    st.add_argument("kind", choices=["sampling", "bakeoff"],
+    st.add_argument("kind", choices=["sampling", "bakeoff", "fleet"],
                     help="sampling: sampled CBF at several M vs the exact CBF; "
-                         "bakeoff: every (CBF method, deadlock escape) pair")
+                         "bakeoff: every (CBF method, deadlock escape) pair; "
+                         "fleet: seeds x N x fleet mode on the antipodal swap and the doorway")
     st.add_argument("--out", type=_folder, required=True, help="output folder for study.md, study.json, study.png")
-    st.add_argument("--seeds", type=Path, default=None, help="seed-set file (default: data/study/seeds.toml)")
+    st.add_argument("--seeds", type=Path, default=None,
+                    help="seed-set file (default: data/study/seeds.toml); fleet: seeds as A-B or a list (default 0-19)")
     st.add_argument("--methods", default=None,
                     help="comma-separated methods, e.g. M8,M24,spacing0.1,exact (default: all of the study)")
     st.add_argument("--n-jobs", type=int, default=None, help="local worker processes (default: all cores)")
@@ -505,6 +547,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"sampling: the escape every method uses (one of {', '.join(ESCAPES)}; default none); "
                          "bakeoff: comma-separated escapes (default: all)")
     st.add_argument("--sets", default=None, help="bakeoff: comma-separated sets of study,paper,deadlock (default: all)")
+    st.add_argument("--ns", default=None, help="fleet: comma-separated robot counts (default 2,4,8,16,32)")
+    st.add_argument("--modes", default=None, help="fleet: comma-separated fleet modes (default: all)")
+    st.add_argument("--scenes", default=None, help="fleet: swap,doorway (default: both)")
+    st.add_argument("--partial", type=Path, default=None,
+                    help="fleet: JSON-lines file of finished runs, appended as they come; runs in it are skipped")
     fp = sub.add_parser("fleet", help="simulate a fleet scene of whole-body robots", epilog=EXIT_CODES,
                         formatter_class=fmt,
                         description="Simulate a fleet scene (cbf_lab.fleet) and write NAME.npz, NAME.gif and "
@@ -556,6 +603,9 @@ def main(argv: list[str] | None = None) -> int:
             if status:
                 print(f"{args.scene}: {reason}", file=sys.stderr)
             return status
+        elif args.command == "study" and args.kind == "fleet":
+            run_fleet_study(args.out, args.seeds, args.ns, args.modes, args.scenes, args.n_jobs, args.scheduler,
+                            args.t_max, args.partial, not args.no_progress)
         elif args.command == "study":
             run_study(args.kind, args.out, args.seeds, args.methods, args.n_jobs, args.scheduler, args.t_max,
                       args.params, not args.no_progress, args.escape, args.sets)
