@@ -39,7 +39,6 @@ import numpy as np
 
 from cbf_lab.config import CBF_METHODS, ESCAPES
 from cbf_lab.errors import ArgumentError, CbfLabError, ScenarioError
-from cbf_lab.fleet.modes import MODES as FLEET_MODES
 from cbf_lab.files import atomic_write, check_out_dir, check_targets, results_folder, safe_name, write_files
 from cbf_lab.params import Params, load_params
 from cbf_lab.record import Record
@@ -448,7 +447,9 @@ def run_fleet_study(out: Path, seeds: str | None = None, ns: str | None = None, 
     seed_list = FLEET_SEEDS if seeds is None else parse_seeds(str(seeds), source)
     if t_max is not None and not (np.isfinite(t_max) and 0 < t_max <= 3600):
         raise ArgumentError(source, "--t-max", t_max, "must be a number of seconds in (0, 3600]")
-    result = fleet_study(seed_list, n_list, names("--modes", modes, FLEET_MODES), scenes=names("--scenes", scenes, SCENES),
+    from cbf_lab.fleet.modes import MODES
+
+    result = fleet_study(seed_list, n_list, names("--modes", modes, MODES), scenes=names("--scenes", scenes, SCENES),
                          t_max=60.0 if t_max is None else t_max, n_jobs=n_jobs, client=scheduler, partial=partial,
                          progress=progress)
     paths = result.save(out)
@@ -558,7 +559,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "NAME_summary.json into --out (NAME: the scene's name).")
     fp.add_argument("scene", type=_nonempty("the scene file"), help="fleet scene .toml file (or a shipped name)")
     fp.add_argument("--out", type=_folder, required=True, help="output folder")
-    fp.add_argument("--mode", choices=FLEET_MODES, default=None, help="fleet mode (default: exact-reciprocal)")
+    fp.add_argument("--mode", type=_nonempty("--mode"), default=None,
+                    help="fleet mode: exact-reciprocal (default), exact-noncooperative, sampled-reciprocal, "
+                         "sampled-noncooperative, centralized, disc (cbf_lab.fleet.modes)")
     fp.add_argument("--params", type=_nonempty("--params"), default="paper",
                     help="parameter set of each robot's dynamics: paper (default), authors")
     fp.add_argument("--sensing", type=float, default=None, help="sensing radius in metres, at most 6 (default 5)")

@@ -251,6 +251,9 @@ def test_the_cli_writes_record_animation_and_summary(tmp_path, capsys):
     assert main(["fleet", str(short), "--out", str(tmp_path / "out2"), "--no-animation"]) == 5
     assert "had not arrived" in capsys.readouterr().err
     assert main(["fleet", str(scene), "--out", str(tmp_path / "out3"), "--sensing", "7"]) == 2
+    assert main(["fleet", str(scene), "--out", str(tmp_path / "out3"), "--mode", "bogus"]) == 2
+    assert "is not a fleet mode" in capsys.readouterr().err
+    assert not (tmp_path / "out3").exists()
 
 
 # ------------------------------------------------------------------ scenes written here, by hand
