@@ -271,8 +271,12 @@ def fleet_file(path: str, out: Path, mode: str | None = None, params_name: str =
     import json
 
     from cbf_lab.fleet import load_fleet, simulate_fleet
+    from cbf_lab.fleet.modes import mode_of
     from cbf_lab.fleet.simulate import SENSING_RADIUS
 
+    mode_of(mode, "fleet", "--mode")
+    if sensing is not None and not (np.isfinite(sensing) and 0 < sensing <= 6.0):
+        raise ArgumentError("fleet", "--sensing", sensing, "must be a radius in (0, 6] metres")
     fleet = load_fleet(path)
     check_out_dir(out)
     name = safe_name(fleet.name, str(path))
@@ -610,6 +614,10 @@ def main(argv: list[str] | None = None) -> int:
             run_fleet_study(args.out, args.seeds, args.ns, args.modes, args.scenes, args.n_jobs, args.scheduler,
                             args.t_max, args.partial, not args.no_progress)
         elif args.command == "study":
+            for flag, value in (("--ns", args.ns), ("--modes", args.modes), ("--scenes", args.scenes),
+                                ("--partial", args.partial)):
+                if value is not None:
+                    raise ArgumentError(f"study {args.kind}", flag, str(value), "is for 'study fleet' only; leave it out")
             run_study(args.kind, args.out, args.seeds, args.methods, args.n_jobs, args.scheduler, args.t_max,
                       args.params, not args.no_progress, args.escape, args.sets)
     except (CbfLabError, ValueError) as exc:

@@ -78,7 +78,7 @@ class Mode:
     sharing: str
 
 
-def mode_of(name: str | None, source: str = "simulate_fleet()") -> Mode:
+def mode_of(name: str | None, source: str = "simulate_fleet()", key: str = "mode") -> Mode:
     """The :class:`Mode` of a name (None: :data:`DEFAULT_MODE`).
 
     Raises
@@ -90,7 +90,7 @@ def mode_of(name: str | None, source: str = "simulate_fleet()") -> Mode:
 
     name = DEFAULT_MODE if name is None else name
     if name not in MODES:
-        raise ArgumentError(source, "mode", name, f"is not a fleet mode; use one of {', '.join(MODES)}")
+        raise ArgumentError(source, key, name, f"is not a fleet mode; use one of {', '.join(MODES)}")
     if name == "centralized":
         return Mode(name, "exact", "centralized")
     if name == "disc":
