@@ -38,7 +38,7 @@ def terms_at(kind, body_list, points, poses, i, j):
     if kind == "disc":
         return disc_terms(poses[:, :2], radii, i, j)
     f = exact_terms if kind == "exact" else sampled_terms
-    return f(wp, wq, pad.point_valid, poses, i, j)
+    return f(wp, wq, pad.point_valid, poses, i, j, *((pad.parts_valid,) if kind == "exact" else ()))
 
 
 def point_sets(kind, body_list):
@@ -105,7 +105,8 @@ def test_exact_rows_minimum_is_the_exact_body_distance(seed):
     mine = body_clearance(world[:1], world[1:])[0]
     assert (mine < 0) == (ref < 0)
     if ref > 0:
-        rows = exact_terms(world, place(pad.points, poses), pad.point_valid, poses, np.array([0]), np.array([1]))
+        rows = exact_terms(world, place(pad.points, poses), pad.point_valid, poses, np.array([0]), np.array([1]),
+                           pad.parts_valid)
         assert abs(rows.h.min() - ref) <= CROSS_PATH_ATOL * 100
         assert abs(mine - ref) <= CROSS_PATH_ATOL * 100
 

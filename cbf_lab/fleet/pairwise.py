@@ -13,11 +13,13 @@ so that, with cross(r, g) = r_x g_y - r_y g_x,
 
 Two kinds of rows use it:
 
-- *exact*: the vertices of each robot's convex parts in the other's field, both ways. For
+- *exact*: every vertex of each robot's convex parts against every convex part of the other,
+  both ways (one row per vertex and part: the signed distance to one convex polygon). For
   disjoint bodies the smallest h over these rows is the exact distance of the two bodies (the
   closest pair of two convex polygons always has a vertex), and it is the same set of rows for
   both robots: one symmetric barrier h_ij = h_ji, whose row gradients are the witness-point
-  gradients;
+  gradients. Each row is convex in the two robots' translations; a row per part (not the
+  minimum over the parts) keeps that when the nearest part changes within a step;
 - *sampled*: the paper's collision points, M points on the other robot's boundary in this
   robot's RC-ESDF. This h_ij is NOT h_ji (robot i's field at j's points is not j's field at i's),
   so a shared (reciprocal) constraint takes both: each robot enforces its halves of h_ij and of h_ji.
@@ -31,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbf_lab.fleet.bodies import union_field
+from cbf_lab.fleet.bodies import convex_field, union_field
 
 __all__ = ["PairTerms", "field_terms", "exact_terms", "sampled_terms", "disc_terms", "concatenate_terms"]
 
@@ -72,8 +74,8 @@ def _cross(r: np.ndarray, g: np.ndarray) -> np.ndarray:
 
 
 def field_terms(world_parts: np.ndarray, world_points: np.ndarray, point_valid: np.ndarray, poses: np.ndarray,
-                src: np.ndarray, tgt: np.ndarray, pair: np.ndarray) -> PairTerms:
-    """Rows of the source robots' points in the target robots' union fields, for many directed pairs at once.
+                src: np.ndarray, tgt: np.ndarray, pair: np.ndarray, parts_valid: np.ndarray | None = None) -> PairTerms:
+    """Rows of the source robots' points in the target robots' fields, for many directed pairs at once.
 
     Parameters
     ----------
@@ -87,28 +89,41 @@ def field_terms(world_parts: np.ndarray, world_points: np.ndarray, point_valid: 
         (N, 3) poses (x, y, theta).
     src, tgt, pair : numpy.ndarray
         (D,) int: the directed pairs (source, target) and the neighbour pair of each.
+    parts_valid : numpy.ndarray or None
+        (N, P) bool. None: one row per point in the target's union field (the minimum over its
+        parts, the paper's union RC-ESDF). Given: one row per point and real part of the target,
+        each the exact signed distance to one convex polygon.
 
     Returns
     -------
     PairTerms
-        One row per valid point of each source (in the order of the directed pairs, then points).
+        In the order of the directed pairs, then points (then parts).
     """
     Q = world_points.shape[1]
     w = world_points[src]                                     # (D, Q, 2)
     parts = world_parts[tgt]                                  # (D, P, E, 2)
-    h, g = union_field(w, np.broadcast_to(parts[:, None], (len(tgt), Q) + parts.shape[1:]))
-    valid = point_valid[src]
+    valid = point_valid[src]                                  # (D, Q)
+    if parts_valid is None:
+        h, g = union_field(w, np.broadcast_to(parts[:, None], (len(tgt), Q) + parts.shape[1:]))
+    else:
+        P = parts.shape[1]
+        h, g = convex_field(w[:, :, None, :], parts[:, None])  # (D, Q, P), (D, Q, P, 2)
+        valid = valid[:, :, None] & parts_valid[tgt][:, None, :]
+        w = np.broadcast_to(w[:, :, None, :], (len(tgt), Q, P, 2))
+    shape = valid.shape
     h, g, w = h[valid], g[valid], w[valid]
-    s = np.broadcast_to(src[:, None], valid.shape)[valid]
-    t = np.broadcast_to(tgt[:, None], valid.shape)[valid]
-    k = np.broadcast_to(pair[:, None], valid.shape)[valid]
+    expand = (slice(None),) + (None,) * (len(shape) - 1)
+    s = np.broadcast_to(src[expand], shape)[valid]
+    t = np.broadcast_to(tgt[expand], shape)[valid]
+    k = np.broadcast_to(pair[expand], shape)[valid]
     ps, pt = poses[s, :2], poses[t, :2]
     return PairTerms(h, s, t, k, g, _cross(w - ps, g), -g, -_cross(w - pt, g))
 
 
 def exact_terms(world_parts: np.ndarray, world_vertices: np.ndarray, vertex_valid: np.ndarray, poses: np.ndarray,
-                i: np.ndarray, j: np.ndarray) -> PairTerms:
-    """The exact symmetric rows of neighbour pairs (i, j): i's part vertices in j's field and j's in i's.
+                i: np.ndarray, j: np.ndarray, parts_valid: np.ndarray) -> PairTerms:
+    """The exact symmetric rows of neighbour pairs (i, j): each part vertex of i against each convex part of j, and
+    each of j's against each of i's.
 
     Parameters
     ----------
@@ -122,15 +137,19 @@ def exact_terms(world_parts: np.ndarray, world_vertices: np.ndarray, vertex_vali
         (N, 3).
     i, j : numpy.ndarray
         (K,) the neighbour pairs.
+    parts_valid : numpy.ndarray
+        (N, P) bool, False for a padding part.
 
     Returns
     -------
     PairTerms
-        For disjoint bodies, the minimum h over a pair's rows is their exact distance.
+        For disjoint bodies, the minimum h over a pair's rows is their exact distance; every row
+        is the signed distance of a point to one convex polygon, a convex function of the two
+        robots' translations (so a forward-Euler step of single integrators cannot overshoot it).
     """
     k = np.arange(len(i))
     return field_terms(world_parts, world_vertices, vertex_valid, poses, np.concatenate((i, j)), np.concatenate((j, i)),
-                       np.concatenate((k, k)))
+                       np.concatenate((k, k)), parts_valid)
 
 
 def sampled_terms(world_parts: np.ndarray, world_samples: np.ndarray, sample_valid: np.ndarray, poses: np.ndarray,

@@ -105,12 +105,12 @@ def _check_options(sensing: float, resolve: str) -> None:
         raise ArgumentError("simulate_fleet()", "resolve", resolve, f"use one of {', '.join(RESOLVERS)}")
 
 
-def _pair_terms(mode: Mode, world_parts, world_points, valid, poses, radii, i, j) -> PairTerms:
+def _pair_terms(mode: Mode, world_parts, world_points, valid, poses, radii, i, j, parts_valid) -> PairTerms:
     if mode.rows == "disc":
         return disc_terms(poses[:, :2], radii, i, j)
     if mode.rows == "sampled":
         return sampled_terms(world_parts, world_points, valid, poses, i, j)
-    return exact_terms(world_parts, world_points, valid, poses, i, j)
+    return exact_terms(world_parts, world_points, valid, poses, i, j, parts_valid)
 
 
 def simulate_fleet(fleet: Fleet, params: Params | dict[str, Params] | str | None = None, mode: str | None = None, *,
@@ -191,7 +191,8 @@ def simulate_fleet(fleet: Fleet, params: Params | dict[str, Params] | str | None
         if len(i):
             world_parts = place(pad.parts, pose) if m.rows != "disc" else None
             world_points = place(pad.points, pose) if m.rows != "disc" else None
-            terms = prune(_pair_terms(m, world_parts, world_points, valid, pose, radii, i, j), len(i), band)
+            terms = prune(_pair_terms(m, world_parts, world_points, valid, pose, radii, i, j, pad.parts_valid), len(i),
+                          band)
         else:
             terms = disc_terms(pos, radii, i, j)
         seen = resolver.goals(k, pos, velocities, goals, i, j, gap)
