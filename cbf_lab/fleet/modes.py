@@ -4,8 +4,8 @@ A mode is ``"<rows>-<sharing>"`` or one of two references:
 
 ============================  ==========================================================================
 ``exact-reciprocal``          the default (the best whole-body mode measured): the exact symmetric
-                              barrier (every part vertex of each robot in the other's field, both
-                              ways; the minimum is the bodies' exact distance), each robot enforcing
+                              barrier (every part vertex of each robot against every convex part of
+                              the other, both ways; the minimum is the bodies' exact distance), each robot enforcing
                               half of it: dh/dx_i g_i u_i >= -(alpha / 2) h (barrier certificates)
 ``exact-noncooperative``      the same rows, each robot treating the other as an obstacle moving at
                               its measured velocity: dh/dx_i g_i u_i + dh/dx_j xdot_j >= -alpha h
@@ -27,12 +27,14 @@ All modes, whatever they guarantee, are judged by the one verdict
 
 - **reciprocal** (exact, sampled, disc): when every robot's QP is feasible and every robot applies
   its input, the two halves add up to the joint condition dh_ij/dt >= -alpha h_ij, so h_ij stays
-  >= 0 in continuous time. In discrete time (forward Euler, u held over dt) a row's distance to
-  each convex part of the other robot is convex in the two robots' translations, so for single
-  integrators the active part keeps h(k+1) >= (1 - alpha dt) h(k); a part that becomes the nearest
-  within the step is not covered by that bound (the measured overlaps: none). For unicycles the
-  rotation loses up to :func:`cbf_lab.barriers.exact_cbf.discrete_guard_margin` per robot, added to
-  the rows as a guard (an estimate, not a bound). Braking (u = 0) always meets
+  >= 0 in continuous time. In discrete time (forward Euler, u held over dt) every exact row (a
+  vertex against one convex part of the other robot) is convex in the two robots' translations,
+  so for single integrators each row keeps h(k+1) >= (1 - alpha dt) h(k) >= 0, and so does their
+  minimum, the bodies' distance (rows pruned by :func:`cbf_lab.fleet.share.prune` are more than
+  1 m clear). Sampled rows take the minimum over the robot's parts (the paper's union RC-ESDF),
+  which is not convex, besides the sampling gap. For unicycles the rotation loses up to
+  :func:`cbf_lab.barriers.exact_cbf.discrete_guard_margin` per robot, added to the rows as a guard
+  (an estimate, not a bound). Braking (u = 0) always meets
   a robot's half (0 >= -alpha h / 2), so a robot whose QP is infeasible brakes and the pair is still
   safe. Not guaranteed: a robot that does not cooperate (its half is then not enough), a neighbour
   beyond the sensing radius moving faster than the radius allows for (R_s = 5 m at dt = 0.1 s and
