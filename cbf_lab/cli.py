@@ -10,6 +10,11 @@
   Both studies check every flag and every run (the horizon's steps, each method's rows and
   memory on each scenario) in this process before the first run starts, and run locally
   (``--n-jobs``) or on a Dask cluster (``--scheduler``).
+- ``fleet FILE.toml --out DIR [--mode M] [--params ...] [--sensing R] [--resolve rhr|none]
+  [--no-animation]``: a fleet scene (:mod:`cbf_lab.fleet`); writes NAME.npz (the FleetRecord),
+  NAME.gif (the animation) and NAME_summary.json.
+- ``study fleet --out DIR [--seeds 0-19] [--ns 2,4,8,16,32] [--modes ...]``: the fleet study on the
+  antipodal swap (fleet.md, fleet.json, fleet.png; :mod:`cbf_lab.study.fleet`).
 - ``course student|grade ...``: the course's student edition and grading (:mod:`cbf_lab.course.cli`).
 
 Every input is checked before anything is written. ``reproduce`` writes into a staging folder
@@ -71,9 +76,10 @@ exit status:
   {EXIT_INFEASIBLE}    simulate: the QP of eq. (24) became infeasible (the record up to that step is written)
   {EXIT_SOLVER_FAILURE}    simulate: the QP backend failed on a feasible QP (the record is written)
   {EXIT_TIMED_OUT}    simulate: timed out at t_max without reaching the goal (a failure of the task:
-       the record is written)
+       the record is written); fleet: a robot had not arrived at t_max
   {EXIT_UNSAFE}    simulate: the run collided (the robot's body overlapped an obstacle: exact clearance
-       below -{COLLISION_TOL:g} m, outcome "collided") or holds a NaN or an infinity; takes precedence over 3-5
+       below -{COLLISION_TOL:g} m, outcome "collided") or holds a NaN or an infinity; takes precedence over 3-5;
+       fleet: a robot collided with another robot or an obstacle (the same verdict)
   130  interrupted by Ctrl-C (SIGINT), 143 by SIGTERM; no partial results are left behind
 """
 
@@ -254,6 +260,61 @@ def simulate_file(path: Path, out: Path, params_name: str = "paper", solver: str
     return rec
 
 
+def fleet_file(path: str, out: Path, mode: str | None = None, params_name: str = "paper", sensing: float | None = None,
+               resolve: str = "rhr", animation: bool = True):
+    """``fleet``: simulate a fleet scene and write NAME.npz, NAME.gif and NAME_summary.json as one unit.
+
+    The scene, the flags, ``out`` and the targets are checked before the run; the files are
+    written together (:func:`cbf_lab.files.write_files`): all new, or on any failure all old.
+    Returns the :class:`~cbf_lab.fleet.record.FleetRecord`.
+    """
+    import json
+
+    from cbf_lab.fleet import load_fleet, simulate_fleet
+    from cbf_lab.fleet.modes import mode_of
+    from cbf_lab.fleet.simulate import SENSING_RADIUS
+
+    mode_of(mode, "fleet", "--mode")
+    if sensing is not None and not (np.isfinite(sensing) and 0 < sensing <= 6.0):
+        raise ArgumentError("fleet", "--sensing", sensing, "must be a radius in (0, 6] metres")
+    fleet = load_fleet(path)
+    check_out_dir(out)
+    name = safe_name(fleet.name, str(path))
+    targets = [out / f"{name}.npz", out / f"{name}_summary.json", *((out / f"{name}.gif",) if animation else ())]
+    check_targets(targets)
+    rec = simulate_fleet(fleet, params_name, mode, sensing=SENSING_RADIUS if sensing is None else sensing,
+                         resolve=resolve)
+    summary = rec.summary()
+    text = json.dumps(summary, indent=2) + "\n"
+    writers = [rec.write_npz, lambda fh: fh.write(text.encode())]
+    if animation:
+        from cbf_lab.output.fleet_animation import encode
+
+        data = encode(rec, "gif")
+        writers.append(lambda fh: fh.write(data))
+    out.mkdir(parents=True, exist_ok=True)
+    write_files(dict(zip(targets, writers)), before_commit=_stop_if_signalled)
+    t_goal = summary["time_to_goal_max_s"]
+    print(f"{name}: {rec.n} robots, mode {rec.mode}: safety {summary['safety_rate']:.3f}, arrival "
+          f"{summary['arrival_rate']:.3f}, success {summary['success_rate']:.3f}; last arrival "
+          f"{'-' if t_goal is None else f'{t_goal:.1f} s'}; median step {summary['agent_step_ms_median']:.3f} ms "
+          f"per agent; wrote {', '.join(p.name for p in targets)} to {out}")
+    return rec
+
+
+def fleet_outcome(rec) -> tuple[int, str]:
+    """Exit status and reason of a fleet run: 6 when a robot collided, 5 when one had not arrived, else 0."""
+    if rec.collided.any():
+        first = next(c for c in rec.collisions if c is not None)
+        who = rec.names[int(np.flatnonzero(rec.collided)[0])]
+        return EXIT_UNSAFE, f"robot {who!r} {first.message}"
+    if not rec.reached.all():
+        late = [rec.names[r] for r in np.flatnonzero(~rec.reached)]
+        return EXIT_TIMED_OUT, (f"{len(late)} of {rec.n} robots had not arrived at t_max = {rec.t[-1]:.1f} s: "
+                                f"{', '.join(late[:8])}{' ...' if len(late) > 8 else ''}")
+    return EXIT_OK, ""
+
+
 def run_outcome(rec: Record) -> tuple[int, str]:
     """Exit status and one-line reason for a simulated run (see :data:`EXIT_CODES`).
 
@@ -339,6 +400,8 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
                                                     "by single commas, e.g. M24,exact")
         return items
 
+    if kind == "fleet":
+        raise ArgumentError(source, "kind", kind, "the fleet study has its own flags; call run_fleet_study")
     if kind == "bakeoff":
         check_out_dir(out)
         return _run_bakeoff(out, split("--methods", methods), split("--escape", escape), split("--sets", sets), seeds,
@@ -356,6 +419,46 @@ def run_study(kind: str, out: Path, seeds: Path | None = None, methods: str | No
     print(result.table_markdown())
     print(f"wrote {', '.join(p.name for p in paths.values())} to {out} "
           f"({result.meta['scenarios']} scenarios x {len(result.methods)} methods, "
+          f"{result.meta['backend']}, {result.meta['wall_time_s']:.1f} s)")
+    return result
+
+
+def run_fleet_study(out: Path, seeds: str | None = None, ns: str | None = None, modes: str | None = None,
+                    scenes: str | None = None, n_jobs: int | None = None, scheduler: str | None = None,
+                    t_max: float | None = None, partial: Path | None = None, progress: bool = True):
+    """``study fleet``: seeds x N x mode on the antipodal swap and the doorway (fleet.md, fleet.json, fleet.png).
+
+    With ``--partial FILE`` every finished run is appended to FILE (JSON lines) as it comes and a
+    run already there is skipped, so the same command resumes an interrupted study.
+    """
+    from cbf_lab.study.fleet import FLEET_NS, FLEET_SEEDS, SCENES, fleet_study, parse_seeds
+
+    source = "study fleet"
+    check_out_dir(out)
+
+    def names(flag: str, text: str | None, default):
+        if text is None:
+            return tuple(default)
+        items = tuple(v.strip() for v in text.split(","))
+        if not all(items):
+            raise ArgumentError(source, flag, text, "holds an empty name between commas")
+        return items
+
+    try:
+        n_list = tuple(int(v) for v in names("--ns", ns, map(str, FLEET_NS)))
+    except ValueError:
+        raise ArgumentError(source, "--ns", ns, "give robot counts as a comma list, e.g. 2,4,8") from None
+    seed_list = FLEET_SEEDS if seeds is None else parse_seeds(str(seeds), source)
+    if t_max is not None and not (np.isfinite(t_max) and 0 < t_max <= 3600):
+        raise ArgumentError(source, "--t-max", t_max, "must be a number of seconds in (0, 3600]")
+    from cbf_lab.fleet.modes import MODES
+
+    result = fleet_study(seed_list, n_list, names("--modes", modes, MODES), scenes=names("--scenes", scenes, SCENES),
+                         t_max=60.0 if t_max is None else t_max, n_jobs=n_jobs, client=scheduler, partial=partial,
+                         progress=progress)
+    paths = result.save(out)
+    print(result.markdown())
+    print(f"wrote {', '.join(p.name for p in paths.values())} to {out} ({result.meta['runs']} runs, "
           f"{result.meta['backend']}, {result.meta['wall_time_s']:.1f} s)")
     return result
 
@@ -429,11 +532,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-figures", action="store_true", help="write the record only (no figures, no matplotlib)")
     st = sub.add_parser("study", help="run a study over the seeded random scenarios", epilog=EXIT_CODES,
                         formatter_class=fmt)
-    st.add_argument("kind", choices=["sampling", "bakeoff"],
+    st.add_argument("kind", choices=["sampling", "bakeoff", "fleet"],
                     help="sampling: sampled CBF at several M vs the exact CBF; "
-                         "bakeoff: every (CBF method, deadlock escape) pair")
+                         "bakeoff: every (CBF method, deadlock escape) pair; "
+                         "fleet: seeds x N x fleet mode on the antipodal swap and the doorway")
     st.add_argument("--out", type=_folder, required=True, help="output folder for study.md, study.json, study.png")
-    st.add_argument("--seeds", type=Path, default=None, help="seed-set file (default: data/study/seeds.toml)")
+    st.add_argument("--seeds", type=Path, default=None,
+                    help="seed-set file (default: data/study/seeds.toml); fleet: seeds as A-B or a list (default 0-19)")
     st.add_argument("--methods", default=None,
                     help="comma-separated methods, e.g. M8,M24,spacing0.1,exact (default: all of the study)")
     st.add_argument("--n-jobs", type=int, default=None, help="local worker processes (default: all cores)")
@@ -447,6 +552,26 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"sampling: the escape every method uses (one of {', '.join(ESCAPES)}; default none); "
                          "bakeoff: comma-separated escapes (default: all)")
     st.add_argument("--sets", default=None, help="bakeoff: comma-separated sets of study,paper,deadlock (default: all)")
+    st.add_argument("--ns", default=None, help="fleet: comma-separated robot counts (default 2,4,8,16,32)")
+    st.add_argument("--modes", default=None, help="fleet: comma-separated fleet modes (default: all)")
+    st.add_argument("--scenes", default=None, help="fleet: swap,doorway (default: both)")
+    st.add_argument("--partial", type=Path, default=None,
+                    help="fleet: JSON-lines file of finished runs, appended as they come; runs in it are skipped")
+    fp = sub.add_parser("fleet", help="simulate a fleet scene of whole-body robots", epilog=EXIT_CODES,
+                        formatter_class=fmt,
+                        description="Simulate a fleet scene (cbf_lab.fleet) and write NAME.npz, NAME.gif and "
+                                    "NAME_summary.json into --out (NAME: the scene's name).")
+    fp.add_argument("scene", type=_nonempty("the scene file"), help="fleet scene .toml file (or a shipped name)")
+    fp.add_argument("--out", type=_folder, required=True, help="output folder")
+    fp.add_argument("--mode", type=_nonempty("--mode"), default=None,
+                    help="fleet mode: exact-reciprocal (default), exact-noncooperative, sampled-reciprocal, "
+                         "sampled-noncooperative, centralized, disc (cbf_lab.fleet.modes)")
+    fp.add_argument("--params", type=_nonempty("--params"), default="paper",
+                    help="parameter set of each robot's dynamics: paper (default), authors")
+    fp.add_argument("--sensing", type=float, default=None, help="sensing radius in metres, at most 6 (default 5)")
+    fp.add_argument("--resolve", choices=("rhr", "none"), default="rhr",
+                    help="deadlock resolution: right-hand rule and stall escape (default), or none")
+    fp.add_argument("--no-animation", action="store_true", help="write the record and the summary only")
     sub.add_parser("course", add_help=False, help="the course: student edition and grading (see course --help)")
     return parser
 
@@ -479,7 +604,20 @@ def main(argv: list[str] | None = None) -> int:
             if status:
                 print(f"{args.scenario}: {reason}", file=sys.stderr)
             return status
+        elif args.command == "fleet":
+            status, reason = fleet_outcome(fleet_file(args.scene, args.out, args.mode, args.params, args.sensing,
+                                                      args.resolve, not args.no_animation))
+            if status:
+                print(f"{args.scene}: {reason}", file=sys.stderr)
+            return status
+        elif args.command == "study" and args.kind == "fleet":
+            run_fleet_study(args.out, args.seeds, args.ns, args.modes, args.scenes, args.n_jobs, args.scheduler,
+                            args.t_max, args.partial, not args.no_progress)
         elif args.command == "study":
+            for flag, value in (("--ns", args.ns), ("--modes", args.modes), ("--scenes", args.scenes),
+                                ("--partial", args.partial)):
+                if value is not None:
+                    raise ArgumentError(f"study {args.kind}", flag, str(value), "is for 'study fleet' only; leave it out")
             run_study(args.kind, args.out, args.seeds, args.methods, args.n_jobs, args.scheduler, args.t_max,
                       args.params, not args.no_progress, args.escape, args.sets)
     except (CbfLabError, ValueError) as exc:
