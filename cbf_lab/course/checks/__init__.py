@@ -6,4 +6,4 @@ with the library to 1e-9 and returns a pass message, or raises
 :class:`~cbf_lab.course.exercises.Wrong` with a hint for the usual mistake it recognises.
 """
 
-from cbf_lab.course.checks import nb01, nb02, nb03, nb04, nb05, nb06  # noqa: F401
+from cbf_lab.course.checks import nb01, nb02, nb03, nb04, nb05, nb06, nb11  # noqa: F401
