@@ -20,6 +20,7 @@ from cbf_lab.barriers import cbf, clf
 from cbf_lab.barriers.clf import V_d  # a from-import: hiding must reach this module's globals too
 from cbf_lab.controller import CLFCBFQP
 from cbf_lab.course import edition, exercises, teaching
+from cbf_lab.course.checks import nb11
 from cbf_lab.course.exercises import CourseError, LibraryCallError, evaluate, hidden
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
 from cbf_lab.geometry import frames
@@ -50,6 +51,7 @@ SOLUTION_NAMES = {
     "01.1": "cbf_row", "01.2": "point_robot_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf",
     "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "04.1": "V_d_unicycle", "04.2": "V_theta_parts",
     "05.1": "qp_eq24", "05.2": "closed_loop", "06.1": "unicycle_f_g", "06.2": "heading_errors",
+    "11.1": "shared_row",
 }
 ANSWER_NAMES = {"01.3": "my_answer", "02.3": "my_answer", "02.4": "my_choice", "03.3": "my_answer",
                 "04.3": "my_answer", "05.3": "my_answer", "06.3": "my_choice"}
@@ -212,6 +214,8 @@ CHEATS = {
     "05.2": lambda scenario, params: simulate(scenario, params).state,
     "06.1": lambda x: (_u(x).f(x), _u(x).g(x)),
     "06.2": lambda X, goal: np.array([clf.heading_error(x, goal) for x in X]),
+    "11.1": lambda h, dh_dxi, dh_dxj, x_i, xdot_j, alpha, sharing: nb11.library_row(h, dh_dxi, dh_dxj, x_i, xdot_j,
+                                                                                    alpha, sharing),
 }
 
 
@@ -268,6 +272,7 @@ MISTAKES = {
     "05.2": (lambda out, scenario, params: out[:-1], "records"),
     "06.1": (lambda out, x: (out[0], np.array(out[1])[[1, 0, 2]]), "swapped"),
     "06.2": (lambda out, X, goal: -np.asarray(out), "sign"),
+    "11.1": (lambda out, h, dh_dxi, dh_dxj, x_i, xdot_j, alpha, sharing: (out[0], -alpha * h), "half"),
 }
 
 

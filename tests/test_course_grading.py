@@ -367,7 +367,7 @@ def test_a_submission_without_cell_ids_keeps_its_solutions() -> None:
 
 
 def test_the_instructors_solutions_raise_no_flag() -> None:
-    for path in sorted((ROOT / "notebooks").glob("0[1-6]_*.ipynb")):
+    for path in sorted((ROOT / "notebooks").glob("0[1-6]_*.ipynb")) + sorted((ROOT / "notebooks").glob("11_*.ipynb")):
         nb = nbformat.read(path, as_version=4)
         cells, graded = grading.merge(nb, nb, path.name)
         found = static.analyse([s for s, mine in cells if mine],

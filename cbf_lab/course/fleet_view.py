@@ -21,6 +21,8 @@ import ipywidgets as widgets
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Patch
 
 from cbf_lab.errors import ArgumentError, RecordError
 from cbf_lab.fleet import simulate_fleet
@@ -204,7 +206,12 @@ def fig_study(study: FleetStudy, scene: str = "swap") -> Figure:
                 ax.plot([r["n"] for r in rs], [r[key] for r in rs], "o-", ms=3, label=mode)
         if key == "step_ms_median":
             ax.axhline(1.0, color="0.5", lw=0.8, ls="--", label="target: 1 ms")
+        if key in ("success", "safety"):
+            ax.set_ylim(-0.03, 1.03)
         ax.set_xscale("log", base=2)
+        ns = sorted({r["n"] for r in table})
+        ax.set_xticks(ns, [str(n) for n in ns])
+        ax.minorticks_off()
         ax.set_xlabel("N (robots)")
         ax.set_ylabel(ylabel)
         ax.set_title(f"{scene}: {title}", fontsize=9)
@@ -259,18 +266,21 @@ def fig_snapshots(records: Sequence[FleetRecord], times: Sequence[float], titles
     Returns
     -------
     Figure
-        Bodies (blue; red from a robot's first collision on), trails, goals (x) and obstacles (grey).
+        One extent for every panel (all runs' poses and goals). A run of the ``disc`` mode also
+        shows each robot's circumscribed disc (dashed). Bodies (blue; red from a robot's first collision on), trails, goals (x) and obstacles (grey).
     """
     titles = list(titles) if titles is not None else [f"{r.scene} ({r.mode})" for r in records]
-    fig = Figure(figsize=(size * len(times), size * len(records) + 0.4), layout="constrained")
+    pts = np.concatenate([np.concatenate((r.poses[..., :2].reshape(-1, 2), r.goals)) for r in records])
+    lo, hi = pts.min(axis=0) - 1.5, pts.max(axis=0) + 1.5
+    aspect = float((hi - lo)[1] / (hi - lo)[0])
+    fig = Figure(figsize=(size * len(times), (size * aspect + 0.6) * len(records)), layout="constrained")
     FigureCanvasAgg(fig)
     for row, rec in enumerate(records):
-        pts = np.concatenate((rec.poses[..., :2].reshape(-1, 2), rec.goals))
-        lo, hi = pts.min(axis=0) - 1.5, pts.max(axis=0) + 1.5
         for col, t in enumerate(times):
             ax = fig.add_subplot(len(records), len(times), row * len(times) + col + 1)
             k = int(min(len(rec.t) - 1, np.searchsorted(rec.t, t - 1e-9)))
             draw_fleet(ax, rec, k, trail=len(rec.t))
+            _draw_discs(ax, rec, k)
             ax.set_xlim(lo[0], hi[0])
             ax.set_ylim(lo[1], hi[1])
             ax.set_aspect("equal")
@@ -278,7 +288,29 @@ def fig_snapshots(records: Sequence[FleetRecord], times: Sequence[float], titles
             ax.set_ylabel("y (m)", fontsize=8)
             ax.tick_params(labelsize=7)
             ax.set_title(f"{titles[row]}, t = {rec.t[k]:.1f} s", fontsize=8)
+    _legend(fig, any(r.mode == "disc" for r in records))
     return fig
+
+
+def _draw_discs(ax, rec: FleetRecord, k: int) -> None:
+    """Each robot's circumscribed disc at state k (dashed), for a run of the ``disc`` mode only."""
+    if rec.mode != "disc":
+        return
+    for r in range(rec.n):
+        radius = float(np.hypot(*rec.vertices[r, :rec.n_vertices[r]].T).max())
+        ax.add_patch(Circle(rec.poses[k, r, :2], radius, fill=False, ls="--", lw=0.7, color="tab:purple"))
+
+
+def _legend(fig: Figure, disc: bool = False) -> None:
+    """One legend entry for every kind of mark :func:`draw_fleet` draws (proxies: it draws patches without labels)."""
+    handles = [Patch(facecolor="tab:blue", edgecolor="k", alpha=0.8, label="robot body (L)"),
+               Patch(facecolor="tab:red", edgecolor="k", alpha=0.8, label="robot after a collision"),
+               Line2D([], [], color="tab:blue", lw=0.6, alpha=0.5, label="trail"),
+               Line2D([], [], ls="none", marker="x", color="0.3", ms=4, label="goal"),
+               Patch(facecolor="0.75", edgecolor="0.4", label="obstacle")]
+    if disc:
+        handles.append(Line2D([], [], ls="--", lw=0.7, color="tab:purple", label="circumscribed disc (the rows' body)"))
+    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncols=len(handles))
 
 
 class SwapView(NamedTuple):
@@ -320,10 +352,12 @@ def swap_view(n: int, mode: str, seed: int, t_max: float = 40.0) -> SwapView:
     rec = simulate_fleet(swap(int(n), int(seed), t_max=t_max), mode=mode)
     fig, (ax_map, ax_c) = _figure(11.0, 4.8, 2)
     draw_fleet(ax_map, rec, len(rec.t) - 1, trail=len(rec.t))
+    _draw_discs(ax_map, rec, len(rec.t) - 1)
     ax_map.set_aspect("equal")
     ax_map.set_xlabel("x (m)")
     ax_map.set_ylabel("y (m)")
-    ax_map.set_title(f"last state, t = {rec.t[-1]:.1f} s (trails; x: goals)", fontsize=9)
+    ax_map.set_title(f"last state, t = {rec.t[-1]:.1f} s", fontsize=9)
+
     if n > 1:
         ax_c.plot(rec.t, rec.pair_clearance, lw=1.2, label="smallest pair clearance")
     ax_c.axhline(0.0, color="k", lw=0.8, ls="--", label="collision level (0 m)")
@@ -332,6 +366,7 @@ def swap_view(n: int, mode: str, seed: int, t_max: float = 40.0) -> SwapView:
     ax_c.set_title("the closest two robots", fontsize=9)
     ax_c.legend(fontsize=8)
     safe = int((~rec.collided).sum())
+    _legend(fig, mode == "disc")
     fig.suptitle(f"swap of {n} ({mode}, seed {seed}): {int((rec.reached & ~rec.collided).sum())}/{n} succeeded, "
                  f"{safe}/{n} safe", fontsize=10)
     return SwapView(rec, fig)
