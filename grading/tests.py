@@ -41,6 +41,11 @@ CHOICES: dict[str, tuple[str, str, dict[str, str]]] = {
         "a": "L_g V_d has no omega entry, so no CLF row asks for a turn: the cheapest omega is chosen",
         "c": "L_g V_d has no omega entry, so no CLF row asks for a turn: the cheapest omega is chosen",
     }),
+    "11.3": ("b", "abc", {
+        "a": "the half assumes robot j enforces the other half; a robot that keeps its velocity does not, so "
+             "half of its approach is not covered",
+        "c": "not the reciprocal half: it assumes robot j enforces the other half, and this robot j does not",
+    }),
 }
 
 

@@ -54,7 +54,7 @@ SOLUTION_NAMES = {
     "11.1": "shared_row",
 }
 ANSWER_NAMES = {"01.3": "my_answer", "02.3": "my_answer", "02.4": "my_choice", "03.3": "my_answer",
-                "04.3": "my_answer", "05.3": "my_answer", "06.3": "my_choice"}
+                "04.3": "my_answer", "05.3": "my_answer", "06.3": "my_choice", "11.2": "my_answer", "11.3": "my_choice"}
 
 
 @pytest.fixture(scope="module")
@@ -179,7 +179,7 @@ def test_the_instructors_solution_passes(ex, sol) -> None:
 @pytest.mark.parametrize("ex", QUESTIONS, ids=lambda e: e.id)
 def test_the_instructors_answer_passes_and_none_is_not_answered(ex, sol) -> None:
     # a multiple choice's key is a hidden test (grading/tests.py): its self-check says "answered"
-    assert evaluate(ex.id, sol[ex.id]).status == ("answered" if ex.id in ("02.4", "06.3") else "pass")
+    assert evaluate(ex.id, sol[ex.id]).status == ("answered" if ex.id in ("02.4", "06.3", "11.3") else "pass")
     assert evaluate(ex.id, None).status == "not_answered"
     assert evaluate(ex.id, "zz").status == "fail"
 

@@ -1,5 +1,6 @@
 """Checkers of notebook 11 (many robots): one robot's share of a pairwise CBF row, reciprocal and
-non-cooperative (:mod:`cbf_lab.fleet.share`)."""
+non-cooperative (:mod:`cbf_lab.fleet.share`), the closing speed it allows, and which row survives a robot
+that does not cooperate."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cbf_lab.course.exercises import as_array, compare, exercise, rng_for, unpack
+from cbf_lab.course.exercises import answered_choice, as_array, compare, exercise, number, rng_for, unpack
 from cbf_lab.dynamics import Unicycle
 from cbf_lab.fleet.pairwise import PairTerms
 from cbf_lab.fleet.share import shares
@@ -109,3 +110,28 @@ def shared_row(student: Callable[..., Any]) -> str:
                 (alpha * h + dh_dt, "sign: the row is L_g h u_i >= -alpha h - dh/dt"),
             ])
     return f"robot i's rows (a, b) agree with the library on {n} random pairs, {n // 2} of each sharing"
+
+
+@exercise("11.2", "how fast may robot i close in on a robot coming at it? (non-cooperative; h = 0.6 m, 0.5 m/s, "
+                  "alpha = 1)", kind="question")
+def closing_speed(answer: Any) -> str:
+    # robot i at the left, heading along +x, robot j to its right coming at 0.5 m/s; the closest points on the
+    # line of centres: dh/dp_i = (-1, 0), dh/dp_j = (+1, 0); no turning term
+    h, alpha = np.array([0.6]), 1.0
+    dh_dxi, dh_dxj = np.array([[-1.0, 0.0, 0.0]]), np.array([[1.0, 0.0, 0.0]])
+    x_i, xdot_j = np.zeros(3), np.array([-0.5, 0.0, 0.0])
+    a, b = library_row(h, dh_dxi, dh_dxj, x_i, xdot_j, alpha, "noncooperative")
+    a_half, b_half = library_row(h, dh_dxi, dh_dxj, x_i, xdot_j, alpha, "reciprocal")
+    speed = float(b[0] / a[0, 0])              # a v >= b with a < 0: v <= b / a
+    return number(answer, speed, 1e-3, [
+        (float(b_half[0] / a_half[0, 0]), "that is the reciprocal half, alpha h / 2; the non-cooperative row takes "
+                                          "the full alpha h and subtracts robot j's approach"),
+        (float(alpha * h[0]), "alpha h is the whole budget of the pair; robot j's approach at 0.5 m/s uses part of it"),
+        (float(alpha * h[0] + 0.5), "sign: robot j coming closer leaves robot i less, not more"),
+    ])
+
+
+@exercise("11.3", "robot j ignores robot i and keeps its velocity: which of robot i's rows keeps the pair safe?",
+          kind="question")
+def which_row(answer: Any) -> str:
+    return answered_choice(answer, "abc")  # the key and its hints are hidden tests (grading/tests.py)
