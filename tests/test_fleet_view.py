@@ -104,7 +104,7 @@ def test_the_figures_are_titled_and_labelled(tmp_path, rows, head_on) -> None:
     fig = fv.fig_study(fv.load_study(tmp_path))
     assert len(fig.axes) == 4
     _labelled(fig)
-    assert all(ax.get_legend() is not None for ax in fig.axes)
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["exact-reciprocal", "disc", "target: 1 ms"]
     _, rec = head_on
     fig = fv.fig_pair_clearance({"a": rec}, "head-on")
     _labelled(fig)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import functools
 import json
 from pathlib import Path
-from typing import NamedTuple, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import ipywidgets as widgets
 import numpy as np
@@ -190,7 +190,7 @@ def fig_study(study: FleetStudy, scene: str = "swap") -> Figure:
     -------
     Figure
         Four panels: success and safety rate, mean time to goal (s), pooled median controller time
-        per agent-step (ms, the 1 ms target dashed).
+        per agent-step (ms, the 1 ms target dashed); one legend below them for every mode and the target.
     """
     table = [r for r in study.table() if r["scene"] == scene]
     fig = Figure(figsize=(12.0, 3.6), layout="constrained")
@@ -215,7 +215,11 @@ def fig_study(study: FleetStudy, scene: str = "swap") -> Figure:
         ax.set_xlabel("N (robots)")
         ax.set_ylabel(ylabel)
         ax.set_title(f"{scene}: {title}", fontsize=9)
-        ax.legend(fontsize=7)
+    handles: dict[str, Any] = {}
+    for ax in fig.axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(label, handle)
+    fig.legend(list(handles.values()), list(handles), fontsize=8, loc="outside lower center", ncols=len(handles))
     return fig
 
 
