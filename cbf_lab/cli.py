@@ -39,7 +39,6 @@ import numpy as np
 
 from cbf_lab.config import CBF_METHODS, ESCAPES
 from cbf_lab.errors import ArgumentError, CbfLabError, ScenarioError
-from cbf_lab.fleet.modes import MODES as FLEET_MODES
 from cbf_lab.files import atomic_write, check_out_dir, check_targets, results_folder, safe_name, write_files
 from cbf_lab.params import Params, load_params
 from cbf_lab.record import Record
@@ -272,8 +271,12 @@ def fleet_file(path: str, out: Path, mode: str | None = None, params_name: str =
     import json
 
     from cbf_lab.fleet import load_fleet, simulate_fleet
+    from cbf_lab.fleet.modes import mode_of
     from cbf_lab.fleet.simulate import SENSING_RADIUS
 
+    mode_of(mode, "fleet", "--mode")
+    if sensing is not None and not (np.isfinite(sensing) and 0 < sensing <= 6.0):
+        raise ArgumentError("fleet", "--sensing", sensing, "must be a radius in (0, 6] metres")
     fleet = load_fleet(path)
     check_out_dir(out)
     name = safe_name(fleet.name, str(path))
@@ -448,7 +451,9 @@ def run_fleet_study(out: Path, seeds: str | None = None, ns: str | None = None, 
     seed_list = FLEET_SEEDS if seeds is None else parse_seeds(str(seeds), source)
     if t_max is not None and not (np.isfinite(t_max) and 0 < t_max <= 3600):
         raise ArgumentError(source, "--t-max", t_max, "must be a number of seconds in (0, 3600]")
-    result = fleet_study(seed_list, n_list, names("--modes", modes, FLEET_MODES), scenes=names("--scenes", scenes, SCENES),
+    from cbf_lab.fleet.modes import MODES
+
+    result = fleet_study(seed_list, n_list, names("--modes", modes, MODES), scenes=names("--scenes", scenes, SCENES),
                          t_max=60.0 if t_max is None else t_max, n_jobs=n_jobs, client=scheduler, partial=partial,
                          progress=progress)
     paths = result.save(out)
@@ -558,7 +563,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "NAME_summary.json into --out (NAME: the scene's name).")
     fp.add_argument("scene", type=_nonempty("the scene file"), help="fleet scene .toml file (or a shipped name)")
     fp.add_argument("--out", type=_folder, required=True, help="output folder")
-    fp.add_argument("--mode", choices=FLEET_MODES, default=None, help="fleet mode (default: exact-reciprocal)")
+    fp.add_argument("--mode", type=_nonempty("--mode"), default=None,
+                    help="fleet mode: exact-reciprocal (default), exact-noncooperative, sampled-reciprocal, "
+                         "sampled-noncooperative, centralized, disc (cbf_lab.fleet.modes)")
     fp.add_argument("--params", type=_nonempty("--params"), default="paper",
                     help="parameter set of each robot's dynamics: paper (default), authors")
     fp.add_argument("--sensing", type=float, default=None, help="sensing radius in metres, at most 6 (default 5)")
@@ -607,6 +614,10 @@ def main(argv: list[str] | None = None) -> int:
             run_fleet_study(args.out, args.seeds, args.ns, args.modes, args.scenes, args.n_jobs, args.scheduler,
                             args.t_max, args.partial, not args.no_progress)
         elif args.command == "study":
+            for flag, value in (("--ns", args.ns), ("--modes", args.modes), ("--scenes", args.scenes),
+                                ("--partial", args.partial)):
+                if value is not None:
+                    raise ArgumentError(f"study {args.kind}", flag, str(value), "is for 'study fleet' only; leave it out")
             run_study(args.kind, args.out, args.seeds, args.methods, args.n_jobs, args.scheduler, args.t_max,
                       args.params, not args.no_progress, args.escape, args.sets)
     except (CbfLabError, ValueError) as exc:
