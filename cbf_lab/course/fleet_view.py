@@ -157,7 +157,7 @@ def pair_rate(fleet: Fleet, record: FleetRecord, k: int, i: int, j: int, eps: fl
     poses = record.poses[k][[i, j]]
     xdot = (record.poses[k + 1][[i, j]] - poses) / record.dt
     terms = exact_terms(place(pad.parts, poses), place(pad.points, poses), pad.point_valid, poses, np.array([0]),
-                        np.array([1]))
+                        np.array([1]), pad.parts_valid)
     r = int(np.argmin(terms.h))
     src, tgt = int(terms.src[r]), int(terms.tgt[r])
     rate = {src: float(terms.dp_src[r] @ xdot[src, :2] + terms.dth_src[r] * xdot[src, 2]),
