@@ -20,6 +20,7 @@ from cbf_lab.barriers import cbf, clf
 from cbf_lab.barriers.clf import V_d  # a from-import: hiding must reach this module's globals too
 from cbf_lab.controller import CLFCBFQP
 from cbf_lab.course import edition, exercises, teaching
+from cbf_lab.course.checks import nb11
 from cbf_lab.course.exercises import CourseError, LibraryCallError, evaluate, hidden
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
 from cbf_lab.geometry import frames
@@ -51,11 +52,11 @@ SOLUTION_NAMES = {
     "01.1": "cbf_row", "01.2": "point_robot_qp", "01.4": "clf_only_qp", "02.1": "circle_sdf", "02.2": "rectangle_sdf", "02.5": "corner_depth",
     "03.1": "pose_derivatives", "03.2": "tv_cbf_rows", "03.4": "margin", "04.1": "V_d_unicycle", "04.2": "V_theta_parts", "04.4": "turn_rate",
     "05.1": "qp_eq24", "05.2": "closed_loop", "06.1": "unicycle_f_g", "06.2": "heading_errors",
-    "06.4": "keep_rows", "09.2": "polygon_distance",
+    "06.4": "keep_rows", "09.2": "polygon_distance", "11.1": "shared_row",
 }
 ANSWER_NAMES = {"01.3": "my_answer", "02.3": "my_answer", "02.4": "my_choice", "03.3": "my_answer",
                 "04.3": "my_answer", "05.3": "my_answer", "06.3": "my_choice",
-                "09.1": "my_answer"}
+                "09.1": "my_answer", "11.2": "my_answer", "11.3": "my_choice"}
 
 
 @pytest.fixture(scope="module")
@@ -180,7 +181,7 @@ def test_the_instructors_solution_passes(ex, sol) -> None:
 @pytest.mark.parametrize("ex", QUESTIONS, ids=lambda e: e.id)
 def test_the_instructors_answer_passes_and_none_is_not_answered(ex, sol) -> None:
     # a multiple choice's key is a hidden test (grading/tests.py): its self-check says "answered"
-    assert evaluate(ex.id, sol[ex.id]).status == ("answered" if ex.id in ("02.4", "06.3") else "pass")
+    assert evaluate(ex.id, sol[ex.id]).status == ("answered" if ex.id in ("02.4", "06.3", "11.3") else "pass")
     assert evaluate(ex.id, None).status == "not_answered"
     assert evaluate(ex.id, "zz").status == "fail"
 
@@ -223,6 +224,8 @@ CHEATS = {
     "06.4": lambda h, obstacle, k: np.isin(h, cbf.smallest_per_obstacle(
         cbf.CBFRows(h, 0 * h, np.zeros((len(h), 2)), 0 * h, obstacle), k).h),
     "09.2": lambda A, B: clearance(Polygon(A), Polygon(B)),
+    "11.1": lambda h, dh_dxi, dh_dxj, x_i, xdot_j, alpha, sharing: nb11.library_row(h, dh_dxi, dh_dxj, x_i, xdot_j,
+                                                                                    alpha, sharing),
 }
 
 
@@ -292,6 +295,7 @@ MISTAKES = {
     "06.2": (lambda out, X, goal: -np.asarray(out), "sign"),
     "06.4": (lambda out, h, obstacle, k: _k_smallest_overall(h, k), "over all obstacles"),
     "09.2": (lambda out, A, B: float(np.linalg.norm(A[:, None, :] - B[None], axis=-1).min()), "closest pair of vertices"),
+    "11.1": (lambda out, h, dh_dxi, dh_dxj, x_i, xdot_j, alpha, sharing: (out[0], -alpha * h), "half"),
 }
 
 
