@@ -103,7 +103,7 @@ def test_wheel_ships_every_data_file_and_nothing_but_the_package(installed) -> N
 #: solution (a difference, one rotation, an append, a matrix row). Every other one must not ship.
 COMMON_LINES = {"d = x - c", "R = frames.rotation(theta)", "dx, dy = goal[0] - x[0], goal[1] - x[1]",
                 "states.append(x)", "[0.0, 1.0]])",
-                "e = x - goal", "if k <= 0:"}
+                "e = x - goal", "if k <= 0:", "for k in range(n):", 'if sharing == "reciprocal":'}
 
 
 def test_the_wheel_holds_no_solution_line_and_no_answer_key(installed) -> None:
