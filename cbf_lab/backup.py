@@ -175,13 +175,15 @@ class Backup:
         shapely.Point  # noqa: B018  (the lazy module runs on first attribute access)
 
     # ------------------------------------------------------------------ rollouts
-    def rollout(self, x: np.ndarray) -> np.ndarray:
+    def rollout(self, x: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
         """States of every policy at every sample of the horizon.
 
         Parameters
         ----------
         x : numpy.ndarray
             (n,) state at t_k.
+        u : numpy.ndarray or None
+            (P, m) constant inputs to roll out; None: the policies (``self.u``).
 
         Returns
         -------
@@ -190,8 +192,9 @@ class Backup:
             j = 1..S; sample ``i * subsamples - 1`` is the state after step i, as the loop records it.
         """
         model, dt, integ, sub = self.model, self.dt, self.integrator, self.subsamples
-        out = np.empty((self.u.shape[0], self.n_steps * sub, x.shape[0]))
-        for p, u in enumerate(self.u):
+        inputs = self.u if u is None else u
+        out = np.empty((inputs.shape[0], self.n_steps * sub, x.shape[0]))
+        for p, u in enumerate(inputs):
             s = x
             for i in range(self.n_steps):
                 for j in range(1, sub):
@@ -200,7 +203,7 @@ class Backup:
                 out[p, i * sub + sub - 1] = s
         return out
 
-    def clearances(self, k: int, x: np.ndarray) -> np.ndarray:
+    def clearances(self, k: int, x: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
         """Smallest exact clearance of each policy's rollout from step k, metres.
 
         Parameters
@@ -209,6 +212,8 @@ class Backup:
             Step (the obstacles are predicted from their position and velocity at t_k).
         x : numpy.ndarray
             (n,) state at t_k.
+        u : numpy.ndarray or None
+            (P, m) constant inputs to roll out; None: the policies (``self.u``).
 
         Returns
         -------
@@ -216,7 +221,7 @@ class Backup:
             (P,) smallest clearance over every sample and obstacle (inf without obstacles); -inf
             for a rollout in which the robot touches or overlaps a polygonal obstacle (not measured).
         """
-        states = self.rollout(x)
+        states = self.rollout(x, u)
         P, S, n = states.shape
         if not self.obstacles:
             return np.full(P, np.inf)

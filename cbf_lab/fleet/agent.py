@@ -4,14 +4,29 @@ Each robot solves its own QP every step (decentralized) with :class:`cbf_lab.con
 built by :func:`cbf_lab.simulation.make_controller` from its dynamics' parameter set. Its CBF
 rows are those against the scene's obstacles (the single-robot builders: ExactCBF, SampledCBF,
 or the disc's obstacle distance) followed by the pairwise rows its mode gives it
-(:mod:`cbf_lab.fleet.share`). A QP that has no solution is not hidden: the robot brakes (u = 0)
-for that step, and the step is counted in the record (``FleetRecord.infeasible``).
+(:mod:`cbf_lab.fleet.share`). A QP that has no solution is not hidden: the step is counted in the
+record (``FleetRecord.infeasible``: 1 the robot braked, 2 it applied a verified backup input).
+
+The fallback of an infeasible step (``fallback="backup"``, the default, in a scene with obstacles)
+is :meth:`Agent.fallback`: of the backup policies of :mod:`cbf_lab.backup` (constant inputs at the
+corners, edge midpoints and centre of the input box, rolled out for 1.5 s), those that are no worse
+than braking on the robot's pairwise rows (so its reciprocal half of every pair still holds as
+braking would hold it), and whose rollout the exact clearance verifies against the obstacles at
+their predicted positions (eq. 3); of these the one with the largest smallest clearance, ties by
+the smallest CBF-row violation. With none verified, or ``fallback="brake"``, the robot brakes
+(u = 0). Why: braking meets every reciprocal half but not a row against a *moving* obstacle; a
+unicycle hit side-on (an obstacle's corner against the middle of its long side, where neither v
+nor omega moves the side: L_g h ~ 0) has no input that meets the row, and braking lets the
+obstacle drive into it. What it guarantees, and what not, is :mod:`cbf_lab.backup`'s (clearance at
+the rollout's samples, for obstacles that keep their velocity; nothing about other robots beyond
+the pairwise rows at this step) and is re-verified at every infeasible step (no commitment).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from cbf_lab.backup import TIE_TOL, Backup
 from cbf_lab.barriers.cbf import CBFRows, SampledCBF, concatenate
 from cbf_lab.barriers.exact_cbf import ExactCBF, discrete_guard_margin, robot_vertex_rows
 from cbf_lab.controller import CLFCBFQP
@@ -21,7 +36,10 @@ from cbf_lab.fleet.scene import FleetRobot
 from cbf_lab.params import Params
 from cbf_lab.simulation import make_controller
 
-__all__ = ["Agent", "robot_model"]
+__all__ = ["Agent", "robot_model", "pair_scale", "FALLBACKS"]
+
+#: What a robot does at a step whose QP has no solution (see the module docstring).
+FALLBACKS = ("backup", "brake")
 
 
 def robot_model(robot: FleetRobot, params: Params) -> RobotModel:
@@ -30,6 +48,43 @@ def robot_model(robot: FleetRobot, params: Params) -> RobotModel:
     if robot.dynamics == "single_integrator":
         return cls(u_max=params.u_max, heading=float(robot.start[2]))
     return cls(u_max=params.u_max)
+
+
+def pair_scale(rows: CBFRows, n_obs: int, U: np.ndarray, alpha: float) -> np.ndarray:
+    """The largest fraction s in [0, 1] of each input that is no worse than braking on the pairwise rows.
+
+    A pairwise row (``rows.obstacle >= n_obs``) holds for u when c + L_g h u >= 0, with
+    c = L_f h + dh/dt + alpha h. Its violation max(0, -(c + s L_g h u)) is convex in s, so the
+    fractions s whose largest pairwise violation is at most braking's (s = 0), V_0 = max(0, -min c),
+    are an interval [0, s_max]: s_max = min over the rows with L_g h u < 0 of (c + V_0) / -(L_g h u).
+    In the reciprocal modes V_0 = 0 while every pair's h >= 0, so s u meets the robot's half of every
+    pairwise row, as braking does.
+
+    Parameters
+    ----------
+    rows : CBFRows
+        The QP's rows (obstacle rows first, then the pairwise rows).
+    n_obs : int
+        Number of obstacles (the pairwise rows have ``obstacle >= n_obs``).
+    U : numpy.ndarray
+        (P, m) inputs.
+    alpha : float
+        Class-K gain of the rows, 1/s.
+
+    Returns
+    -------
+    numpy.ndarray
+        (P,) s_max, in [0, 1].
+    """
+    pair = rows.obstacle >= n_obs
+    if not pair.any():
+        return np.ones(U.shape[0])
+    c = rows.Lfh[pair] + rows.dh_dt[pair] + alpha * rows.h[pair]  # (R,)
+    v0 = max(0.0, -float(c.min()))
+    rate = U @ rows.Lgh[pair].T  # (P, R)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        limit = np.where(rate < 0.0, (c + v0)[None] / -rate, np.inf)
+    return np.clip(limit.min(axis=1), 0.0, 1.0)
 
 
 class Agent:
@@ -45,6 +100,11 @@ class Agent:
     obstacles : sequence of MovingObstacle
     solver : str or None
         QP backend (None: the parameter set's).
+    tracks : tuple of numpy.ndarray or None
+        The obstacles' (n_steps + 1, n_obs, 2) positions (m) and velocities (m/s) at every t_k, for
+        the backup's prediction; None: no backup (the robot brakes when its QP has no solution).
+    fallback : {"backup", "brake"}
+        See the module docstring; "backup" needs ``tracks`` and obstacles.
 
     Attributes
     ----------
@@ -53,10 +113,13 @@ class Agent:
     guard : float
         Metres added to the robot's share of each pairwise row's offset: for a unicycle the
         discrete-time guard of :func:`~cbf_lab.barriers.exact_cbf.discrete_guard_margin`, else 0.
+    backup : Backup or None
+        The backup policies of an infeasible step (None: the robot brakes).
     """
 
     def __init__(self, robot: FleetRobot, params: Params, rows: str, obstacles: tuple[MovingObstacle, ...],
-                 solver: str | None = None) -> None:
+                 solver: str | None = None, tracks: tuple[np.ndarray, np.ndarray] | None = None,
+                 fallback: str = "backup") -> None:
         self.robot = robot
         self.params = params
         self.model = robot_model(robot, params)
@@ -77,6 +140,10 @@ class Agent:
                                       exact_circles=params.exact_circles, margin=params.margin,
                                       include_dh_dt=params.dh_dt, spacing=params.spacing)
         self._origin = np.zeros((1, 2))
+        self.backup: Backup | None = None
+        if fallback == "backup" and shapes and tracks is not None:
+            self.backup = Backup(self.model, robot.body.polygon(), shapes, tracks[0], tracks[1], params.dt,
+                                 params.integrator, params.alpha)
 
     def state(self, pose: np.ndarray) -> np.ndarray:
         """(n,) the model's state at a pose (x, y, theta)."""
@@ -101,16 +168,48 @@ class Agent:
                                               offset=r + self.params.margin, include_dh_dt=self.params.dh_dt)
                             for i, shape in enumerate(self.shapes)])
 
-    def solve(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows, step: int) -> tuple[np.ndarray, bool]:
-        """The QP's input, or (zeros, False) when the QP has no solution (the robot brakes).
+    def solve(self, x: np.ndarray, goal: np.ndarray, rows: CBFRows, step: int) -> tuple[np.ndarray, int]:
+        """The QP's input, or the fallback's when the QP has no solution.
 
         Returns
         -------
         u : numpy.ndarray
             (m,) input.
-        solved : bool
+        code : int
+            0 the QP's solution; 1 no solution, the robot brakes (u = 0); 2 no solution, a
+            verified backup input (:meth:`fallback`).
         """
         try:
-            return self.controller.solve(x, goal, rows, step).u, True
-        except (InfeasibleQPError, SolverError):
-            return np.zeros(self.model.m), False
+            return self.controller.solve(x, goal, rows, step).u, 0
+        except (InfeasibleQPError, SolverError) as exc:
+            u = self.fallback(step, x, rows) if isinstance(exc, InfeasibleQPError) else None
+            return (np.zeros(self.model.m), 1) if u is None else (u, 2)
+
+    def fallback(self, step: int, x: np.ndarray, rows: CBFRows) -> np.ndarray | None:
+        """The verified backup input of an infeasible step, or None (brake); see the module docstring.
+
+        Parameters
+        ----------
+        step : int
+            Step k (the obstacles are predicted from t_k).
+        x : numpy.ndarray
+            (n,) state.
+        rows : CBFRows
+            The QP's rows: the obstacle rows (obstacle index < n_obs), then the pairwise rows.
+
+        Returns
+        -------
+        numpy.ndarray or None
+            (m,) input, or None when no policy is verified (or there is no backup).
+        """
+        b = self.backup
+        if b is None:
+            return None
+        U = b.u * pair_scale(rows, self.n_obs, b.u, b.alpha)[:, None]  # (P, m), the zero input first
+        clear = b.clearances(step, x, U)
+        ok = np.flatnonzero(clear >= 0.0)
+        if not ok.size:
+            return None
+        best = float(clear[ok].max())
+        tied = ok[clear[ok] >= best - TIE_TOL]
+        return U[int(tied[np.argmin(b.violation(rows, U[tied]))])].copy()

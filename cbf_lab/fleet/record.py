@@ -100,7 +100,8 @@ class FleetRecord:
     agent_time : numpy.ndarray
         (K - 1, N) controller CPU time per agent-step, s.
     infeasible : numpy.ndarray
-        (K - 1, N) int8, 1 where the robot's QP had no solution and it braked.
+        (K - 1, N) int8, nonzero where the robot's QP had no solution: 1 it braked, 2 it applied a
+        verified backup input (:meth:`cbf_lab.fleet.agent.Agent.fallback`).
     neighbours : numpy.ndarray
         (K - 1, N) int16, neighbours within the sensing radius.
     """
@@ -249,7 +250,8 @@ class FleetRecord:
             "agent_step_ms_median": float(np.median(times) * 1e3) if len(times) else None,
             "agent_step_ms_p95": float(np.percentile(times, 95) * 1e3) if len(times) else None,
             "agent_step_ms_max": float(times.max() * 1e3) if len(times) else None,
-            "infeasible_agent_steps": int(self.infeasible.sum()),
+            "infeasible_agent_steps": int(np.count_nonzero(self.infeasible)),
+            "backup_agent_steps": int(np.count_nonzero(self.infeasible == 2)),
             "min_pair_clearance_m": float(pair.min()) if len(pair) else None,
             "min_obstacle_clearance_m": float(obs.min()) if obs.size else None,
             "mean_neighbours": float(self.neighbours.mean()) if self.neighbours.size else 0.0,

@@ -7,7 +7,8 @@ Per step k (t_k = k dt), for the whole fleet at once:
    pruned (:func:`cbf_lab.fleet.share.prune`) and shared out (:func:`cbf_lab.fleet.share.shares`);
 3. the goals the CLFs see (the right-hand rule and the stall escape, :mod:`cbf_lab.fleet.rules`, or the true goals);
 4. each robot's QP: its obstacle rows + its share of the pairwise rows (or the one joint QP of
-   the centralized mode); a robot whose QP has no solution brakes and the step is counted;
+   the centralized mode); a robot whose QP has no solution applies a verified backup input, or
+   brakes when none is verified (:meth:`cbf_lab.fleet.agent.Agent.fallback`), and the step is counted;
 5. every robot advances with its input held over the step (its parameter set's integrator).
 
 The run ends when every robot's reference point is within its arrival tolerance at once, or
@@ -29,7 +30,7 @@ import numpy as np
 
 from cbf_lab.barriers.cbf import concatenate
 from cbf_lab.errors import ArgumentError
-from cbf_lab.fleet.agent import Agent
+from cbf_lab.fleet.agent import FALLBACKS, Agent
 from cbf_lab.fleet.bodies import pad_bodies, place
 from cbf_lab.fleet.centralized import solve_joint
 from cbf_lab.fleet.modes import Mode, mode_of
@@ -96,13 +97,15 @@ def fleet_params(fleet: Fleet, params: Params | dict[str, Params] | str | None =
     return {d: dataclasses.replace(p, t_max=fleet.t_max) for d, p in sets.items()}
 
 
-def _check_options(sensing: float, resolve: str) -> None:
+def _check_options(sensing: float, resolve: str, fallback: str = "backup") -> None:
     if isinstance(sensing, bool) or not isinstance(sensing, (int, float)) or not math.isfinite(sensing) \
             or not 0 < sensing <= MAX_SENSING_RADIUS:
         raise ArgumentError("simulate_fleet()", "sensing", sensing,
                             f"must be a number in (0, {MAX_SENSING_RADIUS:g}] metres")
     if resolve not in RESOLVERS:
         raise ArgumentError("simulate_fleet()", "resolve", resolve, f"use one of {', '.join(RESOLVERS)}")
+    if fallback not in FALLBACKS:
+        raise ArgumentError("simulate_fleet()", "fallback", fallback, f"use one of {', '.join(FALLBACKS)}")
 
 
 def _pair_terms(mode: Mode, world_parts, world_points, valid, poses, radii, i, j, parts_valid) -> PairTerms:
@@ -115,7 +118,7 @@ def _pair_terms(mode: Mode, world_parts, world_points, valid, poses, radii, i, j
 
 def simulate_fleet(fleet: Fleet, params: Params | dict[str, Params] | str | None = None, mode: str | None = None, *,
                    sensing: float = SENSING_RADIUS, resolve: str = "rhr", band: float = ROW_BAND,
-                   solver: str | None = None) -> FleetRecord:
+                   solver: str | None = None, fallback: str = "backup") -> FleetRecord:
     """Run a fleet scene in closed loop (see the module docstring).
 
     Parameters
@@ -134,17 +137,20 @@ def simulate_fleet(fleet: Fleet, params: Params | dict[str, Params] | str | None
         Pairwise rows more than this above their pair's smallest h are dropped, metres.
     solver : str or None
         QP backend of every robot (default the parameter set's; the centralized mode uses daqp).
+    fallback : {"backup", "brake"}
+        What a robot whose QP has no solution does (decentralized modes): a verified backup input
+        (:meth:`cbf_lab.fleet.agent.Agent.fallback`; it brakes when none is verified or the scene
+        has no obstacles), or brake (u = 0).
 
     Returns
     -------
     FleetRecord
     """
     m = mode_of(mode)
-    _check_options(sensing, resolve)
+    _check_options(sensing, resolve, fallback)
     sets = fleet_params(fleet, params)
     robots = fleet.robots
     N = len(robots)
-    agents = [Agent(r, sets[r.dynamics], m.rows, fleet.obstacles, solver) for r in robots]
     dt = next(iter(sets.values())).dt
     n_steps = int(round(fleet.t_max / dt))
     alpha = {p.alpha for p in sets.values()}
@@ -157,6 +163,8 @@ def simulate_fleet(fleet: Fleet, params: Params | dict[str, Params] | str | None
         obs_vel = np.stack([v for _, v in tracks], axis=1)
     else:
         obs_pos = obs_vel = np.zeros((n_steps + 1, 0, 2))
+    agents = [Agent(r, sets[r.dynamics], m.rows, fleet.obstacles, solver, (obs_pos, obs_vel), fallback)
+              for r in robots]
     bodies = [r.body for r in robots]
     if m.rows == "sampled":
         points = [r.body.shape().sample_boundary(sets[r.dynamics].M, sets[r.dynamics].sampling) for r in robots]
@@ -214,9 +222,9 @@ def simulate_fleet(fleet: Fleet, params: Params | dict[str, Params] | str | None
                 own = a.obstacle_rows(x, obs_pos[k], obs_vel[k])
                 if own is not None:
                     rows = concatenate([own, rows])
-                u, ok = a.solve(x, seen[r], rows, k)
+                u, code = a.solve(x, seen[r], rows, k)
                 controls[k, r, :len(u)] = u
-                unsolved[k, r] = not ok
+                unsolved[k, r] = code
                 cpu[k, r] = clock() - t1 + common
         for r, a in enumerate(agents):
             states[r] = a.model.step(states[r], controls[k, r, :a.model.m], dt, integrators[r])

@@ -70,7 +70,7 @@ def run_fleet_task(task: tuple) -> dict[str, Any]:
         "step_ms_median": float(np.median(times) * 1e3), "step_ms_p95": float(np.percentile(times, 95) * 1e3),
         "step_ms_max": float(times.max() * 1e3), "step_hist": [int(v) for v in np.flatnonzero(hist)],
         "step_hist_counts": [int(v) for v in hist[hist > 0]],
-        "infeasible_agent_steps": int(rec.infeasible.sum()),
+        "infeasible_agent_steps": int(np.count_nonzero(rec.infeasible)),
         "min_pair_clearance": float(pair.min()) if len(pair) else None,
         "min_obstacle_clearance": float(obs.min()) if obs.size else None,
         "mean_neighbours": float(rec.neighbours.mean()) if rec.neighbours.size else 0.0,
