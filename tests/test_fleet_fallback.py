@@ -108,3 +108,8 @@ def test_a_bad_fallback_is_a_one_line_error():
     fleet = load_fleet(DATA / "corridor.toml")
     with pytest.raises(ArgumentError, match="fallback"):
         simulate_fleet(fleet, fallback="pray")
+
+
+def test_the_noncooperative_modes_keep_braking():
+    rec = simulate_fleet(load_fleet(DATA / "plaza.toml"), mode="exact-noncooperative")
+    assert np.count_nonzero(rec.infeasible == 1) > 0 and np.count_nonzero(rec.infeasible == 2) == 0

@@ -7,13 +7,14 @@ or the disc's obstacle distance) followed by the pairwise rows its mode gives it
 (:mod:`cbf_lab.fleet.share`). A QP that has no solution is not hidden: the step is counted in the
 record (``FleetRecord.infeasible``: 1 the robot braked, 2 it applied a verified backup input).
 
-The fallback of an infeasible step (``fallback="backup"``, the default, in a scene with obstacles)
-is :meth:`Agent.fallback`: of the backup policies of :mod:`cbf_lab.backup` (constant inputs at the
-corners, edge midpoints and centre of the input box, rolled out for 1.5 s), those that are no worse
-than braking on the robot's pairwise rows (so its reciprocal half of every pair still holds as
-braking would hold it), and whose rollout the exact clearance verifies against the obstacles at
-their predicted positions (eq. 3); of these the one with the largest smallest clearance, ties by
-the smallest CBF-row violation. With none verified, or ``fallback="brake"``, the robot brakes
+The fallback of an infeasible step (``fallback="backup"``: what :func:`~cbf_lab.fleet.simulate_fleet`
+gives the reciprocal modes in a scene with obstacles) is :meth:`Agent.fallback`: each backup policy
+of :mod:`cbf_lab.backup` (a constant input at a corner, an edge midpoint or the centre of the input
+box, rolled out for 1.5 s) scaled down to the largest fraction of itself that is no worse than
+braking on the robot's pairwise rows (:func:`pair_scale`; so its reciprocal half of every pair
+holds as braking would hold it), kept when its rollout is verified by the exact clearance against
+the obstacles at their predicted positions (eq. 3); of these the one with the largest smallest
+clearance, ties by the smallest CBF-row violation. With none verified, or ``fallback="brake"``, the robot brakes
 (u = 0). Why: braking meets every reciprocal half but not a row against a *moving* obstacle; a
 unicycle hit side-on (an obstacle's corner against the middle of its long side, where neither v
 nor omega moves the side: L_g h ~ 0) has no input that meets the row, and braking lets the

@@ -35,8 +35,12 @@ All modes, whatever they guarantee, are judged by the one verdict
   which is not convex, besides the sampling gap. For unicycles the rotation loses up to
   :func:`cbf_lab.barriers.exact_cbf.discrete_guard_margin` per robot, added to the rows as a guard
   (an estimate, not a bound). Braking (u = 0) always meets
-  a robot's half (0 >= -alpha h / 2), so a robot whose QP is infeasible brakes and the pair is still
-  safe. Not guaranteed: a robot that does not cooperate (its half is then not enough), a neighbour
+  a robot's half (0 >= -alpha h / 2), so a robot whose QP is infeasible keeps the pair safe by
+  braking, or by any input no worse than braking on its pairwise rows: it applies a backup input
+  so scaled whose rollout is verified clear of the obstacles at their predicted positions, and
+  brakes only when none is (:meth:`cbf_lab.fleet.agent.Agent.fallback`). Braking alone is not safe
+  against a *moving obstacle*: a unicycle hit side-on (a corner beside the middle of its long side,
+  where v does not move the side and omega barely does) has no input meeting the obstacle's row. Not guaranteed: a robot that does not cooperate (its half is then not enough), a neighbour
   beyond the sensing radius moving faster than the radius allows for (R_s = 5 m at dt = 0.1 s and
   |u| <= 2.83 m/s leaves 8 steps), sampled rows between their samples (the paper's sampling gap).
 - **non-cooperative**: each robot alone keeps h_ij >= 0 against the other's *measured* velocity;

@@ -138,9 +138,11 @@ def simulate_fleet(fleet: Fleet, params: Params | dict[str, Params] | str | None
     solver : str or None
         QP backend of every robot (default the parameter set's; the centralized mode uses daqp).
     fallback : {"backup", "brake"}
-        What a robot whose QP has no solution does (decentralized modes): a verified backup input
-        (:meth:`cbf_lab.fleet.agent.Agent.fallback`; it brakes when none is verified or the scene
-        has no obstacles), or brake (u = 0).
+        What a robot whose QP has no solution does in the reciprocal modes: a verified backup
+        input (:meth:`cbf_lab.fleet.agent.Agent.fallback`; it brakes when none is verified or the
+        scene has no obstacles), or brake (u = 0). The non-cooperative modes always brake: their
+        brake does not meet the pairwise rows either, and the backup does not check the other
+        robots (measured: it changed the doorway runs of the stored study for the worse).
 
     Returns
     -------
@@ -163,7 +165,10 @@ def simulate_fleet(fleet: Fleet, params: Params | dict[str, Params] | str | None
         obs_vel = np.stack([v for _, v in tracks], axis=1)
     else:
         obs_pos = obs_vel = np.zeros((n_steps + 1, 0, 2))
-    agents = [Agent(r, sets[r.dynamics], m.rows, fleet.obstacles, solver, (obs_pos, obs_vel), fallback)
+    # The backup only where braking is what it improves on: in the reciprocal modes braking meets every
+    # pairwise half, and so does the scaled backup; a non-cooperative robot's brake meets neither (kept).
+    own_fallback = fallback if m.sharing == "reciprocal" else "brake"
+    agents = [Agent(r, sets[r.dynamics], m.rows, fleet.obstacles, solver, (obs_pos, obs_vel), own_fallback)
               for r in robots]
     bodies = [r.body for r in robots]
     if m.rows == "sampled":
