@@ -16,8 +16,8 @@ holds as braking would hold it), kept when its rollout is verified by the exact 
 the obstacles at their predicted positions (eq. 3); of these the one with the largest smallest
 clearance, ties by the smallest CBF-row violation. With none verified, or ``fallback="brake"``, the robot brakes
 (u = 0). Why: braking meets every reciprocal half but not a row against a *moving* obstacle; a
-unicycle hit side-on (an obstacle's corner against the middle of its long side, where neither v
-nor omega moves the side: L_g h ~ 0) has no input that meets the row, and braking lets the
+unicycle hit side-on (an obstacle's corner beside the middle of its long side, where v does not
+move the side and omega barely does: L_g h ~ (0, small)) can have no input that meets the row, and braking lets the
 obstacle drive into it. What it guarantees, and what not, is :mod:`cbf_lab.backup`'s (clearance at
 the rollout's samples, for obstacles that keep their velocity; nothing about other robots beyond
 the pairwise rows at this step) and is re-verified at every infeasible step (no commitment).

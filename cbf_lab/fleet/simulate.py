@@ -7,8 +7,8 @@ Per step k (t_k = k dt), for the whole fleet at once:
    pruned (:func:`cbf_lab.fleet.share.prune`) and shared out (:func:`cbf_lab.fleet.share.shares`);
 3. the goals the CLFs see (the right-hand rule and the stall escape, :mod:`cbf_lab.fleet.rules`, or the true goals);
 4. each robot's QP: its obstacle rows + its share of the pairwise rows (or the one joint QP of
-   the centralized mode); a robot whose QP has no solution applies a verified backup input, or
-   brakes when none is verified (:meth:`cbf_lab.fleet.agent.Agent.fallback`), and the step is counted;
+   the centralized mode); a robot whose QP has no solution applies a verified backup input (the
+   reciprocal modes, :meth:`cbf_lab.fleet.agent.Agent.fallback`) or brakes, and the step is counted;
 5. every robot advances with its input held over the step (its parameter set's integrator).
 
 The run ends when every robot's reference point is within its arrival tolerance at once, or
