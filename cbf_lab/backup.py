@@ -221,7 +221,23 @@ class Backup:
             (P,) smallest clearance over every sample and obstacle (inf without obstacles); -inf
             for a rollout in which the robot touches or overlaps a polygonal obstacle (not measured).
         """
-        states = self.rollout(x, u)
+        return self.track_clearances(k, self.rollout(x, u))
+
+    def track_clearances(self, k: int, states: np.ndarray) -> np.ndarray:
+        """Smallest exact clearance of each rollout of states, from step k, metres.
+
+        Parameters
+        ----------
+        k : int
+            Step (the obstacles are predicted from their position and velocity at t_k).
+        states : numpy.ndarray
+            (P, S, n) states at the samples of :meth:`rollout` (tau = j dt / subsamples, j = 1..S).
+
+        Returns
+        -------
+        numpy.ndarray
+            (P,) as :meth:`clearances`.
+        """
         P, S, n = states.shape
         if not self.obstacles:
             return np.full(P, np.inf)

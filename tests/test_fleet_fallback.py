@@ -5,6 +5,7 @@ Two scenes written by hand, independently of the project (``tests/data/plaza.tom
 (a 2 m x 0.4 m bar) hit side-on by the cart, where no input in the box meets the cart's row.
 """
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -113,3 +114,17 @@ def test_a_bad_fallback_is_a_one_line_error():
 def test_the_noncooperative_modes_keep_braking():
     rec = simulate_fleet(load_fleet(DATA / "plaza.toml"), mode="exact-noncooperative")
     assert np.count_nonzero(rec.infeasible == 1) > 0 and np.count_nonzero(rec.infeasible == 2) == 0
+
+
+def test_a_faster_cart_needs_a_backup_that_drives_then_brakes():
+    # at 0.6 m/s the cart meets the bar standing north of the pillar: reversing for the whole 1.5 s
+    # horizon runs into the pillar, so only a policy held for a few steps and then braking is verified
+    fleet = load_fleet(DATA / "plaza.toml")
+    obstacles = list(fleet.obstacles)
+    obstacles[1] = dataclasses.replace(obstacles[1], velocity=np.array([0.6, 0.0]))
+    fast = dataclasses.replace(fleet, obstacles=tuple(obstacles))
+    rec = simulate_fleet(fast)
+    assert not rec.collided.any(), [c.message for c in rec.collisions if c is not None]
+    assert np.count_nonzero(rec.infeasible == 2) >= 1
+    braked = simulate_fleet(fast, fallback="brake")
+    assert [braked.names[r] for r in np.flatnonzero(braked.collided)] == ["bar"]

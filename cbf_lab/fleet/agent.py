@@ -10,17 +10,21 @@ record (``FleetRecord.infeasible``: 1 the robot braked, 2 it applied a verified 
 The fallback of an infeasible step (``fallback="backup"``: what :func:`~cbf_lab.fleet.simulate_fleet`
 gives the reciprocal modes in a scene with obstacles) is :meth:`Agent.fallback`: each backup policy
 of :mod:`cbf_lab.backup` (a constant input at a corner, an edge midpoint or the centre of the input
-box, rolled out for 1.5 s) scaled down to the largest fraction of itself that is no worse than
+box, held for 1.5 s, or held for 1, 2, 3, 5 or 8 steps and then braking to the end of the 1.5 s:
+:data:`SWITCH_STEPS`) scaled down to the largest fraction of itself that is no worse than
 braking on the robot's pairwise rows (:func:`pair_scale`; so its reciprocal half of every pair
 holds as braking would hold it), kept when its rollout is verified by the exact clearance against
 the obstacles at their predicted positions (eq. 3); of these the one with the largest smallest
-clearance, ties by the smallest CBF-row violation. With none verified, or ``fallback="brake"``, the robot brakes
-(u = 0). Why: braking meets every reciprocal half but not a row against a *moving* obstacle; a
+clearance, ties by the smallest CBF-row violation. With none verified, the robot keeps following
+the rollout it committed to at the previous step (gatekeeper's commitment, as :mod:`cbf_lab.backup`),
+within that rollout's verified horizon and while its input is still no worse than braking on the
+pairwise rows; a step whose QP solves drops the commitment. Otherwise, or with ``fallback="brake"``,
+the robot brakes (u = 0). Why: braking meets every reciprocal half but not a row against a *moving* obstacle; a
 unicycle hit side-on (an obstacle's corner beside the middle of its long side, where v does not
 move the side and omega barely does: L_g h ~ (0, small)) can have no input that meets the row, and braking lets the
 obstacle drive into it. What it guarantees, and what not, is :mod:`cbf_lab.backup`'s (clearance at
-the rollout's samples, for obstacles that keep their velocity; nothing about other robots beyond
-the pairwise rows at this step) and is re-verified at every infeasible step (no commitment).
+the rollout's samples, for obstacles that keep their velocity, up to the committed horizon;
+nothing about other robots beyond the pairwise rows at each step, no recursive feasibility).
 """
 
 from __future__ import annotations
@@ -37,10 +41,12 @@ from cbf_lab.fleet.scene import FleetRobot
 from cbf_lab.params import Params
 from cbf_lab.simulation import make_controller
 
-__all__ = ["Agent", "robot_model", "pair_scale", "FALLBACKS"]
+__all__ = ["Agent", "robot_model", "pair_scale", "FALLBACKS", "SWITCH_STEPS"]
 
 #: What a robot does at a step whose QP has no solution (see the module docstring).
 FALLBACKS = ("backup", "brake")
+#: Steps after which a backup policy may brake within its horizon (besides holding its input to the end).
+SWITCH_STEPS = (1, 2, 3, 5, 8)
 
 
 def robot_model(robot: FleetRobot, params: Params) -> RobotModel:
@@ -142,6 +148,8 @@ class Agent:
                                       include_dh_dt=params.dh_dt, spacing=params.spacing)
         self._origin = np.zeros((1, 2))
         self.backup: Backup | None = None
+        # (u, last step applied, brake from, valid to)
+        self._committed: tuple[np.ndarray, int, int, int] | None = None
         if fallback == "backup" and shapes and tracks is not None:
             self.backup = Backup(self.model, robot.body.polygon(), shapes, tracks[0], tracks[1], params.dt,
                                  params.integrator, params.alpha)
@@ -181,7 +189,9 @@ class Agent:
             verified backup input (:meth:`fallback`).
         """
         try:
-            return self.controller.solve(x, goal, rows, step).u, 0
+            u = self.controller.solve(x, goal, rows, step).u
+            self._committed = None  # the state leaves a committed backup path
+            return u, 0
         except (InfeasibleQPError, SolverError) as exc:
             u = self.fallback(step, x, rows) if isinstance(exc, InfeasibleQPError) else None
             return (np.zeros(self.model.m), 1) if u is None else (u, 2)
@@ -207,10 +217,30 @@ class Agent:
         if b is None:
             return None
         U = b.u * pair_scale(rows, self.n_obs, b.u, b.alpha)[:, None]  # (P, m), the zero input first
-        clear = b.clearances(step, x, U)
+        states = b.rollout(x, U)  # (P, S, n)
+        sub, H = b.subsamples, b.n_steps
+        switch = [j for j in SWITCH_STEPS if j < H]
+        held = [states]  # each input held to the horizon, then each held j steps and braking after
+        for j in switch:
+            s = states.copy()
+            s[:, j * sub:] = states[:, j * sub - 1:j * sub]
+            held.append(s)
+        clear = b.track_clearances(step, np.concatenate(held))  # (P (1 + J),)
+        P = U.shape[0]
         ok = np.flatnonzero(clear >= 0.0)
-        if not ok.size:
-            return None
-        best = float(clear[ok].max())
-        tied = ok[clear[ok] >= best - TIE_TOL]
-        return U[int(tied[np.argmin(b.violation(rows, U[tied]))])].copy()
+        if ok.size:
+            best = float(clear[ok].max())
+            tied = ok[clear[ok] >= best - TIE_TOL]
+            pick = int(tied[np.argmin(b.violation(rows, U[tied % P]))])
+            u = U[pick % P].copy()
+            stop = H if pick < P else switch[pick // P - 1]
+            self._committed = (u, step, step + stop, step + H)
+            return u
+        c = self._committed
+        self._committed = None
+        if c is not None and c[1] == step - 1 and step < c[3]:  # followed without a break, within its horizon
+            u = c[0] if step < c[2] else np.zeros_like(c[0])
+            if pair_scale(rows, self.n_obs, u[None], b.alpha)[0] >= 1.0:
+                self._committed = (c[0], step, c[2], c[3])
+                return u.copy()
+        return None
