@@ -102,7 +102,7 @@ def test_no_solution_text_anywhere_in_the_student_edition(number, student_dir) -
     instructor = nbformat.read(PATHS[number], as_version=4)
     secrets = edition.distinctive_solution_lines(instructor)
     assert len(secrets) >= 3, secrets  # the grep below has something to look for
-    every_file = "\n".join(p.read_text(encoding="utf-8") for p in student_dir.rglob("*") if p.is_file())
+    every_file = "\n".join(p.read_bytes().decode("utf-8", errors="replace") for p in student_dir.rglob("*") if p.is_file())
     student_sources = "\n".join(c.source for p in student_dir.glob("*.ipynb")
                                 for c in nbformat.read(p, as_version=4).cells)
     for line in secrets:

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from cbf_lab.course.exercises import CourseError
-from cbf_lab.files import atomic_write_text
+from cbf_lab.files import atomic_write, atomic_write_text
 
 BEGIN_SOLUTION, BEGIN_ANSWER = "### BEGIN SOLUTION", "### BEGIN ANSWER"
 MARKERS = ("BEGIN SOLUTION", "END SOLUTION", "BEGIN ANSWER", "END ANSWER")
@@ -202,13 +202,13 @@ def distinctive_solution_lines(nb: Any) -> list[str]:
     return [line for line in solution_lines(nb) if line not in outside and len(line) >= 8]
 
 
-def _pages(docs: Path, wanted: set[str], out: Path) -> dict[Path, str]:
+def _pages(docs: Path, wanted: set[str], out: Path) -> dict[Path, str | bytes]:
     """The docs pages the notebooks link to, the pages those link to, and the package data files they cite.
 
     A page goes to ``out/docs/``, a file of the package's data (``../cbf_lab/data/X``) to ``out/data/X``
     (its link rewritten); any other link out of the docs is refused, naming the page and the link.
     """
-    files: dict[Path, str] = {}
+    files: dict[Path, str | bytes] = {}
     todo = sorted(wanted)
     while todo:
         page = todo.pop()
@@ -226,7 +226,7 @@ def _pages(docs: Path, wanted: set[str], out: Path) -> dict[Path, str]:
                 todo.append(name)
             elif target.startswith("../cbf_lab/data/") and (docs.parent / target[3:]).is_file():
                 rel = target[len("../cbf_lab/data/"):]
-                files[out / "data" / rel] = (docs.parent / target[3:]).read_text(encoding="utf-8")
+                files[out / "data" / rel] = (docs.parent / target[3:]).read_bytes()  # a figure is binary
             else:
                 raise CourseError(f"{origin}: the link {target!r} points to a file a student folder does not have")
         files[out / "docs" / page] = text.replace("](../cbf_lab/data/", "](../data/")
@@ -318,7 +318,7 @@ def write_student_edition(source: Path, out: Path) -> list[Path]:
         raise CourseError(f"{source}: no NN_*.ipynb notebooks found (run from the repository root, or pass --source)")
     if out.resolve() == source.resolve():
         raise CourseError(f"{out}: the student edition cannot overwrite the instructor edition it is made from")
-    files: dict[Path, str] = {}
+    files: dict[Path, str | bytes] = {}
     pages: set[str] = set()
     for path in paths:
         nb = nbformat.read(path, as_version=4)
@@ -343,6 +343,9 @@ def write_student_edition(source: Path, out: Path) -> list[Path]:
     mode = 0o666 & ~_umask()
     for target, text in files.items():
         target.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(target, text)
+        if isinstance(text, bytes):
+            atomic_write(target, lambda f, data=text: f.write(data))
+        else:
+            atomic_write_text(target, text)
         os.chmod(target, mode)
     return [out / p.name for p in paths]
