@@ -1,4 +1,4 @@
-"""cbf_lab.course.teaching: the helpers of notebooks 01, 02 and 04, checked against independent numbers."""
+"""cbf_lab.course.teaching: the helpers of notebooks 01-04, checked against independent numbers."""
 
 from __future__ import annotations
 
@@ -30,6 +30,14 @@ def legend_labels(ax) -> set[str]:
     return {t.get_text() for t in legend.get_texts()} if legend is not None else set()
 
 
+def grid(extent, resolution: int):
+    """The maps' grid, built independently: C = resolution columns, rows in proportion to the window."""
+    xmin, xmax, ymin, ymax = extent
+    X, Y = np.meshgrid(np.linspace(xmin, xmax, resolution),
+                       np.linspace(ymin, ymax, max(2, round(resolution * (ymax - ymin) / (xmax - xmin)))))
+    return X, Y, np.column_stack((X.ravel(), Y.ravel()))
+
+
 def shoelace(v: np.ndarray) -> float:
     x, y = v[:, 0], v[:, 1]
     return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)))
@@ -52,13 +60,6 @@ def test_format_table_rounds_and_aligns() -> None:
     assert len({len(line) for line in lines}) == 1  # aligned
     with pytest.raises(ValueError):
         teaching.format_table({"a": [1.0], "b": [1.0, 2.0]})
-
-
-def test_grid_points() -> None:
-    X, Y, pts = teaching.grid_points((-1.0, 3.0, 0.0, 2.0), 5)
-    assert X.shape == (max(2, round(5 * 2 / 4)), 5)
-    assert np.allclose(X[0], [-1, 0, 1, 2, 3]) and np.allclose(Y[:, 0], np.linspace(0, 2, X.shape[0]))
-    assert np.allclose(pts[1 * 5 + 3], (X[1, 3], Y[1, 3]))
 
 
 # ------------------------------------------------------------------ notebook 01
@@ -228,34 +229,7 @@ def test_point_robot_explorer_headless() -> None:
     assert shown_png(w) not in (first_png, second_png)
 
 
-def test_check_lgh_exercise(capsys) -> None:
-    assert teaching.check_lgh_exercise(None) is None
-    assert "not answered yet" in capsys.readouterr().out
-    assert teaching.check_lgh_exercise([-0.6, -0.8]) is True
-    assert "correct" in capsys.readouterr().out
-    assert teaching.check_lgh_exercise([0.6, 0.8]) is False
-    assert "sign" in capsys.readouterr().out
-    assert teaching.check_lgh_exercise([-3.0, -4.0]) is False
-    assert "length" in capsys.readouterr().out
-    assert teaching.check_lgh_exercise([1.0]) is False
-    assert "expected 2 numbers" in capsys.readouterr().out
-    assert teaching.check_lgh_exercise([0.0, 1.0], quiet=True) is False
-    assert capsys.readouterr().out == ""
-
-
 # ------------------------------------------------------------------ notebook 02
-def test_forward_difference_gradient() -> None:
-    pts = np.array([[0.3, -1.2], [2.0, 5.0]])
-    lin = lambda q: 3.0 * q[:, 0] - 2.0 * q[:, 1]  # noqa: E731
-    assert np.allclose(teaching.forward_difference_gradient(lin, pts), [[3.0, -2.0]] * 2, atol=1e-8)
-    circle = Circle(0.5)
-    q = np.array([[1.0, 1.0], [-2.0, 0.5]])
-    assert np.allclose(teaching.forward_difference_gradient(circle, q), q / np.hypot(*q.T)[:, None], atol=1e-5)
-    # a callable returning (h, grad) works too
-    assert np.allclose(teaching.forward_difference_gradient(circle.sdf, q),
-                       teaching.forward_difference_gradient(circle, q))
-
-
 def test_brute_force_sdf() -> None:
     rng = np.random.default_rng(0)
     q = rng.uniform(-2, 2, size=(300, 2))
@@ -278,16 +252,6 @@ def test_rectangle_nonsmooth_distance() -> None:
         [0.0, 0.3 / math.sqrt(2)])
 
 
-def test_erratum4_table() -> None:
-    pts = np.array([[3.0, 0.0], [-3.0, 0.0], [0.5, 0.2]])
-    tab = teaching.erratum4_table(pts, 1.0, 0.5)
-    assert set(tab) == {"x", "y", "printed", "correct", "brute_force"}
-    assert np.allclose(tab["printed"], [4.0, -0.5, -0.3])
-    assert np.allclose(tab["printed"], rectangle_sdf_as_printed(pts, 1.0, 0.5))
-    assert np.allclose(tab["correct"], [2.0, 2.0, -0.3])
-    assert np.allclose(tab["brute_force"], tab["correct"], atol=1e-4)
-
-
 def test_fig_sdf_panels_and_errors() -> None:
     rect = Rectangle(1.0, 0.5)
     fig = teaching.fig_sdf(rect, (-2, 2, -1.5, 1.5), "one", resolution=41, arrows=5)
@@ -297,7 +261,7 @@ def test_fig_sdf_panels_and_errors() -> None:
     fig2 = teaching.fig_sdf([rect, printed], (-2, 2, -1.5, 1.5), ["a", "b"], suptitle="S", resolution=41, vlim=2.0)
     assert len(fig2.axes) == 4 and fig2.get_suptitle() == "S"
     mesh = fig2.axes[0].collections[0]
-    X, Y, pts = teaching.grid_points((-2, 2, -1.5, 1.5), 41)
+    X, Y, pts = grid((-2, 2, -1.5, 1.5), 41)
     assert np.allclose(np.asarray(mesh.get_array()).ravel(), rect.sdf(pts)[0])
     with pytest.raises(ValueError):
         teaching.fig_sdf([rect, rect], (-1, 1, -1, 1), ["only one"])
@@ -311,19 +275,12 @@ def test_fig_sdf_panels_and_errors() -> None:
 def test_fig_map_values_and_log() -> None:
     f = lambda q: q[:, 0] ** 2 + q[:, 1]  # noqa: E731
     fig = teaching.fig_map(f, (-1, 1, -1, 1), "T", "v (m)", resolution=21, levels=[0.0, 0.5])
-    X, Y, pts = teaching.grid_points((-1, 1, -1, 1), 21)
+    X, Y, pts = grid((-1, 1, -1, 1), 21)
     assert not hasattr(fig, "values")  # the data is in the artists, not attached to the figure
     assert np.allclose(np.asarray(fig.axes[0].collections[0].get_array()).reshape(X.shape), f(pts).reshape(X.shape))
     assert fig.axes[0].get_title() == "T" and len(fig.axes) == 2
     flog = teaching.fig_map(lambda q: np.zeros(len(q)), (-1, 1, -1, 1), "L", "d", log=True, resolution=11)
     assert np.allclose(np.asarray(flog.axes[0].collections[0].get_array()), -16.0)
-
-
-def test_max_sample_gap() -> None:
-    assert teaching.max_sample_gap([[0, 0], [1, 0], [1, 1], [0, 1]]) == pytest.approx(1.0)
-    rect = Polygon([[-1.0, -0.5], [1.0, -0.5], [1.0, 0.5], [-1.0, 0.5]])
-    assert teaching.max_sample_gap(rect.sample_boundary(24)) == pytest.approx(0.25)
-    assert teaching.max_sample_gap(rect.sample_boundary(20, mode="per_edge")) == pytest.approx(0.4)
 
 
 def test_fig_sampling_titles_give_gaps() -> None:
@@ -355,34 +312,20 @@ def test_fig1_view_and_explorer_headless() -> None:
 
 
 # ------------------------------------------------------------------ notebook 04
-def test_central_difference_gradient() -> None:
-    f = lambda x: x[0] ** 2 + 3 * x[0] * x[1] - x[2]  # noqa: E731
-    x = np.array([1.0, -2.0, 0.5])
-    assert np.allclose(teaching.central_difference_gradient(f, x), [2 - 6, 3, -1], atol=1e-7)
-
-
-def test_clf_history_matches_the_record(s2_runs) -> None:
-    full, vd_only = s2_runs
-    hist = teaching.clf_history(full)
-    K = full.t.size
-    assert all(hist[k].shape == (K,) for k in ("t", "V_d", "V_theta", "e"))
-    # the record stores the CLF values at the states where a control was computed (0 .. K-2)
-    assert np.allclose(hist["V_d"][:-1], full.V_d)
-    assert np.allclose(hist["V_theta"][:-1], full.V_theta)
-    assert np.allclose(hist["e"] ** 2, hist["V_theta"])
-    d = full.goal[:2] - full.state[:, :2]
-    th = full.state[:, 2]
-    assert np.allclose(hist["e"], np.cos(th) * d[:, 1] - np.sin(th) * d[:, 0])
-    h2 = teaching.clf_history(vd_only)
-    assert np.all(np.isnan(vd_only.V_theta)) and np.all(np.isfinite(h2["V_theta"]))
-
-
 def test_fig_clf_history(s2_runs) -> None:
     fig = teaching.fig_clf_history(list(s2_runs), ["full", "V_d"])
     assert len(fig.axes) == 2
     for ax in fig.axes:
         assert ax.get_yscale() == "log" and ax.get_xlabel() == "t (s)"
         assert {"full", "V_d"} <= legend_labels(ax)
+    # the lines are the CLFs at every recorded state; the record holds them where a control was computed
+    full, vd_only = s2_runs
+    V_d_line, V_theta_line = (ax.get_lines()[0].get_ydata() for ax in fig.axes)
+    assert np.allclose(V_d_line[:-1], np.maximum(full.V_d, 1e-8)) and np.allclose(V_theta_line[:-1], np.maximum(full.V_theta, 1e-8))
+    d = full.goal[:2] - full.state[:, :2]
+    e = np.cos(full.state[:, 2]) * d[:, 1] - np.sin(full.state[:, 2]) * d[:, 0]
+    assert np.allclose(V_theta_line, np.maximum(e ** 2, 1e-8))
+    assert np.all(np.isnan(vd_only.V_theta)) and np.all(np.isfinite(fig.axes[1].get_lines()[1].get_ydata()))
 
 
 def test_fig_final_scenes(s2_runs) -> None:
@@ -397,37 +340,13 @@ def test_fig_heading_levels_matches_clf() -> None:
     extent = (7.0, 17.0, 5.0, 15.0)
     fig = teaching.fig_heading_levels(goal, [0.0, 0.7], extent)
     assert len(fig.axes) == 4 and not hasattr(fig, "values")
-    X, Y, pts = teaching.grid_points(extent, 161)
+    X, Y, pts = grid(extent, 161)
     uni = Unicycle(u_max=(2.0, 1.0))
     shown = [np.asarray(ax.collections[0].get_array()) for ax in fig.axes[:2]]
     for V, th in zip(shown, [0.0, 0.7]):
         for idx in (0, 1234, 9999, len(pts) - 1):
             x = np.array([pts[idx, 0], pts[idx, 1], th])
             assert V.ravel()[idx] == pytest.approx(clf.V_theta(uni, x, goal)[0], abs=1e-9)
-
-
-def test_check_heading_exercise(capsys) -> None:
-    assert teaching.check_heading_exercise(None) is None
-    assert "not answered yet" in capsys.readouterr().out
-    # independent: e = 4, de/dtheta = -3, L_g V_theta = [0, 2 e de/dtheta]
-    assert teaching.check_heading_exercise([0.0, -24.0]) is True
-    assert teaching.check_heading_exercise([0.0, -3.0]) is False
-    assert "erratum 3" in capsys.readouterr().out.splitlines()[-1]
-    assert teaching.check_heading_exercise([0.0, -48.0]) is False
-    assert "erratum 2" in capsys.readouterr().out
-    assert teaching.check_heading_exercise([1.0, -24.0]) is False
-    assert teaching.check_heading_exercise([1.0, 2.0, 3.0], quiet=True) is False
-
-
-def test_the_run_time_of_a_notebook_comes_from_its_timestamps() -> None:
-    stamp = lambda a, b: {"execution": {"iopub.execute_input": a, "shell.execute_reply": b}}
-    nb = {"cells": [
-        {"cell_type": "markdown", "metadata": {}},
-        {"cell_type": "code", "metadata": stamp("2026-01-01T00:00:01.500000Z", "2026-01-01T00:00:03Z")},
-        {"cell_type": "code", "metadata": stamp("2026-01-01T00:00:03Z", "2026-01-01T00:00:12.250000Z")},
-    ]}
-    assert teaching.notebook_run_time(nb) == 10.75
-    assert teaching.notebook_run_time({"cells": [{"cell_type": "code", "metadata": {}}]}) is None
 
 
 def test_a_right_angled_corner_half_the_spacing_deep_has_both_points_on_its_edges() -> None:

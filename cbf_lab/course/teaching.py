@@ -1,4 +1,4 @@
-"""Helpers of the course notebooks 01, 02 and 04: small worlds, pictures, exercise checkers.
+"""Helpers of the course notebooks 01-04: small worlds, pictures, the checkers' reference rows.
 
 Nothing here is a new method: every number comes from the library (the CBF rows of
 :func:`cbf_lab.barriers.cbf.point_rows`, the QP of :class:`cbf_lab.controller.CLFCBFQP`, the
@@ -11,17 +11,21 @@ attached to it. The explorers are :class:`cbf_lab.course.panel.Panel` objects.
 Notebook 01 (CLF and CBF on a point robot)
     :func:`point_robot_rows`, :func:`point_robot_run`, :func:`fig_safe_set`,
     :func:`control_plane_view`, :func:`point_robot_view` (the explorer's view),
-    :func:`point_robot_explorer`, :func:`check_lgh_exercise`.
+    :func:`point_robot_explorer`.
 Notebook 02 (the RC-ESDF)
-    :func:`fig_sdf`, :func:`fig_map`, :func:`forward_difference_gradient`,
-    :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`, :func:`erratum4_table`,
-    :func:`max_sample_gap`, :func:`fig_sampling`, :func:`fig1_view` (the explorer's view),
-    :func:`fig1_explorer`.
+    :func:`fig_sdf`, :func:`fig_map`, :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`,
+    :func:`fig_sampling`, :func:`fig1_view` (the explorer's view), :func:`fig1_explorer`,
+    :func:`corner_wedge`, :func:`corner_points_h`.
+Notebook 03 (time-varying CBFs)
+    :func:`cbf_margin`.
 Notebook 04 (the CLFs)
-    :func:`central_difference_gradient`, :func:`clf_history`, :func:`fig_clf_history`,
-    :func:`fig_final_scenes`, :func:`fig_heading_levels`, :func:`check_heading_exercise`.
+    :func:`fig_clf_history`, :func:`fig_final_scenes`, :func:`fig_heading_levels`.
 All notebooks
-    :func:`format_table`, :func:`grid_points`.
+    :func:`format_table`.
+
+What a notebook says in a few lines of the library (finite differences, eq. (22) as printed beside
+the corrected form, the run time of a notebook, the exercises' checks) stays in the notebook; the
+graded checks live in :mod:`cbf_lab.course.checks`, which use the row builders above as references.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ from matplotlib.patches import Polygon as PolygonPatch
 from numpy.typing import ArrayLike
 
 from cbf_lab.barriers.cbf import CBFRows, point_rows
-from cbf_lab.barriers.clf import V_d, V_theta, heading_error
+from cbf_lab.barriers.clf import V_d, V_theta
 from cbf_lab.controller import CLFCBFQP
 from cbf_lab.course.panel import Panel
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
@@ -50,8 +54,7 @@ from cbf_lab.errors import SolverError
 from cbf_lab.geometry.frames import cos_sin
 from cbf_lab.output.plotting import ROBOT_COLOR, draw_scene, fig1_collision_points
 from cbf_lab.record import Record
-from cbf_lab.errata import rectangle_sdf_as_printed
-from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, Shape
+from cbf_lab.geometry.shapes import Circle, Polygon, Shape
 
 __all__ = [
     "POINT_SCENE",
@@ -64,25 +67,20 @@ __all__ = [
     "PointRobotView",
     "point_robot_view",
     "point_robot_explorer",
-    "check_lgh_exercise",
-    "forward_difference_gradient",
     "brute_force_sdf",
     "rectangle_nonsmooth_distance",
-    "erratum4_table",
     "fig_sdf",
     "fig_map",
-    "max_sample_gap",
     "fig_sampling",
     "fig1_view",
     "fig1_explorer",
-    "central_difference_gradient",
-    "clf_history",
+    "corner_wedge",
+    "corner_points_h",
+    "cbf_margin",
     "fig_clf_history",
     "fig_final_scenes",
     "fig_heading_levels",
-    "check_heading_exercise",
     "format_table",
-    "grid_points",
 ]
 
 #: The point-robot world of notebook 01: start, goal, obstacle centre (metres), radius (m).
@@ -148,35 +146,6 @@ class PointRobotView(NamedTuple):
 # ======================================================================================
 # small shared helpers
 # ======================================================================================
-
-
-def notebook_run_time(nb: Mapping[str, Any]) -> float | None:
-    """Wall time of a notebook's last stored run, from its cells' execution timestamps.
-
-    Parameters
-    ----------
-    nb : mapping
-        A notebook as read by ``json.load`` or nbformat; a code cell executed by nbclient
-        carries ``metadata.execution`` with ``iopub.execute_input`` and ``shell.execute_reply``
-        (ISO 8601, UTC).
-
-    Returns
-    -------
-    float or None
-        Seconds from the first cell's start to the last cell's reply (s); None when no cell
-        carries timestamps (a notebook never run, e.g. the student edition as handed out).
-    """
-    from datetime import datetime
-
-    starts, ends = [], []
-    for cell in nb.get("cells", []):
-        stamps = cell.get("metadata", {}).get("execution", {})
-        if "iopub.execute_input" in stamps and "shell.execute_reply" in stamps:
-            starts.append(datetime.fromisoformat(stamps["iopub.execute_input"].replace("Z", "+00:00")))
-            ends.append(datetime.fromisoformat(stamps["shell.execute_reply"].replace("Z", "+00:00")))
-    if not starts:
-        return None
-    return (max(ends) - min(starts)).total_seconds()
 
 
 def corner_wedge(depth: float, phi: float, s: float) -> Polygon:
@@ -287,27 +256,11 @@ def format_table(columns: Mapping[str, Sequence[Any]], decimals: int = 3) -> str
     return "\n".join(lines)
 
 
-def grid_points(extent: Sequence[float], resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A regular grid over a window, as used by every map of this module.
-
-    Parameters
-    ----------
-    extent : (xmin, xmax, ymin, ymax)
-        Window, metres.
-    resolution : int
-        Number of grid points along x, C; along y, R = round(C * height / width) (at least 2).
-
-    Returns
-    -------
-    X, Y : numpy.ndarray, shape (R, C)
-        Coordinates, metres (``numpy.meshgrid`` of two ``linspace`` including the window's edges).
-    points : numpy.ndarray, shape (R * C, 2)
-        The same points as rows (x, y), row-major: ``points[i * C + j] = (X[i, j], Y[i, j])``.
-    """
+def _grid(extent: Sequence[float], resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """X, Y (R, C) of a meshgrid over extent (m), C = resolution, R in proportion (>= 2); and the (R * C, 2) points."""
     xmin, xmax, ymin, ymax = (float(v) for v in extent)
-    nx = int(resolution)
     ny = max(2, int(round(resolution * (ymax - ymin) / (xmax - xmin))))
-    X, Y = np.meshgrid(np.linspace(xmin, xmax, nx), np.linspace(ymin, ymax, ny))
+    X, Y = np.meshgrid(np.linspace(xmin, xmax, int(resolution)), np.linspace(ymin, ymax, ny))
     return X, Y, np.column_stack((X.ravel(), Y.ravel()))
 
 
@@ -453,7 +406,7 @@ def point_robot_run(
 
 def _draw_world(ax: Axes, center: ArrayLike, radius: float, extent: Sequence[float]) -> None:
     """Safe set {h >= 0} (light green), obstacle {h < 0} (grey), h = 0 and h contours."""
-    X, Y, pts = grid_points(extent, 240)
+    X, Y, pts = _grid(extent, 240)
     h = (np.hypot(pts[:, 0] - center[0], pts[:, 1] - center[1]) - radius).reshape(X.shape)
     ax.contourf(X, Y, h, levels=[h.min() - 1.0, 0.0, h.max() + 1.0], colors=[UNSAFE_COLOR, SAFE_COLOR])
     cs = ax.contour(X, Y, h, levels=[0.5, 1.0, 2.0, 3.0], colors="tab:green", linewidths=0.6, alpha=0.7)
@@ -743,47 +696,6 @@ def point_robot_explorer(scene: Mapping[str, Any] = POINT_SCENE) -> Panel:
     return Panel(functools.partial(point_robot_view, scene=scene), sliders)
 
 
-def _lgh_exercise_solution() -> np.ndarray:
-    rows = point_robot_rows((0.0, 0.0), (3.0, 4.0), 2.0)
-    return rows.Lgh[0].copy()
-
-
-def check_lgh_exercise(answer: ArrayLike | None, *, quiet: bool = False) -> bool | None:
-    """Check notebook 01's exercise: L_g h of the point robot at x = (0, 0), c = (3, 4), r = 2.
-
-    Parameters
-    ----------
-    answer : array_like of 2 numbers, or None
-        The student's ``[L_g h]_x, [L_g h]_y`` (dimensionless). None: not answered yet.
-    quiet : bool
-        Do not print the verdict.
-
-    Returns
-    -------
-    bool or None
-        None if not answered, True if within 1e-3 of the library's row, False otherwise.
-        The verdict (with a hint when wrong) is printed unless ``quiet``.
-    """
-    if answer is None:
-        verdict, msg = None, "not answered yet: set my_answer = [..., ...] and run this cell again"
-    else:
-        a = np.asarray(answer, dtype=float).ravel()
-        ref = _lgh_exercise_solution()
-        if a.shape != (2,):
-            verdict, msg = False, f"expected 2 numbers (one per control), got {a.size}"
-        elif np.allclose(a, ref, atol=1e-3):
-            verdict, msg = True, "correct: L_g h = (x - c)^T / |x - c| = [-0.6, -0.8]"
-        elif np.allclose(a, -ref, atol=1e-3):
-            verdict, msg = False, "sign: h = |x - c| - r grows when the robot moves AWAY from c"
-        elif np.allclose(a / max(np.hypot(*a), 1e-300), ref, atol=1e-3):
-            verdict, msg = False, "right direction, wrong length: the gradient of |x - c| is a unit vector"
-        else:
-            verdict, msg = False, "not yet: g(x) is the identity, so L_g h is the gradient of |x - c| - r"
-    if not quiet:
-        print(msg)
-    return verdict
-
-
 # ======================================================================================
 # notebook 02: the RC-ESDF
 # ======================================================================================
@@ -796,31 +708,10 @@ def _field_value(field: FieldLike, points: np.ndarray) -> np.ndarray:
     return np.asarray(out[0] if isinstance(out, tuple) else out, dtype=float)
 
 
-def forward_difference_gradient(field: FieldLike, points: ArrayLike, step: float = 1e-6) -> np.ndarray:
-    """The paper's numerical gradient, eq. (23): ``(h(q + step e_i) - h(q)) / step``.
-
-    Parameters
-    ----------
-    field : Shape or callable
-        A shape (its ``sdf``) or a function of (N, 2) points returning h (N,) or (h, grad).
-    points : array_like, shape (N, 2)
-        Body-frame points, metres.
-    step : float
-        The small amount Delta q, metres (the authors' 1e-6).
-
-    Returns
-    -------
-    numpy.ndarray, shape (N, 2)
-        Forward-difference estimate of dh/dq_b.
-    """
-    q = np.asarray(points, dtype=float)
+def _forward_difference(field: FieldLike, q: np.ndarray, step: float = 1e-6) -> np.ndarray:
+    """(N, 2) forward-difference gradient, eq. (23), of a field at (N, 2) points (m)."""
     h0 = _field_value(field, q)
-    grad = np.empty_like(q)
-    for i in range(2):
-        dq = np.zeros(2)
-        dq[i] = step
-        grad[:, i] = (_field_value(field, q + dq) - h0) / step
-    return grad
+    return np.column_stack([(_field_value(field, q + step * e) - h0) / step for e in np.eye(2)])
 
 
 def brute_force_sdf(shape: Shape, points: ArrayLike, n_boundary: int = 60_000) -> np.ndarray:
@@ -904,34 +795,6 @@ def rectangle_nonsmooth_distance(points: ArrayLike, half_length: float, half_wid
     return _segment_distance(q, a, b)
 
 
-def erratum4_table(points: ArrayLike, half_length: float, half_width: float) -> dict[str, np.ndarray]:
-    """Eq. (22) as printed, the corrected closed form and a brute-force distance, at points.
-
-    Parameters
-    ----------
-    points : array_like, shape (N, 2)
-        Body-frame points, metres (the rectangle is centred at the origin).
-    half_length, half_width : float
-        ``l_r``, ``w_r``, metres.
-
-    Returns
-    -------
-    dict of numpy.ndarray
-        ``x``, ``y`` (N,) the points; ``printed`` (N,) :func:`cbf_lab.errata.rectangle_sdf_as_printed`;
-        ``correct`` (N,) :meth:`cbf_lab.geometry.shapes.Rectangle.sdf`; ``brute_force`` (N,)
-        :func:`brute_force_sdf`. All metres (the printed value mixes m and m^2).
-    """
-    q = np.asarray(points, dtype=float)
-    rect = Rectangle(half_length, half_width)
-    return {
-        "x": q[:, 0].copy(),
-        "y": q[:, 1].copy(),
-        "printed": rectangle_sdf_as_printed(q, half_length, half_width),
-        "correct": rect.sdf(q)[0],
-        "brute_force": brute_force_sdf(rect, q),
-    }
-
-
 def _outlines_of(field: FieldLike) -> list[np.ndarray]:
     if not isinstance(field, Shape):
         return []
@@ -941,12 +804,12 @@ def _outlines_of(field: FieldLike) -> list[np.ndarray]:
 def _draw_sdf(ax: Axes, field: FieldLike, extent: Sequence[float], title: str, *, resolution: int,
               arrows: int, vlim: float | None, outlines: Sequence[np.ndarray],
               outline_label: str = "the shape's outline") -> Any:
-    X, Y, pts = grid_points(extent, resolution)
+    X, Y, pts = _grid(extent, resolution)
     if isinstance(field, Shape):
         h, grad = field.sdf(pts)
     else:
         h = _field_value(field, pts)
-        grad = forward_difference_gradient(field, pts)
+        grad = _forward_difference(field, pts)
     H = h.reshape(X.shape)
     lim = vlim if vlim is not None else float(np.max(np.abs(H)))
     norm = TwoSlopeNorm(vmin=-lim, vcenter=0.0, vmax=lim) if H.min() < 0 < H.max() else None
@@ -994,7 +857,7 @@ def fig_sdf(
     ----------
     fields : Shape or callable, or a sequence of them
         One panel per field. A Shape shows its closed-form ``sdf`` and gradient; a callable
-        of (N, 2) points returning h (N,) gets its gradient by :func:`forward_difference_gradient`.
+        of (N, 2) points returning h (N,) gets its gradient by forward differences (eq. 23).
     extent : (xmin, xmax, ymin, ymax)
         Body-frame window, metres (the same for all panels).
     titles : str or sequence of str
@@ -1084,7 +947,7 @@ def fig_map(
         One axes and a colour bar; its mesh (``fig.axes[0].collections[0]``) holds the (R, C)
         values shown (after the log when ``log``).
     """
-    X, Y, pts = grid_points(extent, resolution)
+    X, Y, pts = _grid(extent, resolution)
     V = np.asarray(values(pts), dtype=float).reshape(X.shape)
     shown = np.log10(np.maximum(np.abs(V), floor)) if log else V
     aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
@@ -1108,22 +971,9 @@ def fig_map(
     return fig
 
 
-def max_sample_gap(points: ArrayLike) -> float:
-    """Largest distance between consecutive collision points around a closed ring.
-
-    Parameters
-    ----------
-    points : array_like, shape (M, 2)
-        Collision points in boundary order (as :meth:`Shape.sample_boundary` returns them), metres.
-
-    Returns
-    -------
-    float
-        Largest straight-line gap, metres (the last point pairs with the first).
-    """
-    q = np.asarray(points, dtype=float)
-    d = np.roll(q, -1, axis=0) - q
-    return float(np.hypot(d[:, 0], d[:, 1]).max())
+def _max_gap(points: np.ndarray) -> float:
+    """Largest distance (m) between consecutive points of a closed ring (M, 2)."""
+    return float(np.hypot(*(np.roll(points, -1, axis=0) - points).T).max())
 
 
 def fig_sampling(
@@ -1157,7 +1007,7 @@ def fig_sampling(
         pts = shape.sample_boundary(M, mode=mode)
         ax.plot(pts[:, 0], pts[:, 1], "o", color=ROBOT_COLOR, ms=5, label=f"collision points (M = {M})")
         ax.legend(loc="upper center", fontsize=7, ncol=2)
-        ax.set_title(f"M = {M}, {mode}: largest gap {max_sample_gap(pts):.2f} m", fontsize=10)
+        ax.set_title(f"M = {M}, {mode}: largest gap {_max_gap(pts):.2f} m", fontsize=10)
         ax.set_aspect("equal")
         ax.set_xlim(xmin - pad, xmax + pad)
         ax.set_ylim(ymin - pad, ymax + pad)
@@ -1183,7 +1033,7 @@ def fig1_view(shape: Shape, M: int = 24) -> Figure:
         :func:`cbf_lab.output.plotting.fig1_collision_points`, titled with M and the largest gap.
     """
     pts = shape.sample_boundary(int(M))
-    title = f"Fig. 1: M = {int(M)} collision points, largest gap {max_sample_gap(pts):.2f} m"
+    title = f"Fig. 1: M = {int(M)} collision points, largest gap {_max_gap(pts):.2f} m"
     return fig1_collision_points(shape, M=int(M), title=title)
 
 
@@ -1210,53 +1060,6 @@ def fig1_explorer(shape: Shape) -> Panel:
 # ======================================================================================
 
 
-def central_difference_gradient(fun: Callable[[np.ndarray], float], x: ArrayLike, step: float = 1e-6) -> np.ndarray:
-    """Central-difference gradient ``(f(x + s e_i) - f(x - s e_i)) / 2s`` of a scalar function.
-
-    Parameters
-    ----------
-    fun : callable
-        f(x) -> float for an (n,) state.
-    x : array_like, shape (n,)
-        Where to differentiate.
-    step : float
-        s, in the units of x.
-
-    Returns
-    -------
-    numpy.ndarray, shape (n,)
-        df/dx.
-    """
-    x = np.asarray(x, dtype=float)
-    E = np.eye(x.size) * step
-    return np.array([(fun(x + e) - fun(x - e)) / (2.0 * step) for e in E])
-
-
-def clf_history(record: Record) -> dict[str, np.ndarray]:
-    """V_d, V_theta and the lateral error e at every recorded state of a unicycle run.
-
-    Computed from the states with :func:`cbf_lab.barriers.clf.V_d` and :func:`cbf_lab.barriers.clf.V_theta`,
-    so it is defined also for a run that did not use the heading CLF (whose
-    ``record.V_theta`` is NaN).
-
-    Parameters
-    ----------
-    record : Record
-        A unicycle run.
-
-    Returns
-    -------
-    dict of numpy.ndarray
-        ``t`` (K,) s; ``V_d`` (K,) m^2; ``V_theta`` (K,) m^2; ``e`` (K,) m.
-    """
-    model = Unicycle(u_max=tuple(float(v) for v in record.u_max))
-    goal = record.goal
-    Vd = np.array([V_d(model, x, goal)[0] for x in record.state])
-    Vt = np.array([V_theta(model, x, goal)[0] for x in record.state])
-    e = np.array([heading_error(x, goal) for x in record.state])
-    return {"t": record.t.copy(), "V_d": Vd, "V_theta": Vt, "e": e}
-
-
 def fig_clf_history(records: Sequence[Record], labels: Sequence[str],
                     title: str = "The two CLFs over time") -> Figure:
     """V_d (left) and V_theta (right) over time for several unicycle runs, log scale.
@@ -1277,9 +1080,11 @@ def fig_clf_history(records: Sequence[Record], labels: Sequence[str],
     """
     fig, (ax_d, ax_t) = _new_figure(2, width=11.0, height=4.0)
     for rec, label in zip(records, labels):
-        hist = clf_history(rec)
-        ax_d.semilogy(hist["t"], np.maximum(hist["V_d"], 1e-8), label=label)
-        ax_t.semilogy(hist["t"], np.maximum(hist["V_theta"], 1e-8), label=label)
+        model = Unicycle(u_max=tuple(float(v) for v in rec.u_max))
+        Vd = np.array([V_d(model, x, rec.goal)[0] for x in rec.state])  # from the states: also without the heading CLF
+        Vt = np.array([V_theta(model, x, rec.goal)[0] for x in rec.state])
+        ax_d.semilogy(rec.t, np.maximum(Vd, 1e-8), label=label)
+        ax_t.semilogy(rec.t, np.maximum(Vt, 1e-8), label=label)
     for ax, name in ((ax_d, "V_d = |p - p_d|^2"), (ax_t, "V_theta = e^2")):
         ax.set_xlabel("t (s)")
         ax.set_ylabel(f"{name} (m^2)")
@@ -1351,7 +1156,7 @@ def fig_heading_levels(goal: ArrayLike, thetas: Sequence[float], extent: Sequenc
         zero line, heading arrows.
     """
     goal = np.asarray(goal, dtype=float)
-    X, Y, pts = grid_points(extent, 161)
+    X, Y, pts = _grid(extent, 161)
     n = len(thetas)
     fig, axes = _new_figure(n, width=4.6 * n, height=4.4)
     for ax, th in zip(axes, thetas):
@@ -1377,49 +1182,3 @@ def fig_heading_levels(goal: ArrayLike, thetas: Sequence[float], extent: Sequenc
         fig.colorbar(im, ax=ax, label="V_theta (m^2)", shrink=0.8)
     fig.suptitle("Eq. (13): level sets of V_theta over the position, for fixed headings")
     return fig
-
-
-def _heading_exercise_solution() -> np.ndarray:
-    model = Unicycle(u_max=(2.0, 1.0))
-    return V_theta(model, np.array([0.0, 0.0, 0.0]), np.array([3.0, 4.0]))[2].copy()
-
-
-def check_heading_exercise(answer: ArrayLike | None, *, quiet: bool = False) -> bool | None:
-    """Check notebook 04's exercise: L_g V_theta of the unicycle at (0, 0, 0) with goal (3, 4).
-
-    Parameters
-    ----------
-    answer : array_like of 2 numbers, or None
-        The student's ``[dV_theta/dt per unit v, per unit omega]``, m and m^2/rad. None: not
-        answered yet.
-    quiet : bool
-        Do not print the verdict.
-
-    Returns
-    -------
-    bool or None
-        None if not answered, True if within 1e-3 of the library's row, False otherwise;
-        the verdict (with a hint, e.g. when the answer is the paper's printed row) is printed
-        unless ``quiet``.
-    """
-    if answer is None:
-        verdict, msg = None, "not answered yet: set my_answer = [..., ...] and run this cell again"
-    else:
-        a = np.asarray(answer, dtype=float).ravel()
-        ref = _heading_exercise_solution()
-        e = 4.0
-        if a.shape != (2,):
-            verdict, msg = False, f"expected 2 numbers (one per control v, omega), got {a.size}"
-        elif np.allclose(a, ref, atol=1e-3):
-            verdict, msg = True, "correct: L_g V_theta = [0, 2 e (-sin(theta)(y_d - y) - cos(theta)(x_d - x))] = [0, -24]"
-        elif np.allclose(a, ref / (2 * e), atol=1e-3):
-            verdict, msg = False, "that is the paper's printed row (erratum 3): it misses the factor 2 e = 8"
-        elif np.allclose(a, 2 * ref, atol=1e-3):
-            verdict, msg = False, "a factor 2 too many: that is the printed gradient of eq. (14) (erratum 2)"
-        elif abs(a[0]) > 1e-3:
-            verdict, msg = False, "the first entry: V_theta does not change when the robot drives along its own x axis"
-        else:
-            verdict, msg = False, "not yet: chain rule, dV_theta/dtheta = 2 e de/dtheta, then multiply by g(x)"
-    if not quiet:
-        print(msg)
-    return verdict
