@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import base64
-import dataclasses
 import math
 
 import numpy as np
@@ -12,12 +11,11 @@ from matplotlib.figure import Figure
 from scipy.optimize import minimize
 
 from cbf_lab import load_params, load_scenario, simulate
-from cbf_lab.barriers import clf
 from cbf_lab.course import teaching
 from cbf_lab.course.panel import Panel
-from cbf_lab.dynamics import Unicycle
 from cbf_lab.errata import rectangle_sdf_as_printed
-from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle
+from cbf_lab.geometry.shapes import Circle, Rectangle
+from cbf_lab.output.plotting import draw_scene
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 
@@ -41,13 +39,6 @@ def grid(extent, resolution: int):
 def shoelace(v: np.ndarray) -> float:
     x, y = v[:, 0], v[:, 1]
     return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)))
-
-
-@pytest.fixture(scope="module")
-def s2_runs():
-    scenario = load_scenario("unicycle")
-    params = load_params("paper", "unicycle")
-    return simulate(scenario, params), simulate(scenario, dataclasses.replace(params, heading_clf=False))
 
 
 # ------------------------------------------------------------------ shared
@@ -283,16 +274,6 @@ def test_fig_map_values_and_log() -> None:
     assert np.allclose(np.asarray(flog.axes[0].collections[0].get_array()), -16.0)
 
 
-def test_fig_sampling_titles_give_gaps() -> None:
-    rect = Polygon([[-1.0, -0.5], [1.0, -0.5], [1.0, 0.5], [-1.0, 0.5]])
-    fig = teaching.fig_sampling(rect)
-    titles = [ax.get_title() for ax in fig.axes]
-    assert titles == ["M = 8, arc_length: largest gap 0.75 m", "M = 24, arc_length: largest gap 0.25 m",
-                      "M = 20, per_edge: largest gap 0.40 m"]
-    assert [len(ax.get_lines()[0].get_xdata()) for ax in fig.axes] == [8, 24, 20]
-    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["obstacle", "collision points (M = 8)"]
-
-
 def test_fig1_view_and_explorer_headless() -> None:
     rect = load_scenario("single_integrator").obstacles[1].shape
     fig = teaching.fig1_view(rect, 24)
@@ -311,44 +292,7 @@ def test_fig1_view_and_explorer_headless() -> None:
     assert shown_png(w) != first_png
 
 
-# ------------------------------------------------------------------ notebook 04
-def test_fig_clf_history(s2_runs) -> None:
-    fig = teaching.fig_clf_history(list(s2_runs), ["full", "V_d"])
-    assert len(fig.axes) == 2
-    for ax in fig.axes:
-        assert ax.get_yscale() == "log" and ax.get_xlabel() == "t (s)"
-        assert {"full", "V_d"} <= legend_labels(ax)
-    # the lines are the CLFs at every recorded state; the record holds them where a control was computed
-    full, vd_only = s2_runs
-    V_d_line, V_theta_line = (ax.get_lines()[0].get_ydata() for ax in fig.axes)
-    assert np.allclose(V_d_line[:-1], np.maximum(full.V_d, 1e-8)) and np.allclose(V_theta_line[:-1], np.maximum(full.V_theta, 1e-8))
-    d = full.goal[:2] - full.state[:, :2]
-    e = np.cos(full.state[:, 2]) * d[:, 1] - np.sin(full.state[:, 2]) * d[:, 0]
-    assert np.allclose(V_theta_line, np.maximum(e ** 2, 1e-8))
-    assert np.all(np.isnan(vd_only.V_theta)) and np.all(np.isfinite(fig.axes[1].get_lines()[1].get_ydata()))
-
-
-def test_fig_final_scenes(s2_runs) -> None:
-    fig = teaching.fig_final_scenes(list(s2_runs), ["a", "b"], "S")
-    assert [ax.get_title() for ax in fig.axes] == ["a", "b"] and fig.get_suptitle() == "S"
-    traj = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "robot trajectory")
-    assert np.allclose(traj.get_xydata(), s2_runs[0].pose[:, :2])
-
-
-def test_fig_heading_levels_matches_clf() -> None:
-    goal = np.array([12.0, 10.0])
-    extent = (7.0, 17.0, 5.0, 15.0)
-    fig = teaching.fig_heading_levels(goal, [0.0, 0.7], extent)
-    assert len(fig.axes) == 4 and not hasattr(fig, "values")
-    X, Y, pts = grid(extent, 161)
-    uni = Unicycle(u_max=(2.0, 1.0))
-    shown = [np.asarray(ax.collections[0].get_array()) for ax in fig.axes[:2]]
-    for V, th in zip(shown, [0.0, 0.7]):
-        for idx in (0, 1234, 9999, len(pts) - 1):
-            x = np.array([pts[idx, 0], pts[idx, 1], th])
-            assert V.ravel()[idx] == pytest.approx(clf.V_theta(uni, x, goal)[0], abs=1e-9)
-
-
+# ------------------------------------------------------------------ notebooks 02-04: the checkers' references, legends
 def test_a_right_angled_corner_half_the_spacing_deep_has_both_points_on_its_edges() -> None:
     # independent: the corner's edges are the lines y = -d + |x| (phi = pi/2); a point (x, 0) is |x| - d above them
     s = 0.25
@@ -380,8 +324,10 @@ def test_fig_map_names_its_outlines_in_a_legend() -> None:
 
 
 def test_a_scene_names_every_line_and_marker_it_draws() -> None:
+    # notebook 04 draws the last state of each run with draw_scene and a legend
     rec = simulate(load_scenario("single_integrator"), load_params("paper", "single_integrator"))
-    fig = teaching.fig_final_scenes([rec], ["S1"], "t")
-    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    ax = Figure().subplots()
+    draw_scene(ax, rec, rec.t.size - 1)
+    labels = [t.get_text() for t in ax.legend().get_texts()]
     assert {"obstacle paths so far", "robot reference point", "robot trajectory", "robot", "obstacles", "goal"} <= set(labels)
     assert labels.count("obstacle paths so far") == 1

@@ -1,4 +1,4 @@
-"""Helpers of the course notebooks 01-04: small worlds, pictures, the checkers' reference rows.
+"""Helpers of the course notebooks 00-04: small worlds, pictures, the checkers' reference rows.
 
 Nothing here is a new method: every number comes from the library (the CBF rows of
 :func:`cbf_lab.barriers.cbf.point_rows`, the QP of :class:`cbf_lab.controller.CLFCBFQP`, the
@@ -14,17 +14,15 @@ Notebook 01 (CLF and CBF on a point robot)
     :func:`point_robot_explorer`.
 Notebook 02 (the RC-ESDF)
     :func:`fig_sdf`, :func:`fig_map`, :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`,
-    :func:`fig_sampling`, :func:`fig1_view` (the explorer's view), :func:`fig1_explorer`,
+    :func:`fig1_view` (the explorer's view), :func:`fig1_explorer`,
     :func:`corner_wedge`, :func:`corner_points_h`.
 Notebook 03 (time-varying CBFs)
     :func:`cbf_margin`.
-Notebook 04 (the CLFs)
-    :func:`fig_clf_history`, :func:`fig_final_scenes`, :func:`fig_heading_levels`.
 All notebooks
     :func:`format_table`.
 
 What a notebook says in a few lines of the library (finite differences, eq. (22) as printed beside
-the corrected form, the run time of a notebook, the exercises' checks) stays in the notebook; the
+the corrected form, the run time of a notebook, a figure drawn once) is written in the notebook; the
 graded checks live in :mod:`cbf_lab.course.checks`, which use the row builders above as references.
 """
 
@@ -32,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
@@ -46,14 +43,12 @@ from matplotlib.patches import Polygon as PolygonPatch
 from numpy.typing import ArrayLike
 
 from cbf_lab.barriers.cbf import CBFRows, point_rows
-from cbf_lab.barriers.clf import V_d, V_theta
 from cbf_lab.controller import CLFCBFQP
 from cbf_lab.course.panel import Panel
-from cbf_lab.dynamics import SingleIntegrator, Unicycle
+from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.errors import SolverError
 from cbf_lab.geometry.frames import cos_sin
-from cbf_lab.output.plotting import ROBOT_COLOR, draw_scene, fig1_collision_points
-from cbf_lab.record import Record
+from cbf_lab.output.plotting import ROBOT_COLOR, fig1_collision_points
 from cbf_lab.geometry.shapes import Circle, Polygon, Shape
 
 __all__ = [
@@ -71,15 +66,11 @@ __all__ = [
     "rectangle_nonsmooth_distance",
     "fig_sdf",
     "fig_map",
-    "fig_sampling",
     "fig1_view",
     "fig1_explorer",
     "corner_wedge",
     "corner_points_h",
     "cbf_margin",
-    "fig_clf_history",
-    "fig_final_scenes",
-    "fig_heading_levels",
     "format_table",
 ]
 
@@ -976,47 +967,6 @@ def _max_gap(points: np.ndarray) -> float:
     return float(np.hypot(*(np.roll(points, -1, axis=0) - points).T).max())
 
 
-def fig_sampling(
-    shape: Shape,
-    settings: Sequence[tuple[int, str]] = ((8, "arc_length"), (24, "arc_length"), (20, "per_edge")),
-    suptitle: str = "Fig. 1 variants: the same obstacle sampled three ways",
-) -> Figure:
-    """One panel per (M, sampling): the obstacle and its collision points, with the largest gap.
-
-    Parameters
-    ----------
-    shape : Shape
-        Obstacle in its own frame.
-    settings : sequence of (int, str)
-        (M, mode) per panel, mode as in :meth:`Shape.sample_boundary`.
-    suptitle : str
-        Figure title.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        One axes per setting; each title gives M, the mode and the largest gap in metres.
-    """
-    n = len(settings)
-    fig, axes = _new_figure(n, width=4.2 * n, height=3.6)
-    outline = shape.outline()
-    xmin, ymin, xmax, ymax = shape.bounds
-    pad = 0.2 * max(xmax - xmin, ymax - ymin)
-    for ax, (M, mode) in zip(axes, settings):
-        ax.add_patch(PolygonPatch(outline, closed=True, facecolor="black", alpha=0.25, edgecolor="black", label="obstacle"))
-        pts = shape.sample_boundary(M, mode=mode)
-        ax.plot(pts[:, 0], pts[:, 1], "o", color=ROBOT_COLOR, ms=5, label=f"collision points (M = {M})")
-        ax.legend(loc="upper center", fontsize=7, ncol=2)
-        ax.set_title(f"M = {M}, {mode}: largest gap {_max_gap(pts):.2f} m", fontsize=10)
-        ax.set_aspect("equal")
-        ax.set_xlim(xmin - pad, xmax + pad)
-        ax.set_ylim(ymin - pad, ymax + pad)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-    fig.suptitle(suptitle)
-    return fig
-
-
 def fig1_view(shape: Shape, M: int = 24) -> Figure:
     """The view of notebook 02's explorer: Fig. 1 of the paper for M collision points.
 
@@ -1053,132 +1003,3 @@ def fig1_explorer(shape: Shape) -> Panel:
     """
     slider = widgets.IntSlider(value=24, min=4, max=64, step=1, description="M", continuous_update=False)
     return Panel(functools.partial(fig1_view, shape), {"M": slider})
-
-
-# ======================================================================================
-# notebook 04: the CLFs
-# ======================================================================================
-
-
-def fig_clf_history(records: Sequence[Record], labels: Sequence[str],
-                    title: str = "The two CLFs over time") -> Figure:
-    """V_d (left) and V_theta (right) over time for several unicycle runs, log scale.
-
-    Parameters
-    ----------
-    records : sequence of Record
-        Unicycle runs.
-    labels : sequence of str
-        One legend label per run.
-    title : str
-        Figure title.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        Two axes, one line per run in each (values below 1e-8 m^2 drawn at 1e-8).
-    """
-    fig, (ax_d, ax_t) = _new_figure(2, width=11.0, height=4.0)
-    for rec, label in zip(records, labels):
-        model = Unicycle(u_max=tuple(float(v) for v in rec.u_max))
-        Vd = np.array([V_d(model, x, rec.goal)[0] for x in rec.state])  # from the states: also without the heading CLF
-        Vt = np.array([V_theta(model, x, rec.goal)[0] for x in rec.state])
-        ax_d.semilogy(rec.t, np.maximum(Vd, 1e-8), label=label)
-        ax_t.semilogy(rec.t, np.maximum(Vt, 1e-8), label=label)
-    for ax, name in ((ax_d, "V_d = |p - p_d|^2"), (ax_t, "V_theta = e^2")):
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel(f"{name} (m^2)")
-        ax.set_title(name)
-        ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=8)
-    fig.suptitle(title)
-    return fig
-
-
-def fig_final_scenes(records: Sequence[Record], titles: Sequence[str], suptitle: str) -> Figure:
-    """Side-by-side scenes (:func:`cbf_lab.output.plotting.draw_scene`) at the last state of each run.
-
-    Parameters
-    ----------
-    records : sequence of Record
-    titles : sequence of str
-        Panel titles.
-    suptitle : str
-        Figure title.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        One axes per record, same limits, trajectories drawn in full.
-    """
-    n = len(records)
-    fig, axes = _new_figure(n, width=5.5 * n, height=5.0)
-    pts = np.vstack([np.vstack((r.pose[:, :2], r.goal[None, :2], r.obstacle_position.reshape(-1, 2)))
-                     for r in records])
-    lo, hi = pts.min(axis=0) - 1.5, pts.max(axis=0) + 1.5
-    for ax, rec, title in zip(axes, records, titles):
-        draw_scene(ax, rec, rec.t.size - 1)
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_title(title, fontsize=10)
-        ax.legend(loc="upper left", fontsize=7)
-    fig.suptitle(suptitle)
-    return fig
-
-
-def fig_heading_levels(goal: ArrayLike, thetas: Sequence[float], extent: Sequence[float],
-                       levels: Sequence[float] = (0.25, 1.0, 4.0, 9.0, 16.0)) -> Figure:
-    """Level sets of V_theta over the robot's position (x, y), one panel per fixed heading.
-
-    ``V_theta = e^2`` with ``e = cos(theta)(y_d - y) - sin(theta)(x_d - x)``: for a fixed
-    heading the level sets are pairs of lines parallel to the heading, at distance
-    ``sqrt(level)`` from the line through the goal along the heading (where V_theta = 0).
-
-    Parameters
-    ----------
-    goal : array_like, shape (2,)
-        Goal position, metres.
-    thetas : sequence of float
-        Headings, radians.
-    extent : (xmin, xmax, ymin, ymax)
-        Window, metres.
-    levels : sequence of float
-        Contour levels, m^2.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        One axes per heading (then one colour bar each): filled V_theta (the mesh
-        ``fig.axes[i].collections[0]`` holds the (R, C) values, m^2), labelled contours, the
-        zero line, heading arrows.
-    """
-    goal = np.asarray(goal, dtype=float)
-    X, Y, pts = _grid(extent, 161)
-    n = len(thetas)
-    fig, axes = _new_figure(n, width=4.6 * n, height=4.4)
-    for ax, th in zip(axes, thetas):
-        d = np.array(cos_sin(th))  # heading (cos theta, sin theta)
-        e = d[0] * (goal[1] - pts[:, 1]) - d[1] * (goal[0] - pts[:, 0])  # eq. (13)
-        V = (e * e).reshape(X.shape)
-        im = ax.pcolormesh(X, Y, V, cmap="magma_r", shading="auto", vmin=0.0, vmax=max(levels) * 1.5)
-        cs = ax.contour(X, Y, V, levels=list(levels), colors="black", linewidths=0.7)
-        ax.clabel(cs, fontsize=7, fmt="%g")
-        line = goal + np.outer([-30.0, 30.0], d)
-        ax.plot(line[:, 0], line[:, 1], "--", color="tab:blue", lw=1.5, label="V_theta = 0")
-        gx, gy = np.meshgrid(np.linspace(extent[0], extent[1], 6)[1:-1], np.linspace(extent[2], extent[3], 6)[1:-1])
-        ax.quiver(gx, gy, np.full(gx.shape, d[0]), np.full(gx.shape, d[1]), color="tab:green",
-                  angles="xy", scale=12, width=0.008, label="heading")
-        ax.plot(*goal, "o", color="silver", mec="black", ms=10, label="goal")
-        ax.set_xlim(extent[0], extent[1])
-        ax.set_ylim(extent[2], extent[3])
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_title(f"theta = {math.degrees(th):.0f} deg", fontsize=10)
-        ax.legend(loc="lower right", fontsize=7)
-        fig.colorbar(im, ax=ax, label="V_theta (m^2)", shrink=0.8)
-    fig.suptitle("Eq. (13): level sets of V_theta over the position, for fixed headings")
-    return fig
