@@ -57,6 +57,7 @@ What it guarantees
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,7 +161,8 @@ class Backup:
         self.n_steps = max(1, int(round(horizon / dt)))
         self.subsamples = int(subsamples)
         self.u = policies(model.u_max_array)
-        self._committed: tuple[np.ndarray, int, int, float] | None = None  # (u, last step applied, valid to, clearance)
+        # (u, last step applied, brake from, valid to, clearance)
+        self._committed: tuple[np.ndarray, int, int, int, float] | None = None
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -268,7 +270,8 @@ class Backup:
         return np.maximum(0.0, -slack.min(axis=1))
 
     # ------------------------------------------------------------------ the loop's call
-    def choose(self, k: int, x: np.ndarray, rows: CBFRows) -> BackupChoice | None:
+    def choose(self, k: int, x: np.ndarray, rows: CBFRows, u: np.ndarray | None = None,
+               switch: Sequence[int] = (), keep: Callable[[np.ndarray], bool] | None = None) -> BackupChoice | None:
         """The backup input of step k, or None when no rollout, new or committed, is verified.
 
         Parameters
@@ -279,26 +282,46 @@ class Backup:
             (n,) state at t_k.
         rows : CBFRows
             The QP's CBF rows at this step (unchanged; only for ranking and the recorded violation).
+        u : numpy.ndarray or None
+            (P, m) constant inputs to choose from; None: the policies (``self.u``).
+        switch : sequence of int
+            Besides holding each input to the horizon, also hold it j steps and brake after, for each
+            j here (j < the horizon's steps); a committed rollout brakes from its switch step on.
+        keep : callable or None
+            ``keep(u) -> bool``: whether the committed input may still be followed at this step
+            (None: always, within its horizon).
 
         Returns
         -------
         BackupChoice or None
         """
-        clear = self.clearances(k, x)
-        viol = self.violation(rows, self.u)
+        U = self.u if u is None else u
+        P, H, sub = U.shape[0], self.n_steps, self.subsamples
+        states = self.rollout(x, U)  # (P, S, n)
+        steps = [j for j in switch if j < H]
+        held = [states]
+        for j in steps:  # braking freezes the state: every sample after step j is the state after step j
+            s = states.copy()
+            s[:, j * sub:] = states[:, j * sub - 1:j * sub]
+            held.append(s)
+        clear = self.track_clearances(k, np.concatenate(held) if steps else states)  # (P (1 + J),)
         ok = np.flatnonzero(clear >= 0.0)
         if ok.size:
+            viol = self.violation(rows, U[ok % P])
             best = float(clear[ok].max())
-            tied = ok[clear[ok] >= best - TIE_TOL]
-            p = int(tied[np.argmin(viol[tied])])
-            self._committed = (self.u[p], k, k + self.n_steps, float(clear[p]))
-            return BackupChoice(self.u[p].copy(), 1, float(clear[p]), float(viol[p]))
+            tied = np.flatnonzero(clear[ok] >= best - TIE_TOL)
+            t = int(tied[np.argmin(viol[tied])])
+            pick = int(ok[t])
+            stop = H if pick < P else steps[pick // P - 1]
+            self._committed = (U[pick % P], k, k + stop, k + H, float(clear[pick]))
+            return BackupChoice(U[pick % P].copy(), 1, float(clear[pick]), float(viol[t]))
         c = self._committed
-        if c is not None and c[1] == k - 1 and k < c[2]:  # followed without a break, still within its horizon
-            u = c[0]
-            self._committed = (u, k, c[2], c[3])
-            return BackupChoice(u.copy(), 2, c[3], float(self.violation(rows, u[None])[0]))
         self._committed = None
+        if c is not None and c[1] == k - 1 and k < c[3]:  # followed without a break, still within its horizon
+            v = c[0] if k < c[2] else np.zeros_like(c[0])
+            if keep is None or keep(v):
+                self._committed = (c[0], k, c[2], c[3], c[4])
+                return BackupChoice(v.copy(), 2, c[4], float(self.violation(rows, v[None])[0]))
         return None
 
     def solution(self, choice: BackupChoice, controller: CLFCBFQP, x: np.ndarray, goal: np.ndarray) -> QPSolution:

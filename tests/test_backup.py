@@ -120,13 +120,13 @@ def test_the_committed_rollout_is_followed_then_dropped(monkeypatch):
     x = np.array([0.0, 0.0, 0.0])
     first = b.choose(5, x, rows)
     assert first is not None and first.code == 1 and first.min_clearance > 0
-    monkeypatch.setattr(b, "clearances", lambda k, x: np.full(b.u.shape[0], -1.0))  # nothing verifies any more
+    monkeypatch.setattr(b, "track_clearances", lambda k, states: np.full(states.shape[0], -1.0))  # nothing verifies any more
     follow = b.choose(6, x, rows)
     assert follow is not None and follow.code == 2 and np.array_equal(follow.u, first.u)
     assert b.choose(8, x, rows) is None  # a step was skipped: the state left the committed path
     b.choose(9, x, rows)
     monkeypatch.undo()
     b.choose(20, x, rows)
-    monkeypatch.setattr(b, "clearances", lambda k, x: np.full(b.u.shape[0], -1.0))
+    monkeypatch.setattr(b, "track_clearances", lambda k, states: np.full(states.shape[0], -1.0))
     assert all(b.choose(k, x, rows).code == 2 for k in range(21, 20 + b.n_steps))
     assert b.choose(20 + b.n_steps, x, rows) is None  # beyond the verified horizon

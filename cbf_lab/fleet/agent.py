@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cbf_lab.backup import TIE_TOL, Backup
+from cbf_lab.backup import Backup
 from cbf_lab.barriers.cbf import CBFRows, SampledCBF, concatenate
 from cbf_lab.barriers.exact_cbf import ExactCBF, discrete_guard_margin, robot_vertex_rows
 from cbf_lab.controller import CLFCBFQP
@@ -148,8 +148,6 @@ class Agent:
                                       include_dh_dt=params.dh_dt, spacing=params.spacing)
         self._origin = np.zeros((1, 2))
         self.backup: Backup | None = None
-        # (u, last step applied, brake from, valid to)
-        self._committed: tuple[np.ndarray, int, int, int] | None = None
         if fallback == "backup" and shapes and tracks is not None:
             self.backup = Backup(self.model, robot.body.polygon(), shapes, tracks[0], tracks[1], params.dt,
                                  params.integrator, params.alpha)
@@ -190,7 +188,8 @@ class Agent:
         """
         try:
             u = self.controller.solve(x, goal, rows, step).u
-            self._committed = None  # the state leaves a committed backup path
+            if self.backup is not None:
+                self.backup.solved()  # the state leaves a committed backup path
             return u, 0
         except (InfeasibleQPError, SolverError) as exc:
             u = self.fallback(step, x, rows) if isinstance(exc, InfeasibleQPError) else None
@@ -217,30 +216,6 @@ class Agent:
         if b is None:
             return None
         U = b.u * pair_scale(rows, self.n_obs, b.u, b.alpha)[:, None]  # (P, m), the zero input first
-        states = b.rollout(x, U)  # (P, S, n)
-        sub, H = b.subsamples, b.n_steps
-        switch = [j for j in SWITCH_STEPS if j < H]
-        held = [states]  # each input held to the horizon, then each held j steps and braking after
-        for j in switch:
-            s = states.copy()
-            s[:, j * sub:] = states[:, j * sub - 1:j * sub]
-            held.append(s)
-        clear = b.track_clearances(step, np.concatenate(held))  # (P (1 + J),)
-        P = U.shape[0]
-        ok = np.flatnonzero(clear >= 0.0)
-        if ok.size:
-            best = float(clear[ok].max())
-            tied = ok[clear[ok] >= best - TIE_TOL]
-            pick = int(tied[np.argmin(b.violation(rows, U[tied % P]))])
-            u = U[pick % P].copy()
-            stop = H if pick < P else switch[pick // P - 1]
-            self._committed = (u, step, step + stop, step + H)
-            return u
-        c = self._committed
-        self._committed = None
-        if c is not None and c[1] == step - 1 and step < c[3]:  # followed without a break, within its horizon
-            u = c[0] if step < c[2] else np.zeros_like(c[0])
-            if pair_scale(rows, self.n_obs, u[None], b.alpha)[0] >= 1.0:
-                self._committed = (c[0], step, c[2], c[3])
-                return u.copy()
-        return None
+        choice = b.choose(step, x, rows, U, SWITCH_STEPS,
+                          keep=lambda u: bool(pair_scale(rows, self.n_obs, u[None], b.alpha)[0] >= 1.0))
+        return None if choice is None else choice.u
