@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+import subprocess
 from pathlib import Path
 
 import nbformat
@@ -340,6 +341,91 @@ def test_the_weaker_levels_grade_and_say_what_they_do_not_prevent(level, tmp_pat
         assert not outside.exists()  # /tmp (and the repository, the submissions, home) are covered
     else:
         assert "same user" in report["sandbox"] and outside.exists()
+
+
+def _docker_or_skip() -> sandbox.Sandbox:
+    try:
+        return sandbox.choose("docker")
+    except ValueError:
+        pytest.skip("no Docker daemon that shares this machine's file system (start one: dockerd)")
+
+
+def _containers() -> str:
+    return subprocess.run(["docker", "ps", "-a", "--filter", "name=cbfg-", "--format", "{{.Names}}"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+
+
+def test_the_docker_level_grades_in_a_container_that_sees_nothing_else(tmp_path, capsys) -> None:
+    level = _docker_or_skip()
+    (tmp_path / "sub").mkdir()
+    peer = tmp_path / "sub" / "peer__02_rc_esdf.ipynb"
+    peer.write_text("{}", encoding="utf-8")
+    outside = tmp_path / "outside.txt"
+    path = tmp_path / "sub" / "s1__02_rc_esdf.ipynb"
+    # each assertion that fails shows in the feedback as "cell N: AssertionError"
+    nbformat.write(_nb(NB02, f"""
+import os, pathlib, socket
+assert os.getuid() != 0 and os.geteuid() != 0
+for hidden in [{str(peer)!r}, {str(ROOT / 'grading' / 'tests.py')!r}, {str(ROOT / 'notebooks')!r}, {str(Path.home())!r} + '/.bashrc']:
+    assert not pathlib.Path(hidden).exists(), hidden
+try:
+    pathlib.Path({str(outside)!r}).write_text('x')
+    raise AssertionError('wrote outside')
+except OSError:
+    pass
+try:
+    socket.create_connection(('1.1.1.1', 53), timeout=2)
+    raise AssertionError('network')
+except OSError:
+    pass
+assert pathlib.Path('submission.ipynb').is_file()  # its own folder, and only that
+assert len([pid for pid in os.listdir('/proc') if pid.isdigit()]) < 10  # its own PID namespace
+"""), path)
+    assert cbf_main(["course", "grade", str(path), "--sandbox", "docker", "--json", *CAPS]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["sandbox"] == level.describe() and report["sandbox"].startswith("sandbox: docker (")
+    assert report["score"] == report["total"] == 5, report
+    assert report["errors"] == [], report["errors"]
+    assert not outside.exists() and peer.read_text(encoding="utf-8") == "{}"
+    assert _containers() == ""  # removed when its kernel stopped
+
+
+def test_a_container_is_removed_after_a_timeout_and_a_crash(blank, tmp_path, capsys) -> None:
+    _docker_or_skip()
+    looping = _replace(nbformat.read(NB02, as_version=4), "dist = np.hypot(q[:, 0], q[:, 1])", "while True:\n        pass")
+    nbformat.write(looping, tmp_path / "loop__02_rc_esdf.ipynb")
+    nbformat.write(_nb(NB02, "import os\nos._exit(3)"), tmp_path / "crash__02_rc_esdf.ipynb")
+    code = cbf_main(["course", "grade", str(tmp_path), "--csv", str(tmp_path / "g.csv"), "--sandbox", "docker",
+                     "--jobs", "2", *CAPS])
+    with open(tmp_path / "g.csv", encoding="utf-8") as fh:
+        rows = {row["student"]: row for row in csv.DictReader(fh)}
+    assert code == 1 and rows["crash"]["status"] == "ungradable" and rows["loop"]["status"] == "graded"
+    assert float(rows["loop"]["02.1"]) == 0 and float(rows["loop"]["total"]) == 4
+    assert _containers() == ""
+
+
+def test_the_docker_command_binds_only_the_system_python_package_and_its_folder(tmp_path) -> None:
+    cmd, env = sandbox.kernel_prefix(sandbox.Sandbox("docker"), tmp_path, [], "cbfg-test", ("HOME", "PATH"))
+    specs = [cmd[i + 1] for i, arg in enumerate(cmd) if arg == "--mount"]
+    mounts = [dict(kv.split("=", 1) for kv in spec.split(",") if "=" in kv) for spec in specs]
+    assert [m["target"] for m, spec in zip(mounts, specs) if not spec.endswith(",readonly")] == [str(tmp_path.resolve())]
+    sources = {Path(m["source"]).resolve() for m in mounts}
+    for secret in (ROOT, ROOT / "notebooks", ROOT / "grading", Path.home()):
+        assert not any(src == secret.resolve() or src in secret.resolve().parents for src in sources), secret
+    for flag in (["--network", "none"], ["--cap-drop", "ALL"], ["--security-opt", "no-new-privileges"],
+                 ["--name", "cbfg-test"], ["--read-only"], ["--env", "HOME"], ["--env", "PYTHONPATH"]):
+        assert any(cmd[i:i + len(flag)] == flag for i in range(len(cmd))), flag
+    assert cmd[-1] == sandbox.IMAGE and env == {"PYTHONPATH": sandbox.LIB_MOUNT}
+    with pytest.raises(ValueError, match="container name"):
+        sandbox.kernel_prefix(sandbox.Sandbox("docker"), tmp_path, [])
+
+
+def test_without_a_daemon_docker_is_refused_with_the_way_to_get_it(monkeypatch) -> None:
+    monkeypatch.setattr(sandbox.shutil, "which", lambda name: None)
+    with pytest.raises(ValueError, match=r"--sandbox docker does not work on this machine \(docker: no Docker daemon"):
+        sandbox.choose("docker")
+    auto = sandbox.choose()
+    assert auto.level == "plain" and "dockerd" in auto.note and "bubblewrap" in auto.note
 
 
 # ------------------------------------------------------------------ pieces, no kernel

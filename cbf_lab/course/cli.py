@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="time cap per exercise, all its calls, in seconds (default 30)")
     gr.add_argument("--notebook-timeout", type=float, default=600.0,
                     help="time cap per submission in seconds (default 600)")
-    gr.add_argument("--sandbox", default="auto", help="auto (default), bwrap, unshare or plain")
+    gr.add_argument("--sandbox", default="auto", help="auto (default), docker, bwrap, unshare or plain")
     gr.add_argument("--source", type=Path, help="the instructor edition (default: the repository's notebooks/)")
     gr.add_argument("--tests", type=Path, help="the hidden tests (default: the repository's grading/)")
     ng = sub.add_parser("nbgrader", help="write an nbgrader course folder (release and collect with nbgrader)")

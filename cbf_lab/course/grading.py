@@ -54,7 +54,7 @@ from typing import Any
 from cbf_lab.course import edition, static
 from cbf_lab.course.exercises import (GRADING_ENV, CourseError, Exercise, Result, Wrong, exercises_of, note_call,
                                       registry, run_checker, secret_cases)
-from cbf_lab.course.sandbox import Sandbox, choose, kernel_prefix, stage_package
+from cbf_lab.course.sandbox import Sandbox, choose, give, kernel_prefix, release, stage_package
 
 #: Default time caps, seconds: per cell of the notebook, per exercise (all its calls), per notebook.
 CELL_TIMEOUT = 60.0
@@ -427,14 +427,7 @@ class Kernel:
     def __init__(self, workdir: Path, sandbox: Sandbox, hide: list[Path]) -> None:
         self.workdir = workdir
         self.sandbox = sandbox
-        prefix, env = kernel_prefix(sandbox, workdir, hide)
-        stage_package(sandbox, workdir)
-        # a memory cap (ulimit -v, then exec: the kernel keeps the pid the grader watches): a huge
-        # allocation is the student's MemoryError, not the machine's
-        # and a file-size cap (ulimit -f, in 512-byte blocks as POSIX sh counts them): no disk filled
-        limits = f"ulimit -v {KERNEL_MEMORY_BYTES // 1024} && ulimit -f {KERNEL_FILE_BYTES // 512}"
-        prefix = ["sh", "-c", f'{limits} && exec "$@"', "kernel", *prefix]
-        self.prefix = prefix
+        self.name = f"cbfg-{secrets.token_hex(8)}"  # the container's name (docker level)
         bin_dir = str(Path(sys.executable).parent)
         self.env = {
             "PATH": f"{bin_dir}:/usr/local/bin:/usr/bin:/bin", "HOME": str(workdir), "LANG": "C.UTF-8",
@@ -442,8 +435,17 @@ class Kernel:
             "IPYTHONDIR": str(workdir / ".ipython"), "JUPYTER_RUNTIME_DIR": str(workdir / ".jupyter"),
             "JUPYTER_CONFIG_DIR": str(workdir / ".jupyter"), "JUPYTER_DATA_DIR": str(workdir / ".jupyter"),
             "PYTHONDONTWRITEBYTECODE": "1", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
-            "MKL_NUM_THREADS": "1", GRADING_ENV: "1", "PYDEVD_DISABLE_FILE_VALIDATION": "1", **env,
+            "MKL_NUM_THREADS": "1", GRADING_ENV: "1", "PYDEVD_DISABLE_FILE_VALIDATION": "1",
         }
+        prefix, env = kernel_prefix(sandbox, workdir, hide, self.name, tuple(self.env))
+        self.env.update(env)
+        stage_package(sandbox, workdir)
+        # a memory cap (ulimit -v, then exec: the kernel keeps the pid the grader watches): a huge
+        # allocation is the student's MemoryError, not the machine's
+        # and a file-size cap (ulimit -f, in 512-byte blocks as POSIX sh counts them): no disk filled;
+        # set inside the sandbox, next to the kernel (a container's limits are its own)
+        limits = f"ulimit -v {KERNEL_MEMORY_BYTES // 1024} && ulimit -f {KERNEL_FILE_BYTES // 512}"
+        self.prefix = [*prefix, "sh", "-c", f'{limits} && exec "$@"', "kernel"]
         self.km = None
         self.kc = None
         self.output_bytes = 0  # what this kernel sent so far (reset by start)
@@ -451,9 +453,14 @@ class Kernel:
     def start(self) -> None:
         from jupyter_client import KernelManager
 
-        prefix = self.prefix
+        prefix, sandbox = self.prefix, self.sandbox
 
         class _Sandboxed(KernelManager):
+            def write_connection_file(self, **kwargs):  # noqa: ANN003, ANN202
+                out = super().write_connection_file(**kwargs)
+                give(sandbox, Path(self.connection_file))  # the kernel's user reads its ports' file
+                return out
+
             def format_kernel_cmd(self, extra_arguments=None):  # noqa: ANN001, ANN202
                 return [*prefix, sys.executable, "-m", "ipykernel_launcher", "-f", self.connection_file,
                         "--HistoryManager.enabled=False", "--IPKernelApp.parent_handle=0"]
@@ -513,6 +520,7 @@ class Kernel:
                     os.killpg(pid, signal.SIGKILL)
                 except (OSError, ProcessLookupError):
                     pass
+        release(self.sandbox, self.name)  # a container outlives its killed client: removed by name
         self.km = self.kc = None
 
 
@@ -591,6 +599,7 @@ class _Run:
         tag = secrets.token_hex(8)  # fresh names: nothing the kernel prepared (a symlink) is opened
         infile, outfile = self.workdir / f"in-{tag}.pkl", self.workdir / f"out-{tag}.json"
         _write_new(infile, pickle.dumps(args))  # the grader's data into the kernel: never the other way round
+        give(self.sandbox, infile)
         try:
             self.kernel.run(f"__cbf_lab_harvest({name!r}, {mode!r}, {list(specs)!r}, {str(infile)!r}, "
                             f"{str(outfile)!r})", timeout)
@@ -784,6 +793,7 @@ def grade(path: Path, timeout: float = CELL_TIMEOUT, *, source: Path | None = No
     workdir.mkdir()
     os.chmod(base, 0o700)
     nbformat.write(nb, workdir / "submission.ipynb")  # only this notebook: for the student's own code to read
+    give(sandbox, workdir / "submission.ipynb")
     covered = [Path(p) for p in hide] + [ROOT, source.resolve(), Path(tests or default_tests_dir()).resolve(),
                                          path.resolve().parent, Path.home()]
     python_homes = [Path(sys.prefix).resolve(), Path(sys.base_prefix).resolve()]
