@@ -9,7 +9,7 @@ PY     := $(VENV)/bin/python
 OUT    ?= results
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: reproduce test portability browser sandbox lab bench student grade-bench clean-venv book book-instructor test-book
+.PHONY: reproduce test portability browser sandbox docker-sandbox lab bench student grade-bench clean-venv book book-instructor test-book
 .PRECIOUS: $(VENV)/.installed-%
 
 # One stamp per set of extras: each target installs what it needs (the core for reproduce,
@@ -60,6 +60,28 @@ sandbox:
 	fi; \
 	command -v bwrap >/dev/null || echo "make sandbox: no bwrap, the grader uses unshare or a plain subprocess;" \
 		"install it with: apt-get install -y bubblewrap (as root)"
+
+# The grader's strongest level, a Docker container per submission: installs docker.io and starts a daemon
+# when none answers (as root or through passwordless sudo). Not part of `make test` (it starts a system
+# daemon); .ci/run calls it, so CI grades in containers where its machine can run them, and the grader
+# falls back to bwrap wherever they cannot.
+docker-sandbox:
+	@if docker info >/dev/null 2>&1; then exit 0; fi; \
+	sudo=""; [ "$$(id -u)" = 0 ] || sudo="sudo -n"; \
+	if [ -n "$$sudo" ] && ! sudo -n true 2>/dev/null; then \
+		echo "make docker-sandbox: needs root or passwordless sudo; the grader uses bwrap"; exit 0; fi; \
+	if ! command -v dockerd >/dev/null && command -v apt-get >/dev/null; then \
+		echo "make docker-sandbox: installing Docker: apt-get install -y docker.io"; \
+		$$sudo env DEBIAN_FRONTEND=noninteractive sh -c 'apt-get update -qq && apt-get install -y -qq docker.io' \
+			|| echo "make docker-sandbox: apt-get could not install docker.io"; \
+	fi; \
+	if command -v dockerd >/dev/null; then \
+		echo "make docker-sandbox: starting dockerd (log: $${TMPDIR:-/tmp}/cbf-lab-dockerd.log)"; \
+		$$sudo sh -c "nohup dockerd > $${TMPDIR:-/tmp}/cbf-lab-dockerd.log 2>&1 &"; \
+		for i in $$(seq 30); do docker info >/dev/null 2>&1 && break; sleep 1; done; \
+	fi; \
+	docker info >/dev/null 2>&1 && echo "make docker-sandbox: a Docker daemon answers" \
+		|| echo "make docker-sandbox: no Docker daemon; the grader uses bwrap, unshare or a plain subprocess"
 
 # By hand: 60 copies of notebook 02 graded with --jobs 2 (the issue's target: 10 minutes on 2 cores)
 grade-bench: $(VENV)/.installed-test sandbox
