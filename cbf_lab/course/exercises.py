@@ -1,34 +1,13 @@
-"""The course's exercise framework: registry, result type, random cases, hiding, feedback.
+"""The course's exercise framework: registry, random cases, hiding the library, one-line feedback.
 
-An *implement-it* exercise gives the student a stub (``raise NotImplementedError``) in the
-notebook; the student writes the function from the paper's equation, and the checker cell
-
-    exercises.check("02.2", rectangle_sdf)
-
-tests it on random inputs against the library, to 1e-9, **with the library's own
-implementation hidden** (:func:`hidden`): every function the solution could call instead of
-writing it raises :class:`LibraryCallError` ("calling the library's X does not count") while
-the student's function runs, so calling the library does not pass. A *question* exercise
-takes a value (a number or a multiple-choice letter) and compares it with one the checker
-derives from the library (or, for a multiple choice, its key).
-
-:func:`check` never raises and returns None: it prints exactly one line,
-
-    [02.2] pass: ...                      the function agrees with the library on every case
-    [02.2] fail: <hint>                   wrong, with a hint for the usual mistakes
-    [02.2] not yet implemented: ...       the stub still raises NotImplementedError
-    [02.3] not yet answered: ...          a question's answer is still None
-
-so an answered exercise never adds an output that strict nbval would compare (the bug the
-earlier checkers had: they returned True, which Jupyter echoed).
-
-These checks are the public self-checks: nothing they print or write decides a grade.
-``python -m cbf_lab course grade`` (:mod:`cbf_lab.course.grading`) runs the same checkers in
-its own process on secret cases, calling the student's function in the student's kernel
-through a channel it controls; inside that kernel :func:`check` only says it was skipped.
-
-Checkers live in :mod:`cbf_lab.course.checks` (one module per notebook) and register with
-:func:`exercise`.
+An *implement-it* exercise gives the student a stub; the checker cell ``exercises.check("02.2",
+rectangle_sdf)`` tests the student's function on random inputs against the library, to 1e-9, with
+the library's own implementation hidden (:func:`hidden`: calling it raises :class:`LibraryCallError`,
+"does not count"). A *question* takes a value (a number or a letter). :func:`check` never raises,
+returns None and prints one line, ``[02.2] pass: ...``, ``fail: <hint>``, ``not yet implemented: ...``
+or ``not yet answered: ...``. These are the public self-checks; ``python -m cbf_lab course grade``
+(:mod:`cbf_lab.course.grading`) runs the same checkers in its own process on secret cases (see
+docs/teaching.md). Checkers live in :mod:`cbf_lab.course.checks` and register with :func:`exercise`.
 """
 
 from __future__ import annotations
@@ -50,9 +29,7 @@ from cbf_lab.errors import CbfLabError
 #: Default tolerance of every implement-it comparison.
 ATOL = 1e-9
 
-STATUSES = ("pass", "fail", "not_implemented", "not_answered", "answered", "timed_out", "flagged")
-_WORDS = {"pass": "pass", "fail": "fail", "not_implemented": "not yet implemented", "not_answered": "not yet answered",
-          "answered": "answered", "timed_out": "timed out", "flagged": "flagged"}
+_WORDS = {"not_implemented": "not yet implemented", "not_answered": "not yet answered", "timed_out": "timed out"}
 
 #: Set in the kernel of a grading run: the self-checks print one line and do nothing else (the
 #: grader, outside the kernel, decides the grade; see :mod:`cbf_lab.course.grading`).
@@ -79,7 +56,7 @@ class Result:
     ----------
     exercise : str
         Exercise id, ``"NN.k"`` (notebook NN, k-th exercise).
-    status : {"pass", "fail", "not_implemented", "not_answered"}
+    status : {"pass", "fail", "not_implemented", "not_answered", "answered", "timed_out", "flagged"}
     message : str
         One line: what passed, the hint, or what is missing.
     """
@@ -95,8 +72,8 @@ class Result:
 
     @property
     def status_text(self) -> str:
-        """The status in words: "pass", "fail", "not yet implemented", "not yet answered"."""
-        return _WORDS[self.status]
+        """The status in words: "pass", "fail", "not yet implemented", "not yet answered", ..."""
+        return _WORDS.get(self.status, self.status)
 
     def line(self) -> str:
         """The one line :func:`check` prints: ``[id] <status>: <message>``."""
@@ -136,8 +113,13 @@ class Exercise:
 _REGISTRY: dict[str, Exercise] = {}
 
 
-def exercise(id: str, title: str, *, kind: str = "implement", hide: Sequence[str] = ()) -> Callable:
+def exercise(id: str, title: str, *, kind: str = "implement", hide: Sequence[str] = (), cases: int = 0,
+             passed: str = "") -> Callable:
     """Decorator registering a checker ``f(answer) -> pass message`` as exercise ``id``.
+
+    With ``cases``, the decorated function checks one random case, ``f(student, rng, i)`` (raises
+    :class:`Wrong`), and the registered checker runs it on ``cases`` cases drawn from
+    :func:`rng_for` in turn, then returns ``passed.format(n=cases)``.
 
     Parameters
     ----------
@@ -149,6 +131,10 @@ def exercise(id: str, title: str, *, kind: str = "implement", hide: Sequence[str
         An implement-it exercise takes a function, a question takes a value.
     hide : sequence of str
         ``"module:qualname"`` of every library object to hide while the student's code runs.
+    cases : int
+        Number of random cases (0: the function is the whole checker).
+    passed : str
+        The pass message of a checker with ``cases``; ``{n}`` is the number of cases.
 
     Raises
     ------
@@ -161,10 +147,17 @@ def exercise(id: str, title: str, *, kind: str = "implement", hide: Sequence[str
     if len(parts) != 2 or not (len(parts[0]) == 2 and parts[0].isdigit() and parts[1].isdigit()):
         raise CourseError(f"exercise id must look like 'NN.k', got {id!r}")
 
-    def register(checker: Callable[[Any], str]) -> Callable[[Any], str]:
+    def register(checker: Callable[..., Any]) -> Callable[..., Any]:
         if id in _REGISTRY:
             raise CourseError(f"exercise {id!r} is registered twice")
-        _REGISTRY[id] = Exercise(id, title, kind, checker, tuple(hide))
+
+        def each_case(student: Any) -> str:
+            rng = rng_for(id)
+            for i in range(cases):
+                checker(student, rng, i)
+            return passed.format(n=cases)
+
+        _REGISTRY[id] = Exercise(id, title, kind, each_case if cases else checker, tuple(hide))
         return checker
 
     return register
@@ -392,10 +385,24 @@ def unpack(value: Any, names: Sequence[str]) -> tuple:
     return tuple(value)
 
 
+def outputs(value: Any, *specs: tuple) -> None:
+    """Check the student's return value: one ``(name, shape, want, mistakes)`` per output, in order.
+
+    Unpacks ``value`` (:func:`unpack`), reads every output as an array of its shape
+    (:func:`as_array`), then compares each with ``want`` (:func:`compare`, its ``mistakes`` giving
+    the targeted hints; a fifth item is the ``atol``). Raises :class:`Wrong` at the first difference.
+    """
+    items = unpack(value, [spec[0] for spec in specs])
+    arrays = [as_array(item, spec[0], spec[1]) for item, spec in zip(items, specs)]
+    for got, (name, _, want, mistakes, *atol) in zip(arrays, specs):
+        compare(name, got, want, mistakes, *atol)
+
+
 def close(a: np.ndarray, b: np.ndarray, atol: float = ATOL) -> bool:
-    """Same shape and equal to ``atol`` (absolute) everywhere."""
+    """Same shape and equal to ``atol`` (absolute) everywhere (equal infinities are equal)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    return a.shape == b.shape and bool(np.all(np.abs(a - b) <= atol))
+    with np.errstate(invalid="ignore"):
+        return a.shape == b.shape and bool(np.all((np.abs(a - b) <= atol) | (a == b)))
 
 
 def compare(name: str, got: np.ndarray, want: np.ndarray, mistakes: Sequence[tuple[Any, str]] = (),

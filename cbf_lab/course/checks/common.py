@@ -9,7 +9,7 @@ import qpsolvers
 
 from cbf_lab.barriers.cbf import CBFRows
 from cbf_lab.controller import CLFCBFQP
-from cbf_lab.course.exercises import Wrong, as_array, close, unpack
+from cbf_lab.course.exercises import Wrong, close, unpack
 
 #: The six arrays of qpsolvers' standard form, 1/2 z^T P z + q^T z, G z <= h, lb <= z <= ub.
 QP_NAMES = ("P", "q", "G", "h", "lb", "ub")
@@ -50,13 +50,6 @@ def infinite_bounds(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _same(a: np.ndarray, b: np.ndarray, atol: float = 1e-9) -> bool:
-    if a.shape != b.shape:
-        return False
-    inf = np.isinf(a) | np.isinf(b)
-    return bool(np.array_equal(a[inf], b[inf]) and close(a[~inf], b[~inf], atol))
-
-
 def _sorted_rows(G: np.ndarray, h: np.ndarray) -> np.ndarray:
     Gh = np.column_stack((G, h))
     return Gh[np.lexsort(np.round(Gh, 9).T[::-1])]
@@ -68,11 +61,10 @@ def compare_qp(got: Any, want: tuple[np.ndarray, ...], hints: dict[str, list[tup
     The rows of (G, h) may come in any order. ``hints[name]`` lists (mistaken QP, hint):
     when the student's ``name`` array matches the mistaken one, that hint is given.
     """
-    parts = unpack(got, QP_NAMES)
     n, rows = want[0].shape[0], want[2].shape[0]
     shapes = {"P": (n, n), "q": (n,), "G": (rows, n), "h": (rows,), "lb": (n,), "ub": (n,)}
-    arrays = {}
-    for name, value in zip(QP_NAMES, parts):
+    mine, ref = {}, dict(zip(QP_NAMES, want))
+    for name, value in zip(QP_NAMES, unpack(got, QP_NAMES)):
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError):
@@ -82,30 +74,24 @@ def compare_qp(got: Any, want: tuple[np.ndarray, ...], hints: dict[str, list[tup
                         f"(z = (u, delta): {n} variables; {rows} inequality rows)")
         if np.isnan(arr).any():
             raise Wrong(f"{name} has NaN entries")
-        arrays[name] = infinite_bounds(arr)
-    ref = dict(zip(QP_NAMES, want))
+        mine[name] = infinite_bounds(arr)
     for name in ("P", "q", "lb", "ub"):
-        if name in ("P", "q") and not np.all(np.isfinite(arrays[name])):
+        if name in ("P", "q") and not np.all(np.isfinite(mine[name])):
             raise Wrong(f"{name} has infinite entries")
-        if not _same(arrays[name], ref[name]):
+        if not close(mine[name], ref[name]):
             for mistake, hint in hints.get(name, []):
-                if _same(arrays[name], dict(zip(QP_NAMES, mistake))[name]):
+                if close(mine[name], dict(zip(QP_NAMES, mistake))[name]):
                     raise Wrong(f"{name}: {hint}")
             raise Wrong(f"{name} is not the library's {name}")
-    if not (np.all(np.isfinite(arrays["G"])) and np.all(np.isfinite(arrays["h"]))):
+    if not (np.all(np.isfinite(mine["G"])) and np.all(np.isfinite(mine["h"]))):
         raise Wrong("G and h must be finite")
-    mine = _sorted_rows(arrays["G"], arrays["h"])
-    if not close(mine, _sorted_rows(ref["G"], ref["h"])):
+    Gh = _sorted_rows(mine["G"], mine["h"])
+    if not close(Gh, _sorted_rows(ref["G"], ref["h"])):
         for mistake, hint in hints.get("G", []):
             m = dict(zip(QP_NAMES, mistake))
-            if close(mine, _sorted_rows(m["G"], m["h"])):
+            if close(Gh, _sorted_rows(m["G"], m["h"])):
                 raise Wrong(f"G, h: {hint}")
         raise Wrong("the rows (G, h) are not the library's (the order of the rows does not matter)")
-
-
-def vector(value: Any, name: str, n: int) -> np.ndarray:
-    """``as_array(value, name, (n,))``."""
-    return as_array(value, name, (n,))
 
 
 def qp_hints(want: tuple[np.ndarray, ...], m: int, k: int, gamma: float, alpha: float) -> dict:

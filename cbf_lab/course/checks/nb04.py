@@ -12,7 +12,7 @@ import numpy as np
 
 from cbf_lab import errata
 from cbf_lab.barriers import clf
-from cbf_lab.course.exercises import Wrong, as_array, compare, exercise, rng_for, unpack
+from cbf_lab.course.exercises import Wrong, exercise, outputs
 from cbf_lab.dynamics import RobotModel, Unicycle
 from cbf_lab.geometry import frames
 
@@ -45,57 +45,43 @@ def _states(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return x, rng.uniform(-10, 10, 2)
 
 
-@exercise("04.1", "V_d of the unicycle and its Lie derivatives L_f V_d, L_g V_d (eq. 12)", hide=CLFS)
-def v_d(student: Callable[..., Any]) -> str:
-    rng = rng_for("04.1")
-    model = Unicycle(u_max=(2.0, 1.0))
-    n = 25
-    for _ in range(n):
-        x, goal = _states(rng)
-        V, LfV, LgV = clf.V_d(model, x, goal)
-        got = unpack(student(x.copy(), goal.copy()), ("V", "LfV", "LgV"))
-        e = x[:2] - goal
-        compare("V", as_array(got[0], "V", ()), V, [(math.sqrt(V), "V_d is the squared distance (eq. 12)")])
-        compare("LfV", as_array(got[1], "LfV", ()), LfV, [])
-        compare("LgV", as_array(got[2], "LgV", (2,)), LgV, [
-            (2 * e, "that is the single integrator's L_g V_d; the unicycle's g(x) maps (v, omega) to "
-                    "(v cos theta, v sin theta, omega)"),
-            (-LgV, "sign: dV_d/dp = 2 (p - p_d)"),
-            (LgV / 2, "a factor 2: dV_d/dp = 2 (p - p_d)"),
-        ])
-    return f"V_d, L_f V_d and L_g V_d agree with the library on {n} random states and goals"
+@exercise("04.1", "V_d of the unicycle and its Lie derivatives L_f V_d, L_g V_d (eq. 12)", hide=CLFS, cases=25,
+          passed="V_d, L_f V_d and L_g V_d agree with the library on {n} random states and goals")
+def v_d(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
+    x, goal = _states(rng)
+    V, LfV, LgV = clf.V_d(Unicycle(u_max=(2.0, 1.0)), x, goal)
+    outputs(student(x.copy(), goal.copy()), ("V", (), V, [(math.sqrt(V), "V_d is the squared distance (eq. 12)")]),
+            ("LfV", (), LfV, []), ("LgV", (2,), LgV, [
+                (2 * (x[:2] - goal), "that is the single integrator's L_g V_d; the unicycle's g(x) maps (v, omega) "
+                                     "to (v cos theta, v sin theta, omega)"),
+                (-LgV, "sign: dV_d/dp = 2 (p - p_d)"),
+                (LgV / 2, "a factor 2: dV_d/dp = 2 (p - p_d)"),
+            ]))
 
 
-@exercise("04.2", "V_theta, its gradient dV_theta/dx and L_g V_theta (eqs. 13-14, corrected)", hide=CLFS)
-def v_theta(student: Callable[..., Any]) -> str:
-    rng = rng_for("04.2")
-    model, every = Unicycle(u_max=(2.0, 1.0)), _EveryDirection(u_max=(1.0, 1.0, 1.0))
-    n = 25
-    for _ in range(n):
-        x, goal = _states(rng)
-        V, _, LgV = clf.V_theta(model, x, goal)
-        grad = clf.V_theta(every, x, goal)[2]
-        got = unpack(student(x.copy(), goal.copy()), ("V", "grad", "LgV"))
-        e = clf.heading_error(x, goal)
-        c, s = frames.cos_sin(x[2])
-        along = c * (goal[0] - x[0]) + s * (goal[1] - x[1])
-        compare("V", as_array(got[0], "V", ()), V, [
-            (along**2, "e is the goal's offset across the heading: e = cos(theta)(y_d - y) - sin(theta)(x_d - x)"),
-            (abs(e), "V_theta = e^2"),
-        ])
-        compare("grad", as_array(got[1], "grad", (3,)), grad, [
-            (errata.V_theta_gradient_as_printed(x, goal), "that is eq. (14) as printed: 2 t_2 with t_2 = 2e is a "
+@exercise("04.2", "V_theta, its gradient dV_theta/dx and L_g V_theta (eqs. 13-14, corrected)", hide=CLFS, cases=25,
+          passed="V_theta, its gradient and L_g V_theta agree with the library on {n} random states and goals")
+def v_theta(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
+    x, goal = _states(rng)
+    V, _, LgV = clf.V_theta(Unicycle(u_max=(2.0, 1.0)), x, goal)
+    grad = clf.V_theta(_EveryDirection(u_max=(1.0, 1.0, 1.0)), x, goal)[2]
+    e = clf.heading_error(x, goal)
+    c, s = frames.cos_sin(x[2])
+    along = c * (goal[0] - x[0]) + s * (goal[1] - x[1])
+    outputs(student(x.copy(), goal.copy()), ("V", (), V, [
+        (along**2, "e is the goal's offset across the heading: e = cos(theta)(y_d - y) - sin(theta)(x_d - x)"),
+        (abs(e), "V_theta = e^2"),
+    ]), ("grad", (3,), grad, [
+        (errata.V_theta_gradient_as_printed(x, goal), "that is eq. (14) as printed: 2 t_2 with t_2 = 2e is a "
                                                       "factor 2 too many (erratum 2)"),
-            (grad / (2 * e) if e else grad, "the chain rule: dV_theta/dx = 2 e de/dx (the factor 2e is missing)"),
-            (-grad, "sign: check de/dx term by term"),
-        ])
-        compare("LgV", as_array(got[2], "LgV", (2,)), LgV, [
-            (errata.LgV_theta_as_printed(x, goal), "that is the row printed below eq. (14): it misses the factor 2e "
-                                                 "(erratum 3)"),
-            (grad[:2], "L_g V = dV/dx g(x): multiply the gradient by the unicycle's g(x) (3 x 2)"),
-            (2 * LgV, "a factor 2 too many (erratum 2's printed gradient?)"),
-        ])
-    return f"V_theta, its gradient and L_g V_theta agree with the library on {n} random states and goals"
+        (grad / (2 * e) if e else grad, "the chain rule: dV_theta/dx = 2 e de/dx (the factor 2e is missing)"),
+        (-grad, "sign: check de/dx term by term"),
+    ]), ("LgV", (2,), LgV, [
+        (errata.LgV_theta_as_printed(x, goal), "that is the row printed below eq. (14): it misses the factor 2e "
+                                               "(erratum 3)"),
+        (grad[:2], "L_g V = dV/dx g(x): multiply the gradient by the unicycle's g(x) (3 x 2)"),
+        (2 * LgV, "a factor 2 too many (erratum 2's printed gradient?)"),
+    ]))
 
 
 @exercise("04.3", "L_g V_theta by hand at (0, 0, 0) with the goal (3, 4)", kind="question")
@@ -120,31 +106,25 @@ def lgv_by_hand(answer: Any) -> str:
 
 
 @exercise("04.4", "the turn rate the heading CLF row (24c) asks for with zero slack, vectorised over N states",
-          hide=CLFS)
-def heading_turn_rate(student: Callable[..., Any]) -> str:
-    rng = rng_for("04.4")
-    n = 12
+          hide=CLFS, cases=12, passed="omega agrees with the library's heading CLF on {n} random goals and sets of states")
+def heading_turn_rate(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
     model = Unicycle(u_max=(2.0, 1.0))
-    for _ in range(n):
-        N = int(rng.integers(1, 30))
-        goal = rng.uniform(-5.0, 5.0, 2)
-        # the goal ahead of every state (at least 0.5 m along the heading) and off its line (|e| >= 0.1 m)
-        bearing = rng.uniform(-math.pi, math.pi, N)
-        ahead, lateral = rng.uniform(0.5, 6.0, N), rng.choice([-1.0, 1.0], N) * rng.uniform(0.1, 3.0, N)
-        heading = frames.directions(bearing)
-        side = frames.directions(bearing + 0.5 * math.pi)
-        X = np.column_stack((goal - ahead[:, None] * heading - lateral[:, None] * side, bearing))
-        gamma_theta = float(rng.uniform(0.5, 5.0))
-        parts = [clf.V_theta(model, x, goal) for x in X]
-        want = np.array([-gamma_theta * V / LgV[1] for V, _, LgV in parts])
-        e = np.array([clf.heading_error(x, goal) for x in X])
-        printed = np.array([-gamma_theta * V / errata.LgV_theta_as_printed(x, goal)[1] for (V, _, _), x in zip(parts, X)])
-        got = as_array(student(X.copy(), goal.copy(), gamma_theta), "omega", (N,))
-        compare("omega", got, want, [
-            (printed, "erratum 3: that is the paper's printed L_g V_theta, which misses the factor 2e (and with it the "
-                      "sign of e)"),
-            (-want, "sign: with the goal on the robot's left (e > 0) the row asks for a left turn, omega > 0"),
-            (2.0 * want, "V_theta = e^2, so its omega entry is 2e de/dtheta: a factor 2 is missing"),
-            (gamma_theta * e, "omega = -gamma_theta V_theta / [L_g V_theta]_omega: divide by the omega entry of L_g V_theta"),
-        ])
-    return f"omega agrees with the library's heading CLF on {n} random goals and sets of states"
+    N = int(rng.integers(1, 30))
+    goal = rng.uniform(-5.0, 5.0, 2)
+    # the goal ahead of every state (at least 0.5 m along the heading) and off its line (|e| >= 0.1 m)
+    bearing = rng.uniform(-math.pi, math.pi, N)
+    ahead, lateral = rng.uniform(0.5, 6.0, N), rng.choice([-1.0, 1.0], N) * rng.uniform(0.1, 3.0, N)
+    heading, side = frames.directions(bearing), frames.directions(bearing + 0.5 * math.pi)
+    X = np.column_stack((goal - ahead[:, None] * heading - lateral[:, None] * side, bearing))
+    gamma_theta = float(rng.uniform(0.5, 5.0))
+    parts = [clf.V_theta(model, x, goal) for x in X]
+    want = np.array([-gamma_theta * V / LgV[1] for V, _, LgV in parts])
+    e = np.array([clf.heading_error(x, goal) for x in X])
+    printed = np.array([-gamma_theta * V / errata.LgV_theta_as_printed(x, goal)[1] for (V, _, _), x in zip(parts, X)])
+    outputs(student(X.copy(), goal.copy(), gamma_theta), ("omega", (N,), want, [
+        (printed, "erratum 3: that is the paper's printed L_g V_theta, which misses the factor 2e (and with it the "
+                  "sign of e)"),
+        (-want, "sign: with the goal on the robot's left (e > 0) the row asks for a left turn, omega > 0"),
+        (2.0 * want, "V_theta = e^2, so its omega entry is 2e de/dtheta: a factor 2 is missing"),
+        (gamma_theta * e, "omega = -gamma_theta V_theta / [L_g V_theta]_omega: divide by the omega entry of L_g V_theta"),
+    ]))

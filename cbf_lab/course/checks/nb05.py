@@ -8,13 +8,14 @@ Besides the checkers, two display helpers show the student's code next to the li
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Callable
 
 import numpy as np
 
 from cbf_lab.controller import CLFCBFQP
 from cbf_lab.course.checks.common import QP_NAMES, compare_qp, infinite_bounds, library_qp, qp_hints
-from cbf_lab.course.exercises import Wrong, as_array, exercise, number, rng_for, unpack
+from cbf_lab.course.exercises import Wrong, as_array, exercise, number, unpack
 from cbf_lab.params import Params, load_params
 from cbf_lab.scenario import Scenario, load_scenario
 from cbf_lab.simulation import collision_points, simulate
@@ -50,34 +51,32 @@ def _step_inputs(scenario: Scenario, params: Params, x: np.ndarray, k: int):
     return collision_points(scenario, params).rows(x, positions, velocities)
 
 
-def _sets() -> list[Params]:
-    return [load_params(name, "single_integrator") for name in ("paper", "authors")]
-
-
-@exercise("05.1", "the QP of eq. (24) for the single integrator in qpsolvers' standard form", hide=QP)
-def qp_eq24(student: Callable[..., Any]) -> str:
-    rng = rng_for("05.1")
+@functools.cache
+def _runs() -> tuple[tuple[Params, np.ndarray], ...]:
+    """S1's two parameter sets (paper, authors), each with the states simulate() records."""
     scenario = load_scenario("single_integrator")
-    sets = _sets()
-    runs = [simulate(scenario, params).state for params in sets]
-    n = 12
-    for i in range(n):
-        params, states = sets[i % 2], runs[i % 2]
-        k = int(rng.integers(0, len(states) - 1))   # a random step of the closed loop: the QP is feasible
-        x = states[k]
-        rows = _step_inputs(scenario, params, x, k)
-        want = library_qp(_controller(scenario, params), x, scenario.goal, rows)
-        hints = qp_hints(want, m=2, k=1, gamma=params.gamma_d, alpha=params.alpha if params.alpha != 1 else 2.0)
-        compare_qp(student(x.copy(), scenario.goal.copy(), rows, params), want, hints)
-    return f"(P, q, G, h, lb, ub) is the library's QP at {n} random steps of S1 (both parameter sets)"
+    sets = [load_params(name, "single_integrator") for name in ("paper", "authors")]
+    return tuple((params, simulate(scenario, params).state) for params in sets)
+
+
+@exercise("05.1", "the QP of eq. (24) for the single integrator in qpsolvers' standard form", hide=QP, cases=12,
+          passed="(P, q, G, h, lb, ub) is the library's QP at {n} random steps of S1 (both parameter sets)")
+def qp_eq24(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
+    scenario = load_scenario("single_integrator")
+    params, states = _runs()[i % 2]
+    k = int(rng.integers(0, len(states) - 1))   # a random step of the closed loop: the QP is feasible
+    x = states[k]
+    rows = _step_inputs(scenario, params, x, k)
+    want = library_qp(_controller(scenario, params), x, scenario.goal, rows)
+    hints = qp_hints(want, m=2, k=1, gamma=params.gamma_d, alpha=params.alpha if params.alpha != 1 else 2.0)
+    compare_qp(student(x.copy(), scenario.goal.copy(), rows, params), want, hints)
 
 
 @exercise("05.2", "the closed loop of S1 in about 30 lines, equal to simulate()", hide=LOOP)
 def closed_loop(student: Callable[..., Any]) -> str:
     scenario = load_scenario("single_integrator")
     worst = 0.0
-    for params in _sets():
-        want = simulate(scenario, params).state
+    for params, want in _runs():
         got = np.asarray(student(scenario, params), dtype=float)
         if got.ndim != 2 or got.shape[1] != 2:
             raise Wrong(f"return the states as an array of shape (K, 2), got shape {got.shape}")

@@ -10,7 +10,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cbf_lab.barriers import cbf, clf
-from cbf_lab.course.exercises import Wrong, answered_choice, as_array, compare, exercise, rng_for, unpack
+from cbf_lab.course.exercises import Wrong, answered_choice, exercise, outputs
 from cbf_lab.dynamics import Unicycle
 from cbf_lab.geometry import frames
 
@@ -24,44 +24,33 @@ DYNAMICS = (
 HEADING = ("cbf_lab.barriers.clf:heading_error", "cbf_lab.barriers.clf:heading_terms", "cbf_lab.barriers.clf:V_theta")
 
 
-@exercise("06.1", "the unicycle's drift f(x) and input matrix g(x) (eq. 2)", hide=DYNAMICS)
-def f_and_g(student: Callable[..., Any]) -> str:
-    rng = rng_for("06.1")
+@exercise("06.1", "the unicycle's drift f(x) and input matrix g(x) (eq. 2)", hide=DYNAMICS, cases=25,
+          passed="f and g agree with the library on {n} random states")
+def f_and_g(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
     model = Unicycle(u_max=(2.0, 1.0))
-    n = 25
-    for _ in range(n):
-        x = np.array([rng.uniform(-10, 10), rng.uniform(-10, 10), rng.uniform(-math.pi, math.pi)])
-        f, g = model.f(x), model.g(x)
-        got_f, got_g = unpack(student(x.copy()), ("f", "g"))
-        c, s = frames.cos_sin(x[2])
-        compare("f", as_array(got_f, "f", (3,)), f, [])
-        compare("g", as_array(got_g, "g", (3, 2)), g, [
-            (np.array(((s, 0.0), (c, 0.0), (0.0, 1.0))), "cos and sin swapped: x_dot = v cos(theta), y_dot = v sin(theta)"),
-            (np.array(((c, 0.0), (s, 0.0), (0.0, 0.0))), "omega drives theta: theta_dot = omega, g[2, 1] = 1"),
-            (np.array(((0.0, c), (0.0, s), (1.0, 0.0))), "the columns are (v, omega) in that order"),
-        ])
-    return f"f and g agree with the library on {n} random states"
+    x = np.array([rng.uniform(-10, 10), rng.uniform(-10, 10), rng.uniform(-math.pi, math.pi)])
+    c, s = frames.cos_sin(x[2])
+    outputs(student(x.copy()), ("f", (3,), model.f(x), []), ("g", (3, 2), model.g(x), [
+        (np.array(((s, 0.0), (c, 0.0), (0.0, 1.0))), "cos and sin swapped: x_dot = v cos(theta), y_dot = v sin(theta)"),
+        (np.array(((c, 0.0), (s, 0.0), (0.0, 0.0))), "omega drives theta: theta_dot = omega, g[2, 1] = 1"),
+        (np.array(((0.0, c), (0.0, s), (1.0, 0.0))), "the columns are (v, omega) in that order"),
+    ]))
 
 
-@exercise("06.2", "the heading error e of eq. (13) for N states at once (vectorised)", hide=HEADING)
-def heading_error(student: Callable[..., Any]) -> str:
-    rng = rng_for("06.2")
-    n = 10
-    for _ in range(n):
-        N = int(rng.integers(1, 100))
-        X = np.column_stack((rng.uniform(-10, 10, (N, 2)), rng.uniform(-math.pi, math.pi, N)))
-        goal = rng.uniform(-10, 10, 2)
-        want = np.array([clf.heading_error(x, goal) for x in X])
-        got = as_array(student(X.copy(), goal.copy()), "e", (N,))
-        d = frames.directions(X[:, 2])
-        c, s = d[:, 0], d[:, 1]
-        along = c * (goal[0] - X[:, 0]) + s * (goal[1] - X[:, 1])
-        compare("e", got, want, [
-            (-want, "sign: e = cos(theta)(y_d - y) - sin(theta)(x_d - x), the goal's body-frame y coordinate"),
-            (along, "that is the goal's distance along the heading (body-frame x); e is the offset across it"),
-            (want**2, "that is V_theta = e^2; e itself is asked for"),
-        ])
-    return f"e agrees with the library on {n} random sets of states and goals"
+@exercise("06.2", "the heading error e of eq. (13) for N states at once (vectorised)", hide=HEADING, cases=10,
+          passed="e agrees with the library on {n} random sets of states and goals")
+def heading_error(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
+    N = int(rng.integers(1, 100))
+    X = np.column_stack((rng.uniform(-10, 10, (N, 2)), rng.uniform(-math.pi, math.pi, N)))
+    goal = rng.uniform(-10, 10, 2)
+    want = np.array([clf.heading_error(x, goal) for x in X])
+    d = frames.directions(X[:, 2])
+    along = d[:, 0] * (goal[0] - X[:, 0]) + d[:, 1] * (goal[1] - X[:, 1])
+    outputs(student(X.copy(), goal.copy()), ("e", (N,), want, [
+        (-want, "sign: e = cos(theta)(y_d - y) - sin(theta)(x_d - x), the goal's body-frame y coordinate"),
+        (along, "that is the goal's distance along the heading (body-frame x); e is the offset across it"),
+        (want**2, "that is V_theta = e^2; e itself is asked for"),
+    ]))
 
 
 @exercise("06.3", "with V_d alone and no CBF active, which omega does the QP choose?", kind="question")
@@ -78,36 +67,32 @@ def _library_mask(h: np.ndarray, obstacle: np.ndarray, k: int) -> np.ndarray:
     return np.isin(h, cbf.smallest_per_obstacle(rows, k).h)
 
 
-@exercise("06.4", "keep the k rows of smallest h per obstacle (the authors' rows_per_obstacle)", hide=SELECTION)
-def keep_rows(student: Callable[..., Any]) -> str:
-    rng = rng_for("06.4")
-    n = 12
-    for i in range(n):
-        n_obs = int(rng.integers(1, 5))
-        N = int(rng.integers(n_obs, 60))
-        obstacle = np.sort(rng.integers(0, n_obs, N)) if i % 2 else rng.integers(0, n_obs, N)
-        h = rng.permutation(np.round(rng.uniform(-0.5, 5.0, N), 6) + np.arange(N) * 1e-7)  # distinct values
-        k = int(rng.integers(-1, 9)) if i else 0
-        want = _library_mask(h, obstacle, k)
-        got = np.asarray(student(h.copy(), obstacle.copy(), k))
-        if got.shape != (N,):
-            raise Wrong(f"return a mask of shape ({N},), one entry per row, got shape {got.shape}")
-        if got.dtype != bool:  # the grader reads outputs back as JSON numbers: 0/1 is a mask too
-            if not (np.issubdtype(got.dtype, np.number) and np.isin(got, (0, 1)).all()):
-                raise Wrong(f"return a boolean mask (True: the row is kept), got dtype {got.dtype}")
-            got = got.astype(bool)
-        if np.array_equal(got, want):
-            continue
-        if k <= 0:
-            raise Wrong(f"k = {k} <= 0 keeps every row (rows_per_obstacle = 0 in the paper's set)")
-        overall = np.zeros(N, dtype=bool)
-        overall[np.argsort(h)[:k]] = True
-        largest = _library_mask(-h, obstacle, k)
-        if np.array_equal(got, overall):
-            raise Wrong(f"that keeps the {k} smallest rows over all obstacles; keep {k} per obstacle")
-        if np.array_equal(got, largest):
-            raise Wrong("that keeps the rows of largest h; the QP needs the closest points, smallest h")
-        bad = int(np.flatnonzero(got != want)[0])
-        raise Wrong(f"case {i + 1}: k = {k}, row {bad} (obstacle {obstacle[bad]}, h = {h[bad]:.6g} m): expected "
-                    f"{bool(want[bad])}, got {bool(got[bad])}")
-    return f"the mask agrees with the library on {n} random sets of rows"
+@exercise("06.4", "keep the k rows of smallest h per obstacle (the authors' rows_per_obstacle)", hide=SELECTION,
+          cases=12, passed="the mask agrees with the library on {n} random sets of rows")
+def keep_rows(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
+    n_obs = int(rng.integers(1, 5))
+    N = int(rng.integers(n_obs, 60))
+    obstacle = np.sort(rng.integers(0, n_obs, N)) if i % 2 else rng.integers(0, n_obs, N)
+    h = rng.permutation(np.round(rng.uniform(-0.5, 5.0, N), 6) + np.arange(N) * 1e-7)  # distinct values
+    k = int(rng.integers(-1, 9)) if i else 0
+    want = _library_mask(h, obstacle, k)
+    got = np.asarray(student(h.copy(), obstacle.copy(), k))
+    if got.shape != (N,):
+        raise Wrong(f"return a mask of shape ({N},), one entry per row, got shape {got.shape}")
+    if got.dtype != bool:  # the grader reads outputs back as JSON numbers: 0/1 is a mask too
+        if not (np.issubdtype(got.dtype, np.number) and np.isin(got, (0, 1)).all()):
+            raise Wrong(f"return a boolean mask (True: the row is kept), got dtype {got.dtype}")
+        got = got.astype(bool)
+    if np.array_equal(got, want):
+        return
+    if k <= 0:
+        raise Wrong(f"k = {k} <= 0 keeps every row (rows_per_obstacle = 0 in the paper's set)")
+    overall = np.zeros(N, dtype=bool)
+    overall[np.argsort(h)[:k]] = True
+    if np.array_equal(got, overall):
+        raise Wrong(f"that keeps the {k} smallest rows over all obstacles; keep {k} per obstacle")
+    if np.array_equal(got, _library_mask(-h, obstacle, k)):
+        raise Wrong("that keeps the rows of largest h; the QP needs the closest points, smallest h")
+    bad = int(np.flatnonzero(got != want)[0])
+    raise Wrong(f"case {i + 1}: k = {k}, row {bad} (obstacle {obstacle[bad]}, h = {h[bad]:.6g} m): expected "
+                f"{bool(want[bad])}, got {bool(got[bad])}")

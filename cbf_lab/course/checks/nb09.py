@@ -8,7 +8,7 @@ from typing import Any, Callable
 import numpy as np
 
 from cbf_lab.barriers.exact_cbf import ExactCBF
-from cbf_lab.course.exercises import Wrong, exercise, number, rng_for
+from cbf_lab.course.exercises import Wrong, exercise, number
 from cbf_lab.geometry import frames
 from cbf_lab.geometry.clearance import clearance
 from cbf_lab.geometry.shapes import Polygon
@@ -65,43 +65,37 @@ def _to_edges(points: np.ndarray, vertices: np.ndarray) -> float:
     return float(np.abs(Polygon(vertices).sdf(points)[0]).min())
 
 
-@exercise("09.2", "the distance of two disjoint convex polygons from their vertices (the vertex lemma)", hide=LEMMA)
-def polygon_distance(student: Callable[..., Any]) -> str:
-    rng = rng_for("09.2")
-    n = 15
-    for i in range(n):
-        r_a, r_b = rng.uniform(0.3, 2.0, 2)
-        c_a = rng.uniform(-5.0, 5.0, 2)
-        direction = frames.directions(np.array([rng.uniform(0.0, 2.0 * np.pi)]))[0]
-        A = _convex(rng, c_a, r_a)           # within r_a of c_a, B within r_b of its centre: disjoint
-        B = _convex(rng, c_a + direction * (r_a + r_b + rng.uniform(0.05, 2.0)), r_b)
-        want = clearance(Polygon(A), Polygon(B))
-        try:
-            got = float(student(A.copy(), B.copy()))
-        except (TypeError, ValueError):
-            raise Wrong("return the distance as one number (a float, in m)") from None
-        if not np.isfinite(got):
-            raise Wrong(f"case {i + 1}: the distance is a finite number, got {got}")
-        if abs(got - want) <= 1e-9 * max(1.0, want):
-            continue
-        vertex_to_vertex = float(np.linalg.norm(A[:, None, :] - B[None], axis=-1).min())
-        hints = [
-            (_to_edges(A, B), "only A's vertices against B's edges: the distance can be attained at a vertex of B "
-                              "against an edge of A (take the smaller of both directions)"),
-            (_to_edges(B, A), "only B's vertices against A's edges: the distance can be attained at a vertex of A "
-                              "against an edge of B (take the smaller of both directions)"),
-            (vertex_to_vertex, "that is the closest pair of vertices; a vertex's closest point on the other polygon "
-                               "can lie inside an edge (project onto each edge segment)"),
-        ]
-        same = [abs(got - value) <= 1e-9 * max(1.0, value) and abs(value - want) > 1e-9 for value, _ in hints]
-        if same[2] and (same[0] or same[1]):  # both readings fit this case: name both
-            raise Wrong(f"case {i + 1}: that is the closest pair of vertices, and one direction's answer: project each "
-                        f"vertex onto the other polygon's edge segments, in both directions, and take the smallest")
-        if same[2]:
-            raise Wrong(f"case {i + 1}: {hints[2][1]}")
-        for hit, (_, hint) in zip(same, hints):
-            if hit:
-                raise Wrong(f"case {i + 1}: {hint}")
-        raise Wrong(f"case {i + 1}: A = {np.round(A, 3).tolist()}, B = {np.round(B, 3).tolist()}: expected "
-                    f"{want:.9f} m, got {got:.9f} m")
-    return f"the distance agrees with the exact clearance on {n} random pairs of disjoint convex polygons"
+@exercise("09.2", "the distance of two disjoint convex polygons from their vertices (the vertex lemma)", hide=LEMMA,
+          cases=15, passed="the distance agrees with the exact clearance on {n} random pairs of disjoint convex polygons")
+def polygon_distance(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
+    r_a, r_b = rng.uniform(0.3, 2.0, 2)
+    c_a = rng.uniform(-5.0, 5.0, 2)
+    direction = frames.directions(np.array([rng.uniform(0.0, 2.0 * np.pi)]))[0]
+    A = _convex(rng, c_a, r_a)           # within r_a of c_a, B within r_b of its centre: disjoint
+    B = _convex(rng, c_a + direction * (r_a + r_b + rng.uniform(0.05, 2.0)), r_b)
+    want = clearance(Polygon(A), Polygon(B))
+    try:
+        got = float(student(A.copy(), B.copy()))
+    except (TypeError, ValueError):
+        raise Wrong("return the distance as one number (a float, in m)") from None
+    if not np.isfinite(got):
+        raise Wrong(f"case {i + 1}: the distance is a finite number, got {got}")
+    if abs(got - want) <= 1e-9 * max(1.0, want):
+        return
+    hints = [
+        (float(np.linalg.norm(A[:, None, :] - B[None], axis=-1).min()), "that is the closest pair of vertices; a "
+         "vertex's closest point on the other polygon can lie inside an edge (project onto each edge segment)"),
+        (_to_edges(A, B), "only A's vertices against B's edges: the distance can be attained at a vertex of B "
+                          "against an edge of A (take the smaller of both directions)"),
+        (_to_edges(B, A), "only B's vertices against A's edges: the distance can be attained at a vertex of A "
+                          "against an edge of B (take the smaller of both directions)"),
+    ]
+    same = [abs(got - value) <= 1e-9 * max(1.0, value) and abs(value - want) > 1e-9 for value, _ in hints]
+    if same[0] and (same[1] or same[2]):  # both readings fit this case: name both
+        raise Wrong(f"case {i + 1}: that is the closest pair of vertices, and one direction's answer: project each "
+                    f"vertex onto the other polygon's edge segments, in both directions, and take the smallest")
+    for hit, (_, hint) in zip(same, hints):
+        if hit:
+            raise Wrong(f"case {i + 1}: {hint}")
+    raise Wrong(f"case {i + 1}: A = {np.round(A, 3).tolist()}, B = {np.round(B, 3).tolist()}: expected "
+                f"{want:.9f} m, got {got:.9f} m")

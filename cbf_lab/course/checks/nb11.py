@@ -9,7 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cbf_lab.course.exercises import answered_choice, as_array, compare, exercise, number, rng_for, unpack
+from cbf_lab.course.exercises import answered_choice, exercise, number, outputs
 from cbf_lab.dynamics import Unicycle
 from cbf_lab.fleet.pairwise import PairTerms
 from cbf_lab.fleet.share import shares
@@ -69,47 +69,39 @@ def library_row(h: np.ndarray, dh_dxi: np.ndarray, dh_dxj: np.ndarray, x_i: np.n
     return rows.Lgh, -(rows.Lfh + rows.dh_dt + alpha * rows.h)
 
 
-@exercise("11.1", "a robot's share of a pairwise CBF row: reciprocal and non-cooperative", hide=SHARE)
-def shared_row(student: Callable[..., Any]) -> str:
-    rng = rng_for("11.1")
-    n = 16
-    for case in range(n):
-        sharing = SHARINGS[case % 2]
-        R = int(rng.integers(1, 25))
-        h, dxi, dxj, x_i, xdot_j, alpha = _case(rng, R)
-        a_want, b_want = library_row(h, dxi, dxj, x_i, xdot_j, alpha, sharing)
-        got = unpack(student(h.copy(), dxi.copy(), dxj.copy(), x_i.copy(), xdot_j.copy(), alpha, sharing), ("a", "b"))
-        a, b = as_array(got[0], "a", (R, 2)), as_array(got[1], "b", (R,))
-        c, s = frames.cos_sin(x_i[2])
-        heading = np.array([c, s])
-        compare(f"a ({sharing})", a, a_want, [
-            (-a_want, "sign: the row is L_g h u_i >= b, so a = +L_g h = dh/dx_i g(x_i)"),
-            (np.column_stack((dxj[:, :2] @ heading, dxj[:, 2])),
-             "a uses robot i's own partials dh/dx_i: robot j's enter only through its motion"),
-            (dxi[:, :2], "robot i is a unicycle: its input is (v, omega), L_g h = [dh/dp . (cos theta, sin theta), "
-                         "dh/dtheta]"),
-            (np.column_stack((dxi[:, :2] @ heading, np.zeros(R))), "omega turns robot i: the second column of a is "
-                                                                   "dh/dtheta"),
-        ])
-        dh_dt = dxj @ xdot_j
-        if sharing == "reciprocal":
-            compare("b (reciprocal)", b, b_want, [
-                (-alpha * h, "reciprocal: each robot takes only its half of the decay, b = -(alpha / 2) h"),
-                (-0.5 * alpha * h - dh_dt, "reciprocal: robot j's motion is its own half of the joint condition; "
-                                           "robot i's row has no dh/dx_j xdot_j term"),
-                (-alpha * h - dh_dt, "that is the non-cooperative row; reciprocal is b = -(alpha / 2) h"),
-                (0.5 * alpha * h, "sign: L_g h u_i >= -(alpha / 2) h"),
-            ])
-        else:
-            compare("b (noncooperative)", b, b_want, [
-                (-alpha * h, "non-cooperative: robot j is a moving obstacle, its motion enters as dh/dt = "
-                             "dh/dx_j xdot_j (eq. 17), b = -alpha h - dh/dx_j xdot_j"),
-                (-alpha * h + dh_dt, "sign of dh/dt: L_g h u_i + dh/dx_j xdot_j >= -alpha h, so it is subtracted"),
-                (-0.5 * alpha * h - dh_dt, "non-cooperative: robot i alone keeps h >= 0, with the full alpha h"),
-                (-0.5 * alpha * h, "that is the reciprocal row; non-cooperative is b = -alpha h - dh/dx_j xdot_j"),
-                (alpha * h + dh_dt, "sign: the row is L_g h u_i >= -alpha h - dh/dt"),
-            ])
-    return f"robot i's rows (a, b) agree with the library on {n} random pairs, {n // 2} of each sharing"
+@exercise("11.1", "a robot's share of a pairwise CBF row: reciprocal and non-cooperative", hide=SHARE, cases=16,
+          passed="robot i's rows (a, b) agree with the library on {n} random pairs, 8 of each sharing")
+def shared_row(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
+    sharing = SHARINGS[i % 2]
+    R = int(rng.integers(1, 25))
+    h, dxi, dxj, x_i, xdot_j, alpha = _case(rng, R)
+    a_want, b_want = library_row(h, dxi, dxj, x_i, xdot_j, alpha, sharing)
+    heading = np.array(frames.cos_sin(x_i[2]))
+    dh_dt = dxj @ xdot_j
+    b_mistakes = [
+        (-alpha * h, "reciprocal: each robot takes only its half of the decay, b = -(alpha / 2) h"),
+        (-0.5 * alpha * h - dh_dt, "reciprocal: robot j's motion is its own half of the joint condition; "
+                                   "robot i's row has no dh/dx_j xdot_j term"),
+        (-alpha * h - dh_dt, "that is the non-cooperative row; reciprocal is b = -(alpha / 2) h"),
+        (0.5 * alpha * h, "sign: L_g h u_i >= -(alpha / 2) h"),
+    ] if sharing == "reciprocal" else [
+        (-alpha * h, "non-cooperative: robot j is a moving obstacle, its motion enters as dh/dt = "
+                     "dh/dx_j xdot_j (eq. 17), b = -alpha h - dh/dx_j xdot_j"),
+        (-alpha * h + dh_dt, "sign of dh/dt: L_g h u_i + dh/dx_j xdot_j >= -alpha h, so it is subtracted"),
+        (-0.5 * alpha * h - dh_dt, "non-cooperative: robot i alone keeps h >= 0, with the full alpha h"),
+        (-0.5 * alpha * h, "that is the reciprocal row; non-cooperative is b = -alpha h - dh/dx_j xdot_j"),
+        (alpha * h + dh_dt, "sign: the row is L_g h u_i >= -alpha h - dh/dt"),
+    ]
+    outputs(student(h.copy(), dxi.copy(), dxj.copy(), x_i.copy(), xdot_j.copy(), alpha, sharing),
+            (f"a ({sharing})", (R, 2), a_want, [
+                (-a_want, "sign: the row is L_g h u_i >= b, so a = +L_g h = dh/dx_i g(x_i)"),
+                (np.column_stack((dxj[:, :2] @ heading, dxj[:, 2])),
+                 "a uses robot i's own partials dh/dx_i: robot j's enter only through its motion"),
+                (dxi[:, :2], "robot i is a unicycle: its input is (v, omega), L_g h = [dh/dp . (cos theta, sin theta), "
+                             "dh/dtheta]"),
+                (np.column_stack((dxi[:, :2] @ heading, np.zeros(R))), "omega turns robot i: the second column of a "
+                                                                       "is dh/dtheta"),
+            ]), (f"b ({sharing})", (R,), b_want, b_mistakes))
 
 
 @exercise("11.2", "how fast may robot i close in on a robot coming at it? (non-cooperative; h = 0.6 m, 0.5 m/s, "
