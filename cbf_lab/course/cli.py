@@ -1,21 +1,9 @@
-"""``python -m cbf_lab course student|grade ...``: the course's two commands.
+"""``python -m cbf_lab course student|grade|nbgrader|autograder ...``: the course's commands (``--help``).
 
-- ``course student --out DIR [--source notebooks]``: write the student edition (nbgrader's release:
-  every solution replaced by its stub, outputs cleared, check cells locked) of the instructor
-  notebooks into DIR, with the docs pages they link to.
-- ``course grade NOTEBOOK.ipynb [--json]``: grade one submission (a sandboxed kernel; the
-  verdict is computed outside it, :mod:`cbf_lab.course.grading`) and print one line per
-  exercise, then ``score: X/Y``; exit 0 only when it was graded (1 when it could not be).
-- ``course grade FOLDER --csv grades.csv [--jobs N]``: every ``*.ipynb`` of FOLDER in parallel,
-  a CSV row and a feedback file per submission; exit 1 when any could not be graded.
-
-- ``course nbgrader --out DIR``: nbgrader's own course folder (solution cells, locked cells) to
-  release and collect with nbgrader; the points still come from ``course grade``.
-- ``course autograder --out autograder.zip``: the same grader as a Gradescope autograder
-  (``--gradescope results.json`` writes Gradescope's results from ``course grade``).
-
-Both grade commands print the sandbox level first. Bad input prints one line ``error: ...`` on stderr and exits
-with status 2.
+``student`` writes the student edition, ``grade`` grades one notebook (exit 1 when it could not be
+graded) or a folder into a CSV (exit 1 when any could not be), ``nbgrader`` writes nbgrader's course
+folder, ``autograder`` the Gradescope zip (docs/teaching.md). Both grade commands print the sandbox
+level first. Bad input prints one line ``error: ...`` on stderr and exits with status 2.
 """
 
 from __future__ import annotations
@@ -44,11 +32,10 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--feedback", type=Path, help="folder of the feedback files (default: <csv stem>_feedback/)")
     gr.add_argument("--gradescope", type=Path, help="also write Gradescope's results.json here")
     gr.add_argument("--jobs", type=int, default=2, help="submissions graded at once (default 2)")
-    gr.add_argument("--timeout", type=float, default=60.0, help="time cap per cell in seconds (default 60)")
-    gr.add_argument("--exercise-timeout", type=float, default=30.0,
-                    help="time cap per exercise, all its calls, in seconds (default 30)")
-    gr.add_argument("--notebook-timeout", type=float, default=600.0,
-                    help="time cap per submission in seconds (default 600)")
+    caps = (("timeout", 60.0, "per cell"), ("exercise-timeout", 30.0, "per exercise (all its calls)"),
+            ("notebook-timeout", 600.0, "per submission"))
+    for flag, default, what in caps:
+        gr.add_argument(f"--{flag}", type=float, default=default, help=f"time cap {what}, s (default {default:g})")
     gr.add_argument("--sandbox", default="auto", help="auto (default), bwrap, unshare or plain")
     gr.add_argument("--source", type=Path, help="the instructor edition (default: the repository's notebooks/)")
     gr.add_argument("--tests", type=Path, help="the hidden tests (default: the repository's grading/)")
@@ -80,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
 
             numbers = sorted({ex.notebook for ex in registry().values()})
             written = edition.write_course(args.source or grading.default_source_dir(), args.out, numbers,
-                                                   assignment=args.assignment)
+                                           assignment=args.assignment)
             if not written:
                 raise CourseError(f"{args.source}: no NN_*.ipynb notebooks with exercises (pass --source)")
             print(f"wrote an nbgrader course folder with {len(written)} notebooks to {args.out} "
@@ -137,11 +124,7 @@ def _grade(args: argparse.Namespace) -> int:
     if result.problem.startswith("not a readable notebook") or result.problem.startswith("notebook ") \
             or "cannot tell which notebook" in result.problem:
         raise CourseError(f"{args.notebook}: {result.problem}")
-    if args.json:
-        print(json.dumps(result.to_dict(), indent=2))
-    else:
-        print(level.describe())
-        print("\n".join(result.lines()))
+    print(json.dumps(result.to_dict(), indent=2) if args.json else "\n".join([level.describe(), *result.lines()]))
     if args.csv:
         grading.write_csv([result], args.csv)
     if args.gradescope:

@@ -1,23 +1,13 @@
 """One source, two editions: the student edition, written from the instructor notebooks by nbgrader.
 
-``notebooks/`` is the instructor edition (solutions in, executed, replayed by strict nbval). Its
-solution regions use nbgrader's markers (``### BEGIN SOLUTION`` / ``### END SOLUTION`` in code,
-``<!-- BEGIN SOLUTION -->`` / ``<!-- END SOLUTION -->`` in markdown, and ``### BEGIN ANSWER`` /
-``### END ANSWER`` around the assignments that answer a question). The release is nbgrader's
-pipeline run as a library (:func:`student_notebook`):
-
-1. :func:`mark` gives every cell nbgrader's metadata: a cell with a region is a *solution* cell,
-   every other code cell is *locked* (read-only; the grader restores it from the source);
-2. ``TagRemovePreprocessor`` drops the cells tagged ``instructor-only``;
-3. nbgrader's ``ClearSolutions`` replaces each SOLUTION region by :data:`STUB` and removes the
-   markdown ones; with the ANSWER delimiters it leaves ``name = None  # your answer`` for each
-   assignment, so an unanswered question does not stop "Run all";
-4. nbgrader's ``ClearOutput``, ``ComputeChecksums`` and ``LockCells`` clear every output, record the
-   checksum of every solution and locked cell, and make the locked cells read-only in JupyterLab.
-
-:func:`write_student_edition` writes the folder a student gets: the notebooks, the docs pages they
-link to (``../docs/X.md`` becomes ``docs/X.md``) and a README with the command that opens them;
-:func:`write_course` nbgrader's own course folder.
+``notebooks/`` is the instructor edition; its solution regions use nbgrader's markers (``### BEGIN
+SOLUTION`` in code, ``<!-- BEGIN SOLUTION -->`` in markdown, ``### BEGIN ANSWER`` around the assignments
+that answer a question). :func:`student_notebook` runs nbgrader's release as a library: :func:`mark`
+(solution and locked cells), nbconvert's ``TagRemovePreprocessor`` (``instructor-only`` cells), then
+nbgrader's ``ClearSolutions`` (a SOLUTION region becomes :data:`STUB`, an ANSWER region ``name = None
+# your answer``), ``ClearOutput``, ``ComputeChecksums`` and ``LockCells``. :func:`write_student_edition`
+writes the student's folder (notebooks, the docs pages they link to, README), :func:`write_course`
+nbgrader's own course folder. See docs/teaching.md.
 """
 
 from __future__ import annotations
@@ -60,7 +50,8 @@ the parameter files they cite.
 """
 
 
-def _source(cell: Any) -> str:
+def cell_source(cell: Any) -> str:
+    """A cell's source as one string (a notebook on disk may store it as a list of lines)."""
     src = cell.get("source", "")
     return "".join(src) if isinstance(src, list) else str(src)
 
@@ -84,7 +75,7 @@ def mark(nb: Any, name: str = "<notebook>") -> Any:
     """
     out = copy.deepcopy(nb)
     for i, cell in enumerate(out.cells):
-        src = _source(cell)
+        src = cell_source(cell)
         grade_id = f"cell-{cell.get('id') or i}"
         solution = any(m in src for m in MARKERS)
         if cell.cell_type == "code":
@@ -174,32 +165,20 @@ def student_notebook(nb: Any, name: str = "<notebook>") -> Any:
     return out
 
 
-def solution_lines(nb: Any) -> list[str]:
-    """Every non-blank line inside a solution or answer region of an instructor notebook, stripped."""
-    lines: list[str] = []
-    for cell in nb["cells"]:
-        inside = False
-        for line in _source(cell).split("\n"):
-            if "BEGIN SOLUTION" in line or "BEGIN ANSWER" in line:
-                inside = True
-            elif "END SOLUTION" in line or "END ANSWER" in line:
-                inside = False
-            elif inside and line.strip():
-                lines.append(line.strip())
-    return lines
-
-
 def distinctive_solution_lines(nb: Any) -> list[str]:
-    """The solution lines (8 characters or more) that appear nowhere outside the regions: what must not leak."""
-    outside = set()
+    """The lines (8 characters or more, stripped) inside a solution or answer region of an instructor notebook
+    that appear nowhere outside the regions: what must not leak."""
+    inside_lines, outside = [], set()
     for cell in nb["cells"]:
         inside = False
-        for line in _source(cell).split("\n"):
+        for line in cell_source(cell).split("\n"):
             if any(m in line for m in MARKERS):
                 inside = "BEGIN" in line
+            elif inside and line.strip():
+                inside_lines.append(line.strip())
             elif not inside:
                 outside.add(line.strip())
-    return [line for line in solution_lines(nb) if line not in outside and len(line) >= 8]
+    return [line for line in inside_lines if line not in outside and len(line) >= 8]
 
 
 def _pages(docs: Path, wanted: set[str], out: Path) -> dict[Path, str | bytes]:
@@ -282,12 +261,6 @@ def write_course(source: Path, out: Path, numbers: list[str], assignment: str = 
     return written
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def write_student_edition(source: Path, out: Path) -> list[Path]:
     """Write the student edition of every ``NN_*.ipynb`` in ``source`` into ``out``.
 
@@ -328,7 +301,7 @@ def write_student_edition(source: Path, out: Path) -> list[Path]:
             if cell.cell_type == "markdown":
                 pages.update(_DOCS_LINK.findall(cell.source))
                 cell.source = _DOCS_LINK.sub(r"](docs/\1", cell.source)
-        sources = "\n".join(_source(cell) for cell in student.cells)
+        sources = "\n".join(cell_source(cell) for cell in student.cells)
         leaked = [line for line in distinctive_solution_lines(nb) if line in sources]
         if leaked:
             raise CourseError(f"{path.name}: solution text would remain in the student edition: {leaked[0]!r}")
@@ -341,7 +314,9 @@ def write_student_edition(source: Path, out: Path) -> list[Path]:
     except Exception:  # noqa: BLE001  (not installed: run from a clone)
         wheel = "cbf_lab-<version>-py3-none-any.whl"
     files[out / "README.md"] = README.format(wheel=wheel)
-    mode = 0o666 & ~_umask()
+    umask = os.umask(0)
+    os.umask(umask)
+    mode = 0o666 & ~umask
     for target, text in files.items():
         target.parent.mkdir(parents=True, exist_ok=True)
         if isinstance(text, bytes):

@@ -13,6 +13,7 @@ docs/teaching.md). Checkers live in :mod:`cbf_lab.course.checks` and register wi
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
 import math
 import os
@@ -150,17 +151,26 @@ def exercise(id: str, title: str, *, kind: str = "implement", hide: Sequence[str
     def register(checker: Callable[..., Any]) -> Callable[..., Any]:
         if id in _REGISTRY:
             raise CourseError(f"exercise {id!r} is registered twice")
-
-        def each_case(student: Any) -> str:
-            rng = rng_for(id)
-            for i in range(cases):
-                checker(student, rng, i)
-            return passed.format(n=cases)
-
-        _REGISTRY[id] = Exercise(id, title, kind, each_case if cases else checker, tuple(hide))
+        _REGISTRY[id] = Exercise(id, title, kind, _Cases(id, checker, cases, passed) if cases else checker, tuple(hide))
         return checker
 
     return register
+
+
+@dataclass(frozen=True)
+class _Cases:
+    """A checker of ``n`` random cases: ``one_case(student, rng, i)`` on each, then the pass message."""
+
+    id: str
+    one_case: Callable[..., Any]
+    n: int
+    passed: str
+
+    def __call__(self, student: Any) -> str:
+        rng = rng_for(self.id)
+        for i in range(self.n):
+            self.one_case(student, rng, i)
+        return self.passed.format(n=self.n)
 
 
 def registry() -> dict[str, Exercise]:
@@ -261,12 +271,8 @@ def _resolve(spec: str) -> tuple[Any, str, Any, Any]:
     module_name, _, qualname = spec.partition(":")
     if not qualname:
         raise CourseError(f"hide spec must be 'module:qualname', got {spec!r}")
-    owner: Any = sys.modules.get(module_name)
     try:
-        if owner is None:
-            import importlib
-
-            owner = importlib.import_module(module_name)
+        owner: Any = importlib.import_module(module_name)
         *path, attr = qualname.split(".")
         for name in path:
             owner = getattr(owner, name)
@@ -389,13 +395,13 @@ def outputs(value: Any, *specs: tuple) -> None:
     """Check the student's return value: one ``(name, shape, want, mistakes)`` per output, in order.
 
     Unpacks ``value`` (:func:`unpack`), reads every output as an array of its shape
-    (:func:`as_array`), then compares each with ``want`` (:func:`compare`, its ``mistakes`` giving
-    the targeted hints; a fifth item is the ``atol``). Raises :class:`Wrong` at the first difference.
+    (:func:`as_array`), then compares each with ``want`` to :data:`ATOL` (:func:`compare`, its
+    ``mistakes`` giving the targeted hints). Raises :class:`Wrong` at the first difference.
     """
     items = unpack(value, [spec[0] for spec in specs])
     arrays = [as_array(item, spec[0], spec[1]) for item, spec in zip(items, specs)]
-    for got, (name, _, want, mistakes, *atol) in zip(arrays, specs):
-        compare(name, got, want, mistakes, *atol)
+    for got, (name, _, want, mistakes) in zip(arrays, specs):
+        compare(name, got, want, mistakes)
 
 
 def close(a: np.ndarray, b: np.ndarray, atol: float = ATOL) -> bool:
@@ -439,29 +445,31 @@ def compare(name: str, got: np.ndarray, want: np.ndarray, mistakes: Sequence[tup
                 f"got {float(got_a[where]):.6g}{component}; {name} differs from the library's by up to {worst:.3g}")
 
 
-def answered_choice(answer: Any, options: str) -> str:
-    """The public self-check of a multiple choice: one letter of ``options``, or :class:`Wrong`.
-
-    The key is not in the package: the grader checks it (``grading/tests.py``). Returns the
-    "answered" message; :func:`evaluate` gives it the status "answered".
-    """
+def _letter(answer: Any, options: str) -> str:
     letter = str(answer).strip().lower()
     if letter not in options or len(letter) != 1:
         raise Wrong(f"answer with one letter of {', '.join(repr(o) for o in options)}, got {answer!r}")
-    raise _Answered(f"you chose {letter!r}; the grader checks the choice itself (its key is not in your copy)")
+    return letter
 
 
 class _Answered(Exception):
     """Raised by a public check that can only say the answer has the right form."""
 
 
+def answered_choice(answer: Any, options: str) -> str:
+    """The public self-check of a multiple choice: one letter of ``options``, or :class:`Wrong`.
+
+    The key is not in the package: the grader checks it (``grading/tests.py``); the "answered"
+    message has the status "answered".
+    """
+    raise _Answered(f"you chose {_letter(answer, options)!r}; the grader checks the choice itself (its key is not "
+                    "in your copy)")
+
+
 def choice(answer: Any, key: str, options: str, hints: dict[str, str]) -> str:
     """Check a multiple-choice answer (a letter); return the pass message or raise :class:`Wrong`."""
-    letter = str(answer).strip().lower()
-    if letter not in options:
-        raise Wrong(f"answer with one letter of {', '.join(repr(o) for o in options)}, got {answer!r}")
-    if letter != key:
-        raise Wrong(hints.get(letter, "not that one: read the cell above again"))
+    if _letter(answer, options) != key:
+        raise Wrong(hints.get(_letter(answer, options), "not that one: read the cell above again"))
     return "correct"
 
 
@@ -558,12 +566,10 @@ def run_checker(ex: Exercise, answer: Any, checker: Callable[[Any], str] | None 
         return Result(ex.id, "answered", str(exc))
     except NotImplementedError:
         return Result(ex.id, "not_implemented", f"{ex.title} (replace the raise NotImplementedError line with your code)")
-    except LibraryCallError as exc:
+    except (LibraryCallError, Wrong) as exc:
         return Result(ex.id, "fail", str(exc))
     except CourseError as exc:  # the checker itself is out of date: say so, do not blame the student
         return Result(ex.id, "fail", f"the checker could not run ({exc}); tell your instructor")
-    except Wrong as exc:
-        return Result(ex.id, "fail", str(exc))
     except Exception as exc:  # the student's code raised: a failure with its reason, not a traceback
         text = str(exc).splitlines()[0] if str(exc) else ""
         return Result(ex.id, "fail", f"your code raised {type(exc).__name__}: {text[:200]}")

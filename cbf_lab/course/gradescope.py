@@ -46,13 +46,10 @@ def results(grades: Sequence) -> dict:
     """Gradescope's ``results.json`` for the grades of one submission (one or more notebooks)."""
     tests, notes = [], []
     for g in grades:
-        notes.append(g.sandbox)
-        if not g.graded:
-            notes.append(f"{g.notebook}: could not be graded: {g.problem}")
-        for ex, r in g.results:
-            got, best = g.points.get(ex.id, (0.0, 0.0))
-            tests.append({"name": f"{ex.id} {ex.title}", "score": got, "max_score": best,
-                          "output": f"{r.status_text}: {r.message}", "visibility": "visible"})
+        notes += [g.sandbox, "" if g.graded else f"{g.notebook}: could not be graded: {g.problem}"]
+        tests += [{"name": f"{e['id']} {e['title']}", "score": e["points"], "max_score": e["max_points"],
+                   "output": f"{e['status_text']}: {e['message']}", "visibility": "visible"}
+                  for e in g.to_dict()["exercises"]]
     return {"score": sum(t["score"] for t in tests), "tests": tests,
             "output": "\n".join(dict.fromkeys(filter(None, notes))), "stdout_visibility": "hidden"}
 

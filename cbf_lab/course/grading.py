@@ -1,37 +1,20 @@
-"""Grade submissions with a verdict the student's kernel cannot write.
+"""Grade submissions with a verdict the student's kernel cannot write (the steps: docs/teaching.md, "Grading").
 
-For each submitted notebook the grader (this process, trusted):
-
-1. **restores** every locked cell (everything but the solution and answer cells, checks
-   included) from the source notebook by cell id, so a deleted or edited check cell does not
-   matter; cells the student added stay where they were;
-2. copies **only that notebook** into a fresh temporary directory and starts a kernel in a
-   sandbox (:mod:`cbf_lab.course.sandbox`: bwrap, unshare or a plain subprocess) with cwd and
-   HOME in that directory, no grade log and no variable that names anything of the grader's;
-   the self-checks in the kernel only print that they were skipped;
-3. executes the cells with a time cap per cell and one for the whole notebook;
-4. **harvests**: for each implement-it exercise it runs the public checker *in its own
-   process* on cases drawn with a secret seed; each call of the student's function is sent
-   to the kernel (its arguments pickled by the grader), and the kernel returns only the
-   function's outputs, as JSON the grader parses with strict limits (nothing the kernel
-   writes is unpickled). The expected values are computed here and never enter the kernel.
-   A question's answer variable is read the same way. Each exercise has its own time cap: a
-   hanging function costs that exercise ("timed out after N s") and the kernel is restarted
-   (the notebook re-run) for the next one;
-5. applies the static look (:mod:`cbf_lab.course.static`): a graded function that uses the
-   library's implementation of its exercise, or a way around the static look, scores 0;
-6. decides the points from :mod:`grading/tests.py <grading>` (hidden tests, outside the package).
-
-Nothing the student's code does in its kernel (patching the checker, writing files,
-``os._exit``, walking the stack, loading a second copy of a module, a subprocess) reaches the
-grader's process; at worst it makes its own outputs wrong or the notebook ungradable.
-
-:func:`grade_folder` grades every ``*.ipynb`` of a folder in parallel into a CSV and one
-feedback file per student.
+For each submitted notebook the grader (this process, trusted) restores every locked cell from the
+source notebook by cell id (:func:`merge`); runs only that notebook in a fresh temporary directory in a
+sandboxed kernel (:mod:`cbf_lab.course.sandbox`) with a time cap per cell and per notebook; then runs
+each exercise's public checker *in its own process* on cases drawn with a secret seed, sending each
+call of the student's function to the kernel, which returns only its outputs as JSON (:data:`HARVESTER`,
+parsed by :func:`_decode` within strict limits, never unpickled). The expected values never enter the
+kernel; each exercise has its own time cap. The static look (:mod:`cbf_lab.course.static`) sets a graded
+function that uses the library's implementation, or a way around the look, to 0, and ``grading/tests.py``
+(hidden tests, outside the package) decides the points. :func:`grade_folder` grades a folder in parallel
+into a CSV and one feedback file per student.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -53,7 +36,7 @@ from typing import Any
 
 from cbf_lab.course import edition, static
 from cbf_lab.course.exercises import (GRADING_ENV, CourseError, Exercise, Result, Wrong, exercises_of, note_call,
-                                      registry, run_checker, secret_cases)
+                                      run_checker, secret_cases)
 from cbf_lab.course.sandbox import Sandbox, choose, kernel_prefix, stage_package
 
 #: Default time caps, seconds: per cell of the notebook, per exercise (all its calls), per notebook.
@@ -148,40 +131,33 @@ class Grade:
     def total(self) -> float:
         return sum(m for _, m in self.points.values())
 
+    def _rows(self) -> list[tuple[Exercise, Result, str]]:
+        return [(ex, r, "/".join(_num(x) for x in self.points.get(ex.id, (0.0, 0.0)))) for ex, r in self.results]
+
     def lines(self) -> list[str]:
         """One line per exercise, then ``score: X/Y`` (or ``ungradable: reason``)."""
-        out = []
-        for ex, r in self.results:
-            got, best = self.points.get(ex.id, (0.0, 0.0))
-            pts = f"{_num(got)}/{_num(best)}"
-            if r.passed:
-                out.append(f"{ex.id}  pass  {pts}  {ex.title}")
-            elif r.status == "fail":
-                out.append(f"{ex.id}  FAIL  {pts}  {ex.title} -- {r.message}")
-            else:
-                out.append(f"{ex.id}  FAIL  {pts}  {r.status_text}: {r.message}")
+        out = [f"{ex.id}  pass  {pts}  {ex.title}" if r.passed else
+               f"{ex.id}  FAIL  {pts}  {ex.title} -- {r.message}" if r.status == "fail" else
+               f"{ex.id}  FAIL  {pts}  {r.status_text}: {r.message}" for ex, r, pts in self._rows()]
         if self.errors:
             out.append(f"note: {len(self.errors)} cell(s) raised an error, timed out or had their output cut: "
                        f"{', '.join(self.errors)}")
         if self.problem:
             out.append(f"ungradable: {self.problem}")
-        out.append(f"score: {_num(self.score)}/{_num(self.total)}")
-        return out
+        return out + [f"score: {_num(self.score)}/{_num(self.total)}"]
 
     def feedback(self) -> str:
         """The student's feedback file (markdown)."""
-        head = [f"# Feedback: notebook {self.number or '?'} ({self.notebook})", "",
-                f"- student: {self.student}", f"- {self.sandbox}" if self.sandbox else "",
-                f"- status: {'graded' if self.graded else 'ungradable: ' + self.problem}",
-                f"- score: {_num(self.score)}/{_num(self.total)}", ""]
-        rows = ["| exercise | result | points | feedback |", "|---|---|---|---|"]
-        for ex, r in self.results:
-            got, best = self.points.get(ex.id, (0.0, 0.0))
-            text = r.message.replace("|", "\\|").replace("\n", " ")
-            rows.append(f"| {ex.id} {ex.title} | {r.status_text} | {_num(got)}/{_num(best)} | {text} |")
-        tail = ["", "Cells that raised an error, timed out or had their output cut: " + ", ".join(self.errors)] \
-            if self.errors else []
-        return "\n".join([line for line in head if line is not None] + rows + tail) + "\n"
+        lines = [f"# Feedback: notebook {self.number or '?'} ({self.notebook})", "",
+                 f"- student: {self.student}", f"- {self.sandbox}" if self.sandbox else "",
+                 f"- status: {'graded' if self.graded else 'ungradable: ' + self.problem}",
+                 f"- score: {_num(self.score)}/{_num(self.total)}", "",
+                 "| exercise | result | points | feedback |", "|---|---|---|---|"]
+        lines += [f"| {ex.id} {ex.title} | {r.status_text} | {pts} | {_table_cell(r.message)} |"
+                  for ex, r, pts in self._rows()]
+        if self.errors:
+            lines += ["", "Cells that raised an error, timed out or had their output cut: " + ", ".join(self.errors)]
+        return "\n".join(lines) + "\n"
 
     def to_dict(self) -> dict:
         """JSON-ready: notebook, student, score, total, status, problem and per exercise id/status/points/message."""
@@ -190,7 +166,7 @@ class Grade:
             "total": self.total, "graded": self.graded, "problem": self.problem, "errors": list(self.errors),
             "sandbox": self.sandbox, "seconds": round(self.seconds, 2),
             "exercises": [{"id": ex.id, "title": ex.title, "kind": ex.kind, "status": r.status, "passed": r.passed,
-                           "points": self.points.get(ex.id, (0.0, 0.0))[0],
+                           "status_text": r.status_text, "points": self.points.get(ex.id, (0.0, 0.0))[0],
                            "max_points": self.points.get(ex.id, (0.0, 0.0))[1], "message": r.message}
                           for ex, r in self.results],
         }
@@ -198,6 +174,10 @@ class Grade:
 
 def _num(x: float) -> str:
     return f"{x:g}"
+
+
+def _table_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
 
 
 # --------------------------------------------------------------------------------------
@@ -254,11 +234,6 @@ def student_id(nb: dict | None, path: Path) -> str:
     return path.name.split("__")[0] if "__" in path.name else path.stem
 
 
-def _source(cell: Any) -> str:
-    src = cell.get("source", "")
-    return "".join(src) if isinstance(src, list) else str(src)
-
-
 def _is_student_cell(release_cell: Any) -> bool:
     """A solution cell of the release (nbgrader's metadata): the student's to write; the others are locked."""
     return bool(((release_cell.get("metadata") or {}).get("nbgrader") or {}).get("solution"))
@@ -289,14 +264,15 @@ def merge(source_nb: Any, submitted: Any, name: str) -> tuple[list[tuple[str, bo
     for cell in release["cells"]:
         if cell["cell_type"] != "code" or not _is_student_cell(cell) or cell.get("id") in theirs:
             continue
-        anchor = _anchor(_source(cell))
-        hits = [c for c in mine_cells if anchor and anchor in _source(c)]
+        anchor = _anchor(edition.cell_source(cell))
+        hits = [c for c in mine_cells if anchor and anchor in edition.cell_source(c)]
         if hits:
             theirs[cell.get("id")] = hits[-1]
             adopted.add(id(hits[-1]))
             mine_cells = [c for c in mine_cells if c is not hits[-1]]
-    locked = {_source(c).strip() for c in release["cells"] if c["cell_type"] == "code" and not _is_student_cell(c)}
-    adopted |= {id(c) for c in mine_cells if _source(c).strip() in locked}  # a copy of a locked cell: it runs once
+    locked = {edition.cell_source(c).strip() for c in release["cells"]
+              if c["cell_type"] == "code" and not _is_student_cell(c)}
+    adopted |= {id(c) for c in mine_cells if edition.cell_source(c).strip() in locked}  # a locked cell's copy runs once
     added_after: dict[str | None, list[str]] = {}
     previous = None
     for cell in submitted.get("cells", []):
@@ -304,18 +280,18 @@ def merge(source_nb: Any, submitted: Any, name: str) -> tuple[list[tuple[str, bo
         if cid in known:
             previous = cid
         elif cell.get("cell_type") == "code" and id(cell) not in adopted:
-            added_after.setdefault(previous, []).append(_source(cell))
+            added_after.setdefault(previous, []).append(edition.cell_source(cell))
     cells: list[tuple[str, bool]] = [(src, True) for src in added_after.get(None, [])]
     graded: dict[str, str] = {}
     for cell in release["cells"]:
         if cell["cell_type"] == "code":
-            for ex_id, var in _CHECK.findall(_source(cell)):
+            for ex_id, var in _CHECK.findall(edition.cell_source(cell)):
                 graded[ex_id] = var
             if _is_student_cell(cell):
                 mine = theirs.get(cell.get("id"))
-                cells.append((_source(mine) if mine is not None else _source(cell), True))
+                cells.append((edition.cell_source(mine) if mine is not None else edition.cell_source(cell), True))
             else:
-                cells.append((_source(cell), False))
+                cells.append((edition.cell_source(cell), False))
         cells += [(src, True) for src in added_after.get(cell.get("id"), [])]
     return cells, graded
 
@@ -564,15 +540,11 @@ class _Run:
                     raise Ungradable(f"the notebook ran past its total time cap of {self.caps.notebook:g} s")
                 try:
                     names = self.kernel.run(src, min(self.caps.cell, self.left()))
-                except TimedOut:
-                    self.timeouts.append(f"cell {i}: timed out after {self.caps.cell:g} s (skipped)")
+                except (TimedOut, OutputFlood) as exc:  # a fresh kernel, the notebook again without that cell
+                    cut = f"timed out after {self.caps.cell:g} s" if isinstance(exc, TimedOut) else _cut_note()
+                    self.timeouts.append(f"cell {i}: {cut} (skipped)")
                     self.skip.add(i)
-                    restart = True  # a hung cell: a fresh kernel, the notebook again without it
-                    break
-                except OutputFlood:
-                    self.timeouts.append(f"cell {i}: {_cut_note()} (skipped)")
-                    self.skip.add(i)
-                    restart = True  # the same for a flood: stopped, then the notebook again without it
+                    restart = True
                     break
                 except KernelDied:
                     raise Ungradable(f"the kernel died in code cell {i}") from None
@@ -597,10 +569,8 @@ class _Run:
             text = _read_regular(outfile, MAX_OUTPUT_BYTES)
         finally:
             for f in (infile, outfile):
-                try:
+                with contextlib.suppress(OSError):
                     f.unlink()
-                except OSError:
-                    pass
         if text is None:
             raise Wrong("your function's output did not reach the grader (did it exit the kernel, redefine the "
                         f"grader's harvest, or return more than {MAX_OUTPUT_BYTES // 2**20} MB?)")
@@ -660,19 +630,7 @@ class _StudentRaised(Exception):
         return self.args[0]
 
 
-def _signature_names(cells: list[tuple[str, bool]], name: str) -> list[str]:
-    import ast
-
-    names: list[str] = []
-    for tree in static.parse_cells([src for src, mine in cells if mine]):
-        for stmt in tree.body:
-            if isinstance(stmt, ast.FunctionDef) and stmt.name == name:
-                names = [a.arg for a in stmt.args.args]
-    return names
-
-
-def _grade_exercise(run: _Run, ex: Exercise, var: str, hidden: Any, findings: static.Findings,
-                    param_names: list[str], cap: float) -> Result:
+def _grade_exercise(run: _Run, ex: Exercise, var: str, hidden: Any, findings: static.Findings, cap: float) -> Result:
     flags = findings.of(ex.id) if ex.kind == "implement" else []
     if flags:
         lib = [f for f in flags if f.startswith("calls the library's")]
@@ -695,7 +653,7 @@ def _grade_exercise(run: _Run, ex: Exercise, var: str, hidden: Any, findings: st
         return run_checker(ex, value, judge)
 
     def remote(*args: Any) -> Any:
-        note_call(param_names, args)
+        note_call(findings.parameters.get(var, []), args)
         left = deadline - time.monotonic()
         if left <= 0:
             raise TimedOut()
@@ -802,16 +760,12 @@ def grade(path: Path, timeout: float = CELL_TIMEOUT, *, source: Path | None = No
                 continue
             try:
                 with secret_cases(seed):
-                    result = _grade_exercise(run, ex, var, hidden, findings, _signature_names(cells, var), cap)
-            except TimedOut:
-                result = Result(ex.id, "timed_out", f"timed out after {min(cap, caps.notebook):g} s "
-                                                    "(an endless loop, or far too slow?)")
-                run.boot()
-            except KernelDied:
-                result = Result(ex.id, "fail", "the kernel died while your function ran (os._exit, a crash?)")
-                run.boot()
-            except OutputFlood:
-                result = Result(ex.id, "fail", f"your function's {_cut_note()}")
+                    result = _grade_exercise(run, ex, var, hidden, findings, cap)
+            except (TimedOut, KernelDied, OutputFlood) as exc:  # then a fresh kernel for the next exercise
+                result = Result(ex.id, "timed_out" if isinstance(exc, TimedOut) else "fail", {
+                    TimedOut: f"timed out after {min(cap, caps.notebook):g} s (an endless loop, or far too slow?)",
+                    KernelDied: "the kernel died while your function ran (os._exit, a crash?)",
+                    OutputFlood: f"your function's {_cut_note()}"}[type(exc)])
                 run.boot()
             results.append((ex, result))
     except Ungradable as exc:

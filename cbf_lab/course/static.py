@@ -1,23 +1,13 @@
 """A static look at a submission: does a graded function use the library's own implementation?
 
-The grader reads the student's cells (the ones not restored from the source) with :mod:`ast`,
-never executing them. For each implement-it exercise it takes the ``def`` of the graded
-function, every function of the notebook it calls (transitively) and every top-level name it
-reads, and flags
-
-* a reference to a library object that implements the exercise (its ``hide`` list: a function
-  by name, a method by attribute, a class whose constructor is hidden by name), also as a
-  string (``getattr(obj, "sdf")``) and in a default argument;
-* the ways around a static look: ``importlib``, ``__import__``, ``sys.modules``, ``inspect``,
-  frame walking (``sys._getframe``, ``f_back``, ``f_globals``, ``gc``), ``subprocess``,
-  ``os.system``, ``exec``/``eval``/``compile``, ``globals``/``vars``/``getattr`` on a computed
-  name, ``__code__``/``__globals__``/``__builtins__``, ``ctypes``, ``pickle``, and ``open`` of
-  a ``.py`` file.
-
-A graded name bound at the top level by anything but its ``def`` (an assignment, an import)
-flags that exercise. The ways around at the top level of the student's cells (they could swap
-a function after its definition) flag every implement-it exercise of the notebook. A flagged exercise scores 0 with the
-finding as its feedback, whatever its outputs.
+The grader reads the student's cells (not those restored from the source) with :mod:`ast`, never
+executing them. For each implement-it exercise it follows the graded ``def``, the notebook's functions
+it calls and the top-level names it reads, and flags a reference to a library object the exercise
+hides (by name, attribute, string or default argument) and the ways around a static look (``importlib``,
+``sys.modules``, frame walking, ``subprocess``, ``exec``, computed ``getattr``, ``__globals__``,
+``open`` of a ``.py`` file, ...: :data:`BANNED_MODULES`, :data:`BANNED_NAMES`, :data:`BANNED_ATTRS`).
+A graded name also bound by an assignment or import flags its exercise; a way around at the top level
+flags every implement-it exercise of the notebook. A flagged exercise scores 0, the finding as feedback.
 """
 
 from __future__ import annotations
@@ -42,10 +32,11 @@ SAFE_MAGICS = {"time", "timeit", "matplotlib", "config", "precision", "who", "wh
 
 @dataclass
 class Findings:
-    """What the static look found: per exercise id, and for the whole notebook."""
+    """What the static look found: per exercise id, for the whole notebook, and each function's parameters."""
 
     per_exercise: dict[str, list[str]] = field(default_factory=dict)
     notebook: list[str] = field(default_factory=list)
+    parameters: dict[str, list[str]] = field(default_factory=dict)
 
     def of(self, exercise_id: str) -> list[str]:
         return self.notebook + self.per_exercise.get(exercise_id, [])
@@ -173,7 +164,7 @@ def analyse(student_sources: Sequence[str], graded: dict[str, tuple[str, Sequenc
     assigned: dict[str, list[ast.AST]] = {}
     findings = Findings()
     graded_names = {name for name, _, _ in graded.values()}
-    for i, tree in enumerate(trees):
+    for tree in trees:
         for stmt in tree.body:
             if isinstance(stmt, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 defs[stmt.name] = stmt  # the last definition wins, as in the kernel
@@ -189,13 +180,12 @@ def analyse(student_sources: Sequence[str], graded: dict[str, tuple[str, Sequenc
                     for alias in sub.names:
                         bound = alias.asname or alias.name.split(".")[0]
                         assigned.setdefault(bound, []).append(sub)
-                elif isinstance(sub, (ast.FunctionDef, ast.ClassDef, ast.Lambda)):
-                    pass
                 for target in targets:
                     for name in ast.walk(target):
                         if isinstance(name, ast.Name):
                             assigned.setdefault(name.id, []).append(sub)
     findings.notebook = list(dict.fromkeys(findings.notebook))
+    findings.parameters = {name: [a.arg for a in fn.args.args] for name, fn in defs.items()}
     for exercise_id, (name, _, _) in graded.items():
         if name in assigned:  # the grader reads a def: another binding could be anything
             findings.per_exercise.setdefault(exercise_id, []).append(
@@ -212,11 +202,10 @@ def analyse(student_sources: Sequence[str], graded: dict[str, tuple[str, Sequenc
                 continue
             seen.add(current)
             node = defs[current]
-            where = f"{current}()"
+            where, local = f"{current}()", _locals_of(node)
             found += _ways_around(node, where)
             found += [f"calls the library's {ref} instead of writing it ({where} refers to it)"
-                      for ref in _library_refs(node, names, attrs, _locals_of(node))]
-            local = _locals_of(node)
+                      for ref in _library_refs(node, names, attrs, local)]
             for sub in ast.walk(node):
                 if isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Load) and sub.id not in local:
                     if sub.id in defs:

@@ -13,6 +13,12 @@ from cbf_lab.course.exercises import Wrong, close, unpack
 
 #: The six arrays of qpsolvers' standard form, 1/2 z^T P z + q^T z, G z <= h, lb <= z <= ub.
 QP_NAMES = ("P", "q", "G", "h", "lb", "ub")
+#: The library's CBF row builders (with a single integrator, L_g h is dh/dp itself: the chain rule too).
+ROW_BUILDERS = ("cbf_lab.barriers.cbf:point_rows", "cbf_lab.barriers.cbf:rows_from_body_gradient",
+                "cbf_lab.barriers.cbf:rows_from_partials")
+#: The library's QP of eq. (24): what a solution could call instead of building it.
+QP = ("cbf_lab.controller:CLFCBFQP.__init__", "cbf_lab.controller:CLFCBFQP.solve",
+      "cbf_lab.controller:CLFCBFQP.clf_rows", "cbf_lab.barriers.clf:V_d")
 
 
 def library_qp(controller: CLFCBFQP, x: np.ndarray, goal: np.ndarray, rows: CBFRows) -> tuple[np.ndarray, ...]:
@@ -37,8 +43,6 @@ def library_qp(controller: CLFCBFQP, x: np.ndarray, goal: np.ndarray, rows: CBFR
     tuple of numpy.ndarray
         P (m+k, m+k), q (m+k,), G (k+N, m+k), h (k+N,), lb (m+k,), ub (m+k,).
     """
-    # The controller calls daqp directly, so its QP is read from CLFCBFQP.qp, the
-    # packing solve() itself uses, rather than recorded at qpsolvers.
     return tuple(infinite_bounds(a) for a in controller.qp(x, goal, rows))
 
 

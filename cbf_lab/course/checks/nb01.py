@@ -9,28 +9,19 @@ import numpy as np
 
 from cbf_lab.controller import CLFCBFQP
 from cbf_lab.course import teaching
-from cbf_lab.course.checks.common import compare_qp, library_qp, qp_hints
+from cbf_lab.course.checks.common import QP, ROW_BUILDERS, compare_qp, library_qp, qp_hints
 from cbf_lab.course.exercises import Wrong, as_array, compare, exercise, outputs, unpack
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.geometry import frames
 
 #: What the point-robot solutions could call instead of writing the row and the QP themselves.
-ROW_LIBRARY = (
+ROW_LIBRARY = ROW_BUILDERS + (
     "cbf_lab.course.teaching:point_robot_rows",
-    "cbf_lab.barriers.cbf:point_rows",
-    "cbf_lab.barriers.cbf:rows_from_body_gradient",
-    "cbf_lab.barriers.cbf:rows_from_partials",
     "cbf_lab.geometry.shapes:Circle.sdf",
     "cbf_lab.geometry.frames:chain_rule",
     "cbf_lab.geometry.frames:pose_partials",
 )
-QP_LIBRARY = ROW_LIBRARY + (
-    "cbf_lab.controller:CLFCBFQP.__init__",
-    "cbf_lab.controller:CLFCBFQP.solve",
-    "cbf_lab.controller:CLFCBFQP.clf_rows",
-    "cbf_lab.barriers.clf:V_d",
-    "cbf_lab.course.teaching:point_robot_run",
-)
+QP_LIBRARY = ROW_LIBRARY + QP + ("cbf_lab.course.teaching:point_robot_run",)
 
 
 def _disc_case(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:

@@ -11,18 +11,14 @@ import numpy as np
 
 from cbf_lab.barriers.cbf import point_rows, rows_from_body_gradient
 from cbf_lab.course import teaching
+from cbf_lab.course.checks import common
 from cbf_lab.course.exercises import exercise, number, outputs
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
 from cbf_lab.geometry import frames
 from cbf_lab.geometry.shapes import Circle
 
 #: The row builders compute the chain rule too (with a single integrator, L_g h is dh/dp itself).
-ROW_BUILDERS = (
-    "cbf_lab.barriers.cbf:point_rows",
-    "cbf_lab.barriers.cbf:rows_from_body_gradient",
-    "cbf_lab.barriers.cbf:rows_from_partials",
-    "cbf_lab.barriers.cbf:SampledCBF.rows",
-)
+ROW_BUILDERS = common.ROW_BUILDERS + ("cbf_lab.barriers.cbf:SampledCBF.rows",)
 CHAIN = (
     "cbf_lab.geometry.frames:chain_rule",
     "cbf_lab.geometry.frames:pose_partials",

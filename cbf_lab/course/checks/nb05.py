@@ -14,18 +14,12 @@ from typing import Any, Callable
 import numpy as np
 
 from cbf_lab.controller import CLFCBFQP
-from cbf_lab.course.checks.common import QP_NAMES, compare_qp, infinite_bounds, library_qp, qp_hints
+from cbf_lab.course.checks.common import QP, QP_NAMES, compare_qp, infinite_bounds, library_qp, qp_hints
 from cbf_lab.course.exercises import Wrong, as_array, exercise, number, unpack
 from cbf_lab.params import Params, load_params
 from cbf_lab.scenario import Scenario, load_scenario
 from cbf_lab.simulation import collision_points, simulate
 
-QP = (
-    "cbf_lab.controller:CLFCBFQP.__init__",
-    "cbf_lab.controller:CLFCBFQP.solve",
-    "cbf_lab.controller:CLFCBFQP.clf_rows",
-    "cbf_lab.barriers.clf:V_d",
-)
 LOOP = QP + (
     "cbf_lab.simulation:simulate",
     "cbf_lab.simulation:run_loop",
