@@ -1,8 +1,8 @@
 """The checkers of the course's exercises, one module per notebook (importing this registers them).
 
-Each checker takes the student's function (or answer), runs it on random cases with the
-library's own implementation hidden (:func:`cbf_lab.course.exercises.hidden`), compares it
-with the library to 1e-9 and returns a pass message, or raises
+An implement-it checker checks one random case, ``f(student, rng, i)``, and registers with
+``cases=`` and ``passed=`` (:func:`cbf_lab.course.exercises.exercise` runs the cases); it compares
+the student's outputs with the library's to 1e-9 (:func:`cbf_lab.course.exercises.outputs`) and raises
 :class:`~cbf_lab.course.exercises.Wrong` with a hint for the usual mistake it recognises.
 """
 
