@@ -1,39 +1,19 @@
-"""The course's exercise framework: registry, result type, random cases, hiding, feedback.
+"""The course's exercise framework: registry, random cases, hiding the library, one-line feedback.
 
-An *implement-it* exercise gives the student a stub (``raise NotImplementedError``) in the
-notebook; the student writes the function from the paper's equation, and the checker cell
-
-    exercises.check("02.2", rectangle_sdf)
-
-tests it on random inputs against the library, to 1e-9, **with the library's own
-implementation hidden** (:func:`hidden`): every function the solution could call instead of
-writing it raises :class:`LibraryCallError` ("calling the library's X does not count") while
-the student's function runs, so calling the library does not pass. A *question* exercise
-takes a value (a number or a multiple-choice letter) and compares it with one the checker
-derives from the library (or, for a multiple choice, its key).
-
-:func:`check` never raises and returns None: it prints exactly one line,
-
-    [02.2] pass: ...                      the function agrees with the library on every case
-    [02.2] fail: <hint>                   wrong, with a hint for the usual mistakes
-    [02.2] not yet implemented: ...       the stub still raises NotImplementedError
-    [02.3] not yet answered: ...          a question's answer is still None
-
-so an answered exercise never adds an output that strict nbval would compare (the bug the
-earlier checkers had: they returned True, which Jupyter echoed).
-
-These checks are the public self-checks: nothing they print or write decides a grade.
-``python -m cbf_lab course grade`` (:mod:`cbf_lab.course.grading`) runs the same checkers in
-its own process on secret cases, calling the student's function in the student's kernel
-through a channel it controls; inside that kernel :func:`check` only says it was skipped.
-
-Checkers live in :mod:`cbf_lab.course.checks` (one module per notebook) and register with
-:func:`exercise`.
+An *implement-it* exercise gives the student a stub; the checker cell ``exercises.check("02.2",
+rectangle_sdf)`` tests the student's function on random inputs against the library, to 1e-9, with
+the library's own implementation hidden (:func:`hidden`: calling it raises :class:`LibraryCallError`,
+"does not count"). A *question* takes a value (a number or a letter). :func:`check` never raises,
+returns None and prints one line, ``[02.2] pass: ...``, ``fail: <hint>``, ``not yet implemented: ...``
+or ``not yet answered: ...``. These are the public self-checks; ``python -m cbf_lab course grade``
+(:mod:`cbf_lab.course.grading`) runs the same checkers in its own process on secret cases (see
+docs/teaching.md). Checkers live in :mod:`cbf_lab.course.checks` and register with :func:`exercise`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
 import math
 import os
@@ -50,9 +30,7 @@ from cbf_lab.errors import CbfLabError
 #: Default tolerance of every implement-it comparison.
 ATOL = 1e-9
 
-STATUSES = ("pass", "fail", "not_implemented", "not_answered", "answered", "timed_out", "flagged")
-_WORDS = {"pass": "pass", "fail": "fail", "not_implemented": "not yet implemented", "not_answered": "not yet answered",
-          "answered": "answered", "timed_out": "timed out", "flagged": "flagged"}
+_WORDS = {"not_implemented": "not yet implemented", "not_answered": "not yet answered", "timed_out": "timed out"}
 
 #: Set in the kernel of a grading run: the self-checks print one line and do nothing else (the
 #: grader, outside the kernel, decides the grade; see :mod:`cbf_lab.course.grading`).
@@ -79,7 +57,7 @@ class Result:
     ----------
     exercise : str
         Exercise id, ``"NN.k"`` (notebook NN, k-th exercise).
-    status : {"pass", "fail", "not_implemented", "not_answered"}
+    status : {"pass", "fail", "not_implemented", "not_answered", "answered", "timed_out", "flagged"}
     message : str
         One line: what passed, the hint, or what is missing.
     """
@@ -95,8 +73,8 @@ class Result:
 
     @property
     def status_text(self) -> str:
-        """The status in words: "pass", "fail", "not yet implemented", "not yet answered"."""
-        return _WORDS[self.status]
+        """The status in words: "pass", "fail", "not yet implemented", "not yet answered", ..."""
+        return _WORDS.get(self.status, self.status)
 
     def line(self) -> str:
         """The one line :func:`check` prints: ``[id] <status>: <message>``."""
@@ -136,8 +114,13 @@ class Exercise:
 _REGISTRY: dict[str, Exercise] = {}
 
 
-def exercise(id: str, title: str, *, kind: str = "implement", hide: Sequence[str] = ()) -> Callable:
+def exercise(id: str, title: str, *, kind: str = "implement", hide: Sequence[str] = (), cases: int = 0,
+             passed: str = "") -> Callable:
     """Decorator registering a checker ``f(answer) -> pass message`` as exercise ``id``.
+
+    With ``cases``, the decorated function checks one random case, ``f(student, rng, i)`` (raises
+    :class:`Wrong`), and the registered checker runs it on ``cases`` cases drawn from
+    :func:`rng_for` in turn, then returns ``passed.format(n=cases)``.
 
     Parameters
     ----------
@@ -149,6 +132,10 @@ def exercise(id: str, title: str, *, kind: str = "implement", hide: Sequence[str
         An implement-it exercise takes a function, a question takes a value.
     hide : sequence of str
         ``"module:qualname"`` of every library object to hide while the student's code runs.
+    cases : int
+        Number of random cases (0: the function is the whole checker).
+    passed : str
+        The pass message of a checker with ``cases``; ``{n}`` is the number of cases.
 
     Raises
     ------
@@ -161,13 +148,29 @@ def exercise(id: str, title: str, *, kind: str = "implement", hide: Sequence[str
     if len(parts) != 2 or not (len(parts[0]) == 2 and parts[0].isdigit() and parts[1].isdigit()):
         raise CourseError(f"exercise id must look like 'NN.k', got {id!r}")
 
-    def register(checker: Callable[[Any], str]) -> Callable[[Any], str]:
+    def register(checker: Callable[..., Any]) -> Callable[..., Any]:
         if id in _REGISTRY:
             raise CourseError(f"exercise {id!r} is registered twice")
-        _REGISTRY[id] = Exercise(id, title, kind, checker, tuple(hide))
+        _REGISTRY[id] = Exercise(id, title, kind, _Cases(id, checker, cases, passed) if cases else checker, tuple(hide))
         return checker
 
     return register
+
+
+@dataclass(frozen=True)
+class _Cases:
+    """A checker of ``n`` random cases: ``one_case(student, rng, i)`` on each, then the pass message."""
+
+    id: str
+    one_case: Callable[..., Any]
+    n: int
+    passed: str
+
+    def __call__(self, student: Any) -> str:
+        rng = rng_for(self.id)
+        for i in range(self.n):
+            self.one_case(student, rng, i)
+        return self.passed.format(n=self.n)
 
 
 def registry() -> dict[str, Exercise]:
@@ -268,12 +271,8 @@ def _resolve(spec: str) -> tuple[Any, str, Any, Any]:
     module_name, _, qualname = spec.partition(":")
     if not qualname:
         raise CourseError(f"hide spec must be 'module:qualname', got {spec!r}")
-    owner: Any = sys.modules.get(module_name)
     try:
-        if owner is None:
-            import importlib
-
-            owner = importlib.import_module(module_name)
+        owner: Any = importlib.import_module(module_name)
         *path, attr = qualname.split(".")
         for name in path:
             owner = getattr(owner, name)
@@ -392,10 +391,24 @@ def unpack(value: Any, names: Sequence[str]) -> tuple:
     return tuple(value)
 
 
+def outputs(value: Any, *specs: tuple) -> None:
+    """Check the student's return value: one ``(name, shape, want, mistakes)`` per output, in order.
+
+    Unpacks ``value`` (:func:`unpack`), reads every output as an array of its shape
+    (:func:`as_array`), then compares each with ``want`` to :data:`ATOL` (:func:`compare`, its
+    ``mistakes`` giving the targeted hints). Raises :class:`Wrong` at the first difference.
+    """
+    items = unpack(value, [spec[0] for spec in specs])
+    arrays = [as_array(item, spec[0], spec[1]) for item, spec in zip(items, specs)]
+    for got, (name, _, want, mistakes) in zip(arrays, specs):
+        compare(name, got, want, mistakes)
+
+
 def close(a: np.ndarray, b: np.ndarray, atol: float = ATOL) -> bool:
-    """Same shape and equal to ``atol`` (absolute) everywhere."""
+    """Same shape and equal to ``atol`` (absolute) everywhere (equal infinities are equal)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    return a.shape == b.shape and bool(np.all(np.abs(a - b) <= atol))
+    with np.errstate(invalid="ignore"):
+        return a.shape == b.shape and bool(np.all((np.abs(a - b) <= atol) | (a == b)))
 
 
 def compare(name: str, got: np.ndarray, want: np.ndarray, mistakes: Sequence[tuple[Any, str]] = (),
@@ -432,29 +445,31 @@ def compare(name: str, got: np.ndarray, want: np.ndarray, mistakes: Sequence[tup
                 f"got {float(got_a[where]):.6g}{component}; {name} differs from the library's by up to {worst:.3g}")
 
 
-def answered_choice(answer: Any, options: str) -> str:
-    """The public self-check of a multiple choice: one letter of ``options``, or :class:`Wrong`.
-
-    The key is not in the package: the grader checks it (``grading/tests.py``). Returns the
-    "answered" message; :func:`evaluate` gives it the status "answered".
-    """
+def _letter(answer: Any, options: str) -> str:
     letter = str(answer).strip().lower()
     if letter not in options or len(letter) != 1:
         raise Wrong(f"answer with one letter of {', '.join(repr(o) for o in options)}, got {answer!r}")
-    raise _Answered(f"you chose {letter!r}; the grader checks the choice itself (its key is not in your copy)")
+    return letter
 
 
 class _Answered(Exception):
     """Raised by a public check that can only say the answer has the right form."""
 
 
+def answered_choice(answer: Any, options: str) -> str:
+    """The public self-check of a multiple choice: one letter of ``options``, or :class:`Wrong`.
+
+    The key is not in the package: the grader checks it (``grading/tests.py``); the "answered"
+    message has the status "answered".
+    """
+    raise _Answered(f"you chose {_letter(answer, options)!r}; the grader checks the choice itself (its key is not "
+                    "in your copy)")
+
+
 def choice(answer: Any, key: str, options: str, hints: dict[str, str]) -> str:
     """Check a multiple-choice answer (a letter); return the pass message or raise :class:`Wrong`."""
-    letter = str(answer).strip().lower()
-    if letter not in options:
-        raise Wrong(f"answer with one letter of {', '.join(repr(o) for o in options)}, got {answer!r}")
-    if letter != key:
-        raise Wrong(hints.get(letter, "not that one: read the cell above again"))
+    if _letter(answer, options) != key:
+        raise Wrong(hints.get(_letter(answer, options), "not that one: read the cell above again"))
     return "correct"
 
 
@@ -551,12 +566,10 @@ def run_checker(ex: Exercise, answer: Any, checker: Callable[[Any], str] | None 
         return Result(ex.id, "answered", str(exc))
     except NotImplementedError:
         return Result(ex.id, "not_implemented", f"{ex.title} (replace the raise NotImplementedError line with your code)")
-    except LibraryCallError as exc:
+    except (LibraryCallError, Wrong) as exc:
         return Result(ex.id, "fail", str(exc))
     except CourseError as exc:  # the checker itself is out of date: say so, do not blame the student
         return Result(ex.id, "fail", f"the checker could not run ({exc}); tell your instructor")
-    except Wrong as exc:
-        return Result(ex.id, "fail", str(exc))
     except Exception as exc:  # the student's code raised: a failure with its reason, not a traceback
         text = str(exc).splitlines()[0] if str(exc) else ""
         return Result(ex.id, "fail", f"your code raised {type(exc).__name__}: {text[:200]}")
