@@ -1,11 +1,6 @@
-"""Notebook 11's helpers: the fleet study's stored files, pictures of fleet runs, and the swap panel.
+"""Notebook 11's helpers: pictures of fleet runs, and the swap panel.
 
-- :func:`load_study`: the fleet study (:mod:`cbf_lab.study.fleet`) as stored in
-  ``data/study/fleet/``: its ``fleet.json`` when the study has finished, else the runs of its
-  partial JSON-lines files (a study still running, or cut off), so that a notebook reads
-  whatever is there and a rerun after the full results land changes only numbers;
-- :func:`fig_pair_clearance`, :func:`fig_snapshots`: a fleet run's smallest pair clearance over
-  time, and its bodies at chosen times (:func:`cbf_lab.output.fleet_animation.draw_fleet`);
+- :func:`fig_snapshots`: fleet runs' bodies at chosen times (:func:`cbf_lab.output.fleet_animation.draw_fleet`);
 - :func:`swap_view` and :func:`swap_panel`: pick N, the mode and the seed of an antipodal swap,
   see the run (one :class:`cbf_lab.course.panel.Panel`).
 """
@@ -13,9 +8,7 @@
 from __future__ import annotations
 
 import functools
-import json
-from pathlib import Path
-from typing import Any, NamedTuple, Sequence
+from typing import NamedTuple, Sequence
 
 import ipywidgets as widgets
 import numpy as np
@@ -24,233 +17,24 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
 
-from cbf_lab.errors import ArgumentError, RecordError
+from cbf_lab.errors import ArgumentError
 from cbf_lab.fleet import simulate_fleet
-from cbf_lab.fleet.bodies import body_clearance, pad_bodies, place
 from cbf_lab.fleet.generators import swap
-from cbf_lab.fleet.pairwise import exact_terms
-from cbf_lab.fleet.scene import Fleet
 from cbf_lab.fleet.modes import MODES
 from cbf_lab.fleet.record import FleetRecord
 from cbf_lab.output.fleet_animation import draw_fleet
-from cbf_lab.params import DATA_DIR
-from cbf_lab.study.fleet import FLEET_NS, FLEET_SEEDS, SCENES, FleetStudy, fleet_tasks, read_partial
 from cbf_lab.course.panel import Panel
 
-__all__ = ["STUDY_DIR", "load_study", "PairRate", "pair_rate", "fig_study", "fig_pair_clearance", "fig_snapshots", "SwapView", "swap_view", "swap_panel",
-           "PANEL_NS"]
+__all__ = ["fig_snapshots", "SwapView", "swap_view", "swap_panel", "PANEL_NS"]
 
-#: Where the fleet study's files are shipped.
-STUDY_DIR = DATA_DIR / "study" / "fleet"
 #: The robot counts the panel offers (run live: the larger ones take seconds).
 PANEL_NS = (2, 4, 8, 16)
-_KEY = ("scene", "seed", "n", "mode", "dynamics", "t_max", "sensing")
-
-
-def _partial_meta(rows: list[dict]) -> dict:
-    def values(key: str) -> list:
-        return sorted({r[key] for r in rows})
-
-    planned = len(fleet_tasks(FLEET_SEEDS, FLEET_NS, MODES, SCENES))
-    first = rows[0] if rows else {"dynamics": "single_integrator", "t_max": 60.0, "sensing": 5.0}
-    return {"seeds": values("seed"), "ns": values("n"), "modes": [m for m in MODES if m in values("mode")],
-            "scenes": [s for s in SCENES if s in values("scene")], "dynamics": first["dynamics"],
-            "t_max": first["t_max"], "sensing_m": first["sensing"], "runs": len(rows), "runs_planned": planned,
-            "partial": True}
-
-
-def load_study(folder: str | Path | None = None) -> FleetStudy | None:
-    """The fleet study stored in ``folder`` (default :data:`STUDY_DIR`), or None when nothing is there.
-
-    Parameters
-    ----------
-    folder : path or None
-        A folder with ``fleet.json`` (the finished study, :meth:`FleetStudy.save`) or ``*.jsonl``
-        partial files (one run per line, :func:`cbf_lab.study.fleet.read_partial`).
-
-    Returns
-    -------
-    FleetStudy or None
-        From ``fleet.json`` if present (``meta["partial"]`` False); else from every partial
-        file's runs, each run once (``meta["partial"]`` True, ``runs_planned`` the default
-        grid's); None when the folder holds neither.
-
-    Raises
-    ------
-    RecordError
-        ``fleet.json`` is not JSON or lacks ``meta`` or ``rows``, or a run lacks a key of the grid.
-    """
-    folder = STUDY_DIR if folder is None else Path(folder)
-    done = folder / "fleet.json"
-    if done.is_file():
-        try:
-            doc = json.loads(done.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as error:
-            raise RecordError(done.name, f"is not JSON ({error})") from None
-        if not isinstance(doc, dict) or not isinstance(doc.get("meta"), dict) or not isinstance(doc.get("rows"), list):
-            raise RecordError(done.name, "needs a 'meta' object and a 'rows' list (FleetStudy.save writes them)")
-        rows, meta = doc["rows"], dict(doc["meta"], partial=False)
-    else:
-        seen: dict[tuple, dict] = {}
-        for path in sorted(folder.glob("*.jsonl")):
-            for row in read_partial(path):
-                missing = [k for k in _KEY if k not in row]
-                if missing:
-                    raise RecordError(path.name, f"a run has no {missing[0]!r}")
-                seen.setdefault(tuple(row[k] for k in _KEY), row)
-        if not seen:
-            return None
-        rows = list(seen.values())
-        meta = _partial_meta(rows)
-    for row in rows:
-        if not isinstance(row, dict) or any(k not in row for k in _KEY):
-            raise RecordError(done.name, f"a run lacks one of {', '.join(_KEY)}")
-    return FleetStudy(rows, meta)
-
-
-class PairRate(NamedTuple):
-    """What :func:`pair_rate` returns (metres and m/s)."""
-
-    h: float
-    """The pair's exact barrier h_ij (the smallest of its exact rows: the bodies' distance)."""
-    rate_i: float
-    """dh/dx_i xdot_i: the part of dh/dt that robot i's own motion makes."""
-    rate_j: float
-    """dh/dx_j xdot_j: the part robot j's motion makes (to robot i, a moving obstacle's dh/dt)."""
-    finite_difference: float
-    """(h(x + eps xdot) - h(x)) / eps along both robots' recorded velocities, the exact clearance."""
-
-
-def pair_rate(fleet: Fleet, record: FleetRecord, k: int, i: int, j: int, eps: float = 1e-6) -> PairRate:
-    """How fast the exact barrier of robots i and j changes at step k, split between the two robots.
-
-    Parameters
-    ----------
-    fleet : Fleet
-        The scene of ``record``.
-    record : FleetRecord
-    k : int
-        A step, 0 <= k < K - 1 (the velocity is the recorded pose change over the step).
-    i, j : int
-        Two different robots.
-    eps : float
-        Step of the finite difference along the velocities, s.
-
-    Returns
-    -------
-    PairRate
-        ``rate_i + rate_j`` is the chain rule through both robots' poses (the library's exact rows
-        :func:`cbf_lab.fleet.pairwise.exact_terms`); ``finite_difference`` measures the same rate on
-        the exact clearance (:func:`cbf_lab.fleet.bodies.body_clearance`).
-
-    Raises
-    ------
-    ArgumentError
-        ``k`` out of range or ``i == j``.
-    """
-    if not 0 <= k < len(record.t) - 1:
-        raise ArgumentError("pair_rate()", "k", k, f"must be a step in 0..{len(record.t) - 2}")
-    if i == j or not (0 <= i < record.n and 0 <= j < record.n):
-        raise ArgumentError("pair_rate()", "(i, j)", (i, j), f"must be two different robots of {record.n}")
-    bodies = [fleet.robots[i].body, fleet.robots[j].body]
-    pad = pad_bodies(bodies, [b.points() for b in bodies])
-    poses = record.poses[k][[i, j]]
-    xdot = (record.poses[k + 1][[i, j]] - poses) / record.dt
-    terms = exact_terms(place(pad.parts, poses), place(pad.points, poses), pad.point_valid, poses, np.array([0]),
-                        np.array([1]), pad.parts_valid)
-    r = int(np.argmin(terms.h))
-    src, tgt = int(terms.src[r]), int(terms.tgt[r])
-    rate = {src: float(terms.dp_src[r] @ xdot[src, :2] + terms.dth_src[r] * xdot[src, 2]),
-            tgt: float(terms.dp_tgt[r] @ xdot[tgt, :2] + terms.dth_tgt[r] * xdot[tgt, 2])}
-
-    def clearance(p: np.ndarray) -> float:
-        placed = place(pad.parts, p)
-        return float(body_clearance(placed[:1], placed[1:])[0])
-
-    fd = (clearance(poses + eps * xdot) - clearance(poses)) / eps
-    return PairRate(float(terms.h[r]), rate[0], rate[1], fd)
 
 
 def _figure(width: float, height: float, ncols: int = 1) -> tuple[Figure, list]:
     fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
     return fig, [fig.add_subplot(1, ncols, k + 1) for k in range(ncols)]
-
-
-def fig_study(study: FleetStudy, scene: str = "swap") -> Figure:
-    """The study's rates, time to goal and step time against N, one line per mode.
-
-    Parameters
-    ----------
-    study : FleetStudy
-    scene : str
-        ``"swap"`` (the default) or ``"doorway"``.
-
-    Returns
-    -------
-    Figure
-        Four panels: success and safety rate, mean time to goal (s), pooled median controller time
-        per agent-step (ms, the 1 ms target dashed); one legend below them for every mode and the target.
-    """
-    table = [r for r in study.table() if r["scene"] == scene]
-    fig = Figure(figsize=(12.0, 3.6), layout="constrained")
-    FigureCanvasAgg(fig)
-    panels = [("success", "success rate", "fraction of robots"), ("safety", "safety rate", "fraction of robots"),
-              ("time_to_goal_s", "time to goal", "mean over arrived robots (s)"),
-              ("step_ms_median", "controller time", "median per agent-step (ms)")]
-    for k, (key, title, ylabel) in enumerate(panels):
-        ax = fig.add_subplot(1, 4, k + 1)
-        for mode in MODES:
-            rs = [r for r in table if r["mode"] == mode and r[key] is not None]
-            if rs:
-                ax.plot([r["n"] for r in rs], [r[key] for r in rs], "o-", ms=3, label=mode)
-        if key == "step_ms_median":
-            ax.axhline(1.0, color="0.5", lw=0.8, ls="--", label="target: 1 ms")
-        if key in ("success", "safety"):
-            ax.set_ylim(-0.03, 1.03)
-        ax.set_xscale("log", base=2)
-        ns = sorted({r["n"] for r in table})
-        ax.set_xticks(ns, [str(n) for n in ns])
-        ax.minorticks_off()
-        ax.set_xlabel("N (robots)")
-        ax.set_ylabel(ylabel)
-        ax.set_title(f"{scene}: {title}", fontsize=9)
-    handles: dict[str, Any] = {}
-    for ax in fig.axes:
-        for handle, label in zip(*ax.get_legend_handles_labels()):
-            handles.setdefault(label, handle)
-    fig.legend(list(handles.values()), list(handles), fontsize=8, loc="outside lower center", ncols=len(handles))
-    return fig
-
-
-def fig_pair_clearance(records: dict[str, FleetRecord], title: str) -> Figure:
-    """The smallest exact clearance over all robot pairs against time, one line per run.
-
-    Parameters
-    ----------
-    records : dict of str to FleetRecord
-        Label -> run (each with at least two robots).
-    title : str
-
-    Returns
-    -------
-    Figure
-        Clearance (m) against t (s), the collision level 0 m dashed; a run's first collision marked.
-    """
-    fig, (ax,) = _figure(8.0, 3.6)
-    for label, rec in records.items():
-        line, = ax.plot(rec.t, rec.pair_clearance, lw=1.4, label=label)
-        hit = [k for k in rec.first_collision if k >= 0]
-        if hit:
-            k = min(hit)
-            ax.plot(rec.t[k], rec.pair_clearance[k], "x", color=line.get_color(), ms=9, mew=2,
-                    label=f"{label}: first collision (t = {rec.t[k]:.1f} s)")
-    ax.axhline(0.0, color="k", lw=0.8, ls="--", label="collision level (0 m)")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("smallest pair clearance (m)")
-    ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=8)
-    return fig
 
 
 def fig_snapshots(records: Sequence[FleetRecord], times: Sequence[float], titles: Sequence[str] | None = None,
@@ -376,15 +160,7 @@ def swap_view(n: int, mode: str, seed: int, t_max: float = 40.0) -> SwapView:
     return SwapView(rec, fig)
 
 
-class SwapPanel(Panel):
-    """The panel of :func:`swap_panel`; ``record`` is the latest run."""
-
-    @property
-    def record(self) -> FleetRecord | None:
-        return None if self.result is None else self.result.record
-
-
-def swap_panel(n: int = 4, mode: str = MODES[0], seed: int = 0, t_max: float = 40.0) -> SwapPanel:
+def swap_panel(n: int = 4, mode: str = MODES[0], seed: int = 0, t_max: float = 40.0) -> Panel:
     """Pick N (:data:`PANEL_NS`), the mode and the seed of an antipodal swap; see the run (:func:`swap_view`)."""
     style, layout = {"description_width": "6em"}, widgets.Layout(width="30em")
     controls = {
@@ -393,4 +169,4 @@ def swap_panel(n: int = 4, mode: str = MODES[0], seed: int = 0, t_max: float = 4
         "seed": widgets.IntSlider(value=seed, min=0, max=19, description="seed", continuous_update=False,
                                   style=style, layout=layout),
     }
-    return SwapPanel(functools.partial(swap_view, t_max=t_max), controls)
+    return Panel(functools.partial(swap_view, t_max=t_max), controls)
