@@ -48,8 +48,8 @@ def test_figures_of_runs(pocket):
 def test_escape_panel_reruns_on_change(pocket):
     sc, p, _ = pocket
     panel = view.escape_panel({"pocket": (sc, p)}, escapes=("none", "planner"))
-    assert panel.runs == 1 and panel.record.outcome == "deadlocked"
+    assert panel.runs == 1 and panel.result[0].outcome == "deadlocked"
     panel.controls["escape"].value = "planner"
-    assert panel.runs == 2 and panel.record.params.escape == "planner" and panel.record.outcome == "arrived"
+    assert panel.runs == 2 and panel.result[0].params.escape == "planner" and panel.result[0].outcome == "arrived"
     with pytest.raises(ValueError, match="unknown scenario"):
         view.escape_view({"pocket": (sc, p)}, "elsewhere", "none")

@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 
 from cbf_lab import load_params, load_scenario, simulate
 from cbf_lab.course import exact_view as ev
+from cbf_lab.course.panel import Panel
 from cbf_lab.barriers.exact_cbf import ExactCBF, discrete_guard_margin
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.study.generator import random_scenario
@@ -174,28 +175,28 @@ def test_explorer_view_caches_runs_and_validates() -> None:
 
 def test_exact_explorer_headless() -> None:
     panel = ev.exact_explorer(SEEDS, start=(26, "single_integrator"), M=24)
-    assert isinstance(panel, ev.ExactExplorer)
-    assert panel.runs == 1 and panel.sampled is not None and panel.exact is not None
+    assert isinstance(panel, Panel)
+    assert panel.runs == 1 and panel.result[0] is not None and panel.result[1] is not None
     assert set(panel.controls) == {"scenario_key", "M", "exact_method", "focus", "t"}
     assert tuple(panel.controls["scenario_key"].options) == (
         ("seed 26, single integrator", (26, "single_integrator")), ("seed 5, unicycle", (5, "unicycle")))
     assert not panel.controls["M"].continuous_update and not panel.controls["t"].continuous_update
-    first_fig, first_exact = panel.figure, panel.exact
+    first_fig, first_exact = panel.figure, panel.result[1]
 
     panel.controls["M"].value = 8  # a new sampled run; the exact run comes from the cache
-    assert panel.runs == 2 and panel.sampled.params.M == 8
-    assert panel.exact is first_exact and panel.figure is not first_fig
-    assert len(panel.cache) == 3
+    assert panel.runs == 2 and panel.result[0].params.M == 8
+    assert panel.result[1] is first_exact and panel.figure is not first_fig
+    assert len(panel.view.keywords["cache"]) == 3
 
     panel.controls["focus"].value = "slider"
     panel.controls["t"].value = 5.0
     assert "t = 5.0 s" in panel.figure.axes[0].get_title()
 
     panel.controls["scenario_key"].value = (5, "unicycle")
-    assert panel.sampled.dynamics == "unicycle" and panel.exact.dynamics == "unicycle"
-    assert panel.exact.params.discrete_guard == 0.0
+    assert panel.result[0].dynamics == "unicycle" and panel.result[1].dynamics == "unicycle"
+    assert panel.result[1].params.discrete_guard == 0.0
     panel.controls["exact_method"].value = "exact_guard"
-    assert panel.exact.params.discrete_guard > 0.05 and panel.sampled.params.M == 8
+    assert panel.result[1].params.discrete_guard > 0.05 and panel.result[0].params.M == 8
     assert panel.runs == 6
 
     with pytest.raises(ValueError, match="not among"):

@@ -28,7 +28,6 @@ from cbf_lab.simulation import simulate
 from cbf_lab.course.panel import Panel, error_output, figure_of, figure_output
 from cbf_lab.course.widgets import (
     SLIDERS,
-    ScenarioPanel,
     ScenarioView,
     draw,
     make_slider,
@@ -334,27 +333,27 @@ def test_scenario_view(crossing) -> None:
 def test_panel_reruns_on_slider_change(s1) -> None:
     scenario, params = s1
     panel = scenario_panel(scenario, params)
-    assert isinstance(panel, ScenarioPanel) and isinstance(panel, Panel) and isinstance(panel, widgets.VBox)
+    assert isinstance(panel, Panel) and isinstance(panel, widgets.VBox)
     assert set(panel.controls) == {"alpha", "gamma_d", "slack_weight", "M", "obstacle_speed_scale"}
     assert panel.output in panel.children and isinstance(panel.output, widgets.Output)
     # the view ran once at creation, with the parameter set's values, and its figure is shown
     assert panel.runs == 1
-    first_record, first_figure, first_png = panel.record, panel.figure, shown_png(panel)
+    first_record, first_figure, first_png = panel.result.record, panel.figure, shown_png(panel)
     assert isinstance(first_record, Record) and isinstance(first_figure, Figure)
     assert first_record.params.M == 24 and first_record.arrived
     np.testing.assert_allclose(first_record.obstacle_velocity[0, 1], [0.0, -0.7])
 
     panel.controls["obstacle_speed_scale"].value = 2.0
     assert panel.runs == 2
-    assert panel.record is not first_record and panel.figure is not first_figure
+    assert panel.result.record is not first_record and panel.figure is not first_figure
     assert shown_png(panel) != first_png
-    np.testing.assert_allclose(panel.record.obstacle_velocity[0, 1], [0.0, -1.4])
-    assert not np.array_equal(panel.record.pose[: first_record.t.size][-1], first_record.pose[-1])
+    np.testing.assert_allclose(panel.result.record.obstacle_velocity[0, 1], [0.0, -1.4])
+    assert not np.array_equal(panel.result.record.pose[: first_record.t.size][-1], first_record.pose[-1])
 
     panel.controls["M"].value = 8
-    assert panel.runs == 3 and panel.record.params.M == 8
-    assert panel.record.collision_points.shape == (16, 2)
-    np.testing.assert_allclose(panel.record.obstacle_velocity[0, 1], [0.0, -1.4])  # other sliders kept
+    assert panel.runs == 3 and panel.result.record.params.M == 8
+    assert panel.result.record.collision_points.shape == (16, 2)
+    np.testing.assert_allclose(panel.result.record.obstacle_velocity[0, 1], [0.0, -1.4])  # other sliders kept
 
 
 def test_panel_title_follows_outcome_and_fixed_keywords(crossing) -> None:
@@ -365,15 +364,15 @@ def test_panel_title_follows_outcome_and_fixed_keywords(crossing) -> None:
     panel.controls["obstacle_speed_scale"].value = 1.5
     assert "COLLISION" not in panel.figure.get_suptitle()
     panel.controls["dh_dt"].value = False
-    assert panel.record.params.dh_dt is False
+    assert panel.result.record.params.dh_dt is False
     title = panel.figure.get_suptitle()
     assert "QP infeasible" in title and "COLLISION" in title
     # focus="closest": the scene shows the state of the smallest clearance
-    k = int(np.argmin(panel.record.clearance.min(axis=1)))
-    assert panel.figure.axes[0].get_title() == f"scene at t = {panel.record.t[k]:.1f} s"
+    k = int(np.argmin(panel.result.record.clearance.min(axis=1)))
+    assert panel.figure.axes[0].get_title() == f"scene at t = {panel.result.record.t[k]:.1f} s"
 
     fixed = scenario_panel(scenario, params, sliders=("obstacle_speed_scale",), dh_dt=False, title="no dh/dt")
-    assert fixed.record.params.dh_dt is False
+    assert fixed.result.record.params.dh_dt is False
     assert fixed.figure.get_suptitle().startswith("no dh/dt [paper + dh_dt=False parameters]")
 
 
@@ -428,12 +427,12 @@ def test_time_slider_redraws_without_rerunning(s1) -> None:
     panel = scenario_panel(scenario, params, sliders=("alpha",), t0=2.3)
     assert list(panel.controls) == ["alpha", "t"] and panel.runs == 1   # the time slider last; one figure
     assert panel.figure.axes[0].get_title() == "scene at t = 2.3 s"
-    first, png = panel.record, shown_png(panel)
+    first, png = panel.result.record, shown_png(panel)
     panel.controls["t"].value = 4.5
-    assert panel.runs == 2 and panel.record is first                   # redrawn, not rerun
+    assert panel.runs == 2 and panel.result.record is first                   # redrawn, not rerun
     assert panel.figure.axes[0].get_title() == "scene at t = 4.5 s" and shown_png(panel) != png
     panel.controls["alpha"].value = 0.5                                 # a parameter reruns and keeps the time
-    assert panel.runs == 3 and panel.record is not first and panel.record.params.alpha == 0.5
+    assert panel.runs == 3 and panel.result.record is not first and panel.result.record.params.alpha == 0.5
     assert panel.figure.axes[0].get_title() == "scene at t = 4.5 s"
 
 
@@ -442,7 +441,7 @@ def test_panel_record_with_an_R_slider_equals_a_direct_simulation(s1) -> None:
     panel = scenario_panel(scenario, params, sliders=("gamma_d", "R_1"), t0=0.0)
     panel.controls["R_1"].value = 1.0
     direct = simulate(scenario, dataclasses.replace(params, R=(1.0, 2.0)))
-    np.testing.assert_array_equal(panel.record.state, direct.state)
+    np.testing.assert_array_equal(panel.result.record.state, direct.state)
 
 
 def test_unicycle_panel_has_gamma_theta_and_R_sliders() -> None:
@@ -452,7 +451,7 @@ def test_unicycle_panel_has_gamma_theta_and_R_sliders() -> None:
     assert panel.controls["R_2"].value == pytest.approx(params.R[1])
     assert all(not c.continuous_update for c in panel.controls.values())
     panel.controls["gamma_theta"].value = 1.0
-    assert panel.record.params.gamma_theta == 1.0 and panel.runs == 2
+    assert panel.result.record.params.gamma_theta == 1.0 and panel.runs == 2
 
 
 def test_panel_refuses_times_outside_the_run(s1) -> None:

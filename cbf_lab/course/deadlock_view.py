@@ -26,8 +26,7 @@ from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
 from cbf_lab.simulation import make_cbf, simulate
 
-__all__ = ["StepPicture", "step_picture", "fig_control_plane", "fig_escapes", "escape_panel", "escape_view",
-           "EscapePanel"]
+__all__ = ["StepPicture", "step_picture", "fig_control_plane", "fig_escapes", "escape_panel", "escape_view"]
 
 
 @dataclass
@@ -173,23 +172,6 @@ def fig_escapes(records: dict[str, Record], title: str = "", key: str = "escape"
     return fig
 
 
-class EscapePanel(Panel):
-    """The panel :func:`escape_panel` returns: two dropdowns above the run's figure.
-
-    A :class:`cbf_lab.course.panel.Panel` (the series' one panel mechanism) whose view returns
-    ``(record, figure)``.
-
-    Attributes
-    ----------
-    record : Record or None
-        The latest run (``result[0]``).
-    """
-
-    @property
-    def record(self) -> Record | None:
-        return None if self.result is None else self.result[0]
-
-
 def escape_view(scenarios: dict[str, tuple[Scenario, Params]], label: str, escape: str) -> tuple[Record, Figure]:
     """The view of :func:`escape_panel`: the run of scenario ``label`` under its parameters and ``escape``, and its figure.
 
@@ -206,7 +188,7 @@ def escape_view(scenarios: dict[str, tuple[Scenario, Params]], label: str, escap
 
 
 def escape_panel(scenarios: dict[str, tuple[Scenario, Params]], escapes: Sequence[str] = tuple(ESCAPES),
-                 start: tuple[str, str] | None = None) -> EscapePanel:
+                 start: tuple[str, str] | None = None) -> Panel:
     """Pick a scenario and an escape, see the run (:func:`cbf_lab.course.widgets.draw`).
 
     Parameters
@@ -226,5 +208,5 @@ def escape_panel(scenarios: dict[str, tuple[Scenario, Params]], escapes: Sequenc
         "escape": widgets.Dropdown(options=list(escapes), value=first[1], description="escape", style=style,
                                    layout=layout),
     }
-    return EscapePanel(functools.partial(escape_view, scenarios), controls)
+    return Panel(functools.partial(escape_view, scenarios), controls)
 

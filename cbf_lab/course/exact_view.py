@@ -20,7 +20,6 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import ipywidgets as widgets
 import numpy as np
@@ -42,7 +41,7 @@ from cbf_lab.course.panel import Panel
 from cbf_lab.course.widgets import min_clearance, outcome_text
 
 __all__ = [
-    "CornerCloseup", "ExactExplorer", "closeup_from_run", "corner_closeup", "draw_pair", "exact_explorer",
+    "CornerCloseup", "closeup_from_run", "corner_closeup", "draw_pair", "exact_explorer",
     "explorer_view", "fig_clearance_runs", "fig_corner_closeup", "minimal_corner_example",
 ]
 
@@ -502,46 +501,12 @@ def explorer_view(
     return sampled, exact, draw_pair(sampled, exact, t=t, title=title)
 
 
-class ExactExplorer(Panel):
-    """The widget :func:`exact_explorer` returns: controls above an Output with the figure.
-
-    A :class:`cbf_lab.course.panel.Panel` whose view is :func:`explorer_view` (``result`` is
-    its tuple ``(sampled, exact, figure)``).
-
-    Attributes
-    ----------
-    controls : dict of str to ipywidgets.ValueWidget
-        ``scenario`` (Dropdown), ``M`` (IntSlider), ``exact_method`` (Dropdown), ``focus``
-        (Dropdown) and ``t`` (FloatSlider); set ``.value`` to rerun.
-    sampled, exact : Record
-        The runs of the current values.
-    cache : dict
-        Every run simulated so far, by (seed, dynamics, method, params).
-    output, figure, runs
-        As in :class:`cbf_lab.course.panel.Panel`.
-    """
-
-    def __init__(self, view: Any, controls: dict[str, widgets.ValueWidget], cache: dict, **kwargs: Any) -> None:
-        self.cache = cache
-        super().__init__(view, controls, **kwargs)
-
-    @property
-    def sampled(self) -> Record:
-        """The sampled run of the current values."""
-        return self.result[0]
-
-    @property
-    def exact(self) -> Record:
-        """The exact run of the current values."""
-        return self.result[1]
-
-
 def exact_explorer(
     seeds: Sequence[tuple[int, str]] | None = None,
     start: tuple[int, str] | None = None,
     M: int = 24,
     params: str = "paper",
-) -> ExactExplorer:
+) -> Panel:
     """Pick a scenario of the seed set and M: the sampled run beside the exact one.
 
     Parameters
@@ -557,9 +522,9 @@ def exact_explorer(
 
     Returns
     -------
-    ExactExplorer
-        A :class:`cbf_lab.course.panel.Panel` (calls :func:`explorer_view` now and on every
-        change); sliders have ``continuous_update=False``.
+    Panel
+        Calls :func:`explorer_view` now and on every change (``result``: its tuple
+        ``(sampled, exact, figure)``); sliders have ``continuous_update=False``.
 
     Raises
     ------
@@ -588,4 +553,4 @@ def exact_explorer(
                                  continuous_update=False, style=style, layout=layout),
     }
     cache: dict = {}
-    return ExactExplorer(functools.partial(explorer_view, params=params, cache=cache), controls, cache)
+    return Panel(functools.partial(explorer_view, params=params, cache=cache), controls)

@@ -43,7 +43,7 @@ from cbf_lab.scenario import Scenario
 from cbf_lab.simulation import simulate
 
 __all__ = [
-    "SLIDERS", "ScenarioPanel", "ScenarioView", "draw", "make_slider", "min_clearance", "outcome_text", "rerun",
+    "SLIDERS", "ScenarioView", "draw", "make_slider", "min_clearance", "outcome_text", "rerun",
     "scenario_panel", "scenario_view", "sweep", "with_obstacle_speed",
 ]
 
@@ -405,26 +405,6 @@ def scenario_view(
     return ScenarioView(record, fig)
 
 
-class ScenarioPanel(Panel):
-    """The widget :func:`scenario_panel` returns: sliders above an Output with the figure.
-
-    A :class:`cbf_lab.course.panel.Panel` whose view is :func:`scenario_view`; ``result``
-    is a :class:`ScenarioView`.
-
-    Attributes
-    ----------
-    record : Record
-        The run of the current slider values.
-    controls, output, figure, runs
-        As in :class:`cbf_lab.course.panel.Panel`.
-    """
-
-    @property
-    def record(self) -> Record:
-        """The run of the current slider values."""
-        return self.result.record
-
-
 def scenario_panel(
     scenario: Scenario,
     params: Params,
@@ -434,7 +414,7 @@ def scenario_panel(
     t0: float | None = None,
     title: str | None = None,
     **fixed: Any,
-) -> ScenarioPanel:
+) -> Panel:
     """An explorer: sliders for some parameters; each release reruns the scenario and redraws it.
 
     Parameters
@@ -458,9 +438,9 @@ def scenario_panel(
 
     Returns
     -------
-    ScenarioPanel
+    Panel
         The sliders above an Output widget that holds the figure of the first run already;
-        its ``record`` and ``figure`` are the latest run.
+        ``result`` (a :class:`ScenarioView`: ``.record``, ``.figure``) is the latest run.
 
     Raises
     ------
@@ -486,4 +466,4 @@ def scenario_panel(
             readout_format=".1f", continuous_update=False, style={"description_width": "11em"},
             layout=widgets.Layout(width="30em"))
     view = functools.partial(scenario_view, scenario, params, focus=focus, title=title, last={}, **fixed)
-    return ScenarioPanel(view, controls)
+    return Panel(view, controls)
