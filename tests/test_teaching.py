@@ -274,24 +274,6 @@ def test_fig_map_values_and_log() -> None:
     assert np.allclose(np.asarray(flog.axes[0].collections[0].get_array()), -16.0)
 
 
-def test_fig1_view_and_explorer_headless() -> None:
-    rect = load_scenario("single_integrator").obstacles[1].shape
-    fig = teaching.fig1_view(rect, 24)
-    ax = fig.axes[0]
-    assert ax.get_title().startswith("Fig. 1: M = 24") and "0.25 m" in ax.get_title()
-    pts = next(ln for ln in ax.get_lines() if "collision points" in ln.get_label())
-    assert np.allclose(pts.get_xydata(), rect.sample_boundary(24))
-    w = teaching.fig1_explorer(rect)
-    assert isinstance(w, Panel) and list(w.controls) == ["M"]
-    slider = w.controls["M"]
-    assert slider.description == "M" and slider.continuous_update is False and slider.value == 24
-    first, first_png = w.figure, shown_png(w)
-    assert w.result is first and first.axes[0].get_title().startswith("Fig. 1: M = 24 ")
-    slider.value = 8
-    assert w.figure is not first and w.figure.axes[0].get_title().startswith("Fig. 1: M = 8 ")
-    assert shown_png(w) != first_png
-
-
 # ------------------------------------------------------------------ notebooks 02-04: the checkers' references, legends
 def test_a_right_angled_corner_half_the_spacing_deep_has_both_points_on_its_edges() -> None:
     # independent: the corner's edges are the lines y = -d + |x| (phi = pi/2); a point (x, 0) is |x| - d above them

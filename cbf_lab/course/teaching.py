@@ -14,7 +14,6 @@ Notebook 01 (CLF and CBF on a point robot)
     :func:`point_robot_explorer`.
 Notebook 02 (the RC-ESDF)
     :func:`fig_sdf`, :func:`fig_map`, :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`,
-    :func:`fig1_view` (the explorer's view), :func:`fig1_explorer`,
     :func:`corner_wedge`, :func:`corner_points_h`.
 Notebook 03 (time-varying CBFs)
     :func:`cbf_margin`.
@@ -48,7 +47,7 @@ from cbf_lab.course.panel import Panel
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.errors import SolverError
 from cbf_lab.geometry.frames import cos_sin
-from cbf_lab.output.plotting import ROBOT_COLOR, fig1_collision_points
+from cbf_lab.output.plotting import ROBOT_COLOR
 from cbf_lab.geometry.shapes import Circle, Polygon, Shape
 
 __all__ = [
@@ -66,8 +65,6 @@ __all__ = [
     "rectangle_nonsmooth_distance",
     "fig_sdf",
     "fig_map",
-    "fig1_view",
-    "fig1_explorer",
     "corner_wedge",
     "corner_points_h",
     "cbf_margin",
@@ -961,45 +958,3 @@ def fig_map(
     ax.set_title(title, fontsize=10)
     return fig
 
-
-def _max_gap(points: np.ndarray) -> float:
-    """Largest distance (m) between consecutive points of a closed ring (M, 2)."""
-    return float(np.hypot(*(np.roll(points, -1, axis=0) - points).T).max())
-
-
-def fig1_view(shape: Shape, M: int = 24) -> Figure:
-    """The view of notebook 02's explorer: Fig. 1 of the paper for M collision points.
-
-    Parameters
-    ----------
-    shape : Shape
-        The obstacle in its own frame (notebook 02: the S1 rectangle).
-    M : int
-        Number of collision points, >= 3 (arc-length sampling).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        :func:`cbf_lab.output.plotting.fig1_collision_points`, titled with M and the largest gap.
-    """
-    pts = shape.sample_boundary(int(M))
-    title = f"Fig. 1: M = {int(M)} collision points, largest gap {_max_gap(pts):.2f} m"
-    return fig1_collision_points(shape, M=int(M), title=title)
-
-
-def fig1_explorer(shape: Shape) -> Panel:
-    """A slider for M (4 to 64, continuous_update=False) above the figure of :func:`fig1_view`.
-
-    Parameters
-    ----------
-    shape : Shape
-        The obstacle in its own frame.
-
-    Returns
-    -------
-    cbf_lab.course.panel.Panel
-        ``controls["M"]`` is the slider; ``figure`` (also ``result``) the current Figure,
-        shown in ``output``.
-    """
-    slider = widgets.IntSlider(value=24, min=4, max=64, step=1, description="M", continuous_update=False)
-    return Panel(functools.partial(fig1_view, shape), {"M": slider})
