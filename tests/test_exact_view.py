@@ -20,7 +20,9 @@ from cbf_lab.course.panel import Panel
 from cbf_lab.barriers.exact_cbf import ExactCBF, discrete_guard_margin
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.study.generator import random_scenario
-from cbf_lab.geometry.shapes import Circle, paper_L
+from cbf_lab.geometry.frames import rotation
+from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, paper_L
+from cbf_lab.simulation import collision_points
 from cbf_lab.study.methods import method_params
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
@@ -42,8 +44,20 @@ def closeup_rows(cu):
 
 
 # ---------------------------------------------------------------------------- close-ups
-def test_minimal_corner_example_hides_a_corner_between_two_positive_samples() -> None:
-    cu = ev.minimal_corner_example(M=24, depth=0.2)
+def static_example(depth: float = 0.2, M: int = 24) -> ev.CornerCloseup:
+    """Notebook 09's static example: the L turned by 45 degrees, its right-angled corner ``depth`` m down into the
+    top edge of a 4 m x 2 m rectangle, midway between the two collision points nearest to x = 0."""
+    rect = Rectangle(2.0, 1.0)
+    ring = rect.sample_boundary(M)
+    top = np.sort(ring[np.abs(ring[:, 1] - 1.0) < 1e-9, 0])
+    mid = 0.5 * (top[:-1] + top[1:])
+    corner = np.array([mid[np.argmin(np.abs(mid))], 1.0 - depth])
+    pose = np.append(corner - rotation(np.pi / 4) @ paper_L("polygon").vertices[0], np.pi / 4)
+    return ev.corner_closeup(paper_L("union"), paper_L("polygon"), pose, rect, np.zeros(2), ring)
+
+
+def test_the_static_example_hides_a_corner_between_two_positive_samples() -> None:
+    cu = static_example(M=24, depth=0.2)
     assert cu.h.shape == (24,) and cu.samples.shape == (24, 2)
     assert cu.min_h > 0.0
     assert cu.clearance == pytest.approx(-0.2, abs=1e-9)
@@ -59,15 +73,13 @@ def test_minimal_corner_example_hides_a_corner_between_two_positive_samples() ->
     assert len(cu.overlap) >= 3
 
 
-def test_minimal_corner_example_deeper_than_half_the_spacing_reaches_a_sample() -> None:
-    assert ev.minimal_corner_example(depth=0.25).min_h == pytest.approx(0.0, abs=1e-12)
-    assert ev.minimal_corner_example(depth=0.3).min_h < 0.0
-    with pytest.raises(ValueError, match="depth"):
-        ev.minimal_corner_example(depth=0.0)
+def test_the_static_example_deeper_than_half_the_spacing_reaches_a_sample() -> None:
+    assert static_example(depth=0.25).min_h == pytest.approx(0.0, abs=1e-12)
+    assert static_example(depth=0.3).min_h < 0.0
 
 
 def test_closeup_rows_see_the_overlap_and_the_gap() -> None:
-    cu = ev.minimal_corner_example(depth=0.2)
+    cu = static_example(depth=0.2)
     assert closeup_rows(cu).h.min() == pytest.approx(cu.clearance, abs=1e-9)
     # lift the robot 0.5 m: disjoint, and the smallest row is the clearance (0.3 m)
     lifted = ev.corner_closeup(cu.robot_field, cu.robot_polygon, cu.pose + np.array([0.0, 0.5, 0.0]), cu.obstacle,
@@ -86,25 +98,24 @@ def test_corner_closeup_of_a_circle_and_offsets() -> None:
     assert cu.between[0] != cu.between[1]
 
 
-def test_closeup_from_run_at_the_studys_worst_m24_run(seed26) -> None:
+def test_the_closeup_of_the_studys_worst_m24_run(seed26) -> None:
     scenario, params, rec = seed26
-    cu = ev.closeup_from_run(scenario, params, rec)
-    assert "M = 24" in cu.label and "t = 6.1 s" in cu.label
-    assert cu.h.shape == (24,)
+    k = int(np.argmin(rec.clearance.min(axis=1)))
+    i = int(np.argmin(rec.clearance[k]))
+    points = collision_points(scenario, params)
+    mine = points.owner == i
+    cu = ev.corner_closeup(scenario.robot_shape(params.body_model), Polygon(scenario.robot_vertices), rec.pose[k],
+                           scenario.obstacles[i].shape, rec.obstacle_position[k, i], points.local[mine],
+                           points.offset[mine])
+    assert i == 3 and rec.t[k] == pytest.approx(6.1) and cu.h.shape == (24,)
     assert cu.min_h >= -1e-6 and cu.clearance < -0.14
     assert cu.depth == pytest.approx(-cu.clearance, abs=1e-9) and cu.depth < cu.spacing / 2
     assert np.all(cu.h[list(cu.between)] > 0)
     assert closeup_rows(cu).h.min() == pytest.approx(cu.clearance, abs=1e-9)
-    # an explicit state and obstacle give the same close-up
-    k = int(np.argmin(rec.clearance.min(axis=1)))
-    same = ev.closeup_from_run(scenario, params, rec, k=k, obstacle=3)
-    np.testing.assert_array_equal(same.h, cu.h)
-    with pytest.raises(ValueError, match="sampled"):
-        ev.closeup_from_run(scenario, dataclasses.replace(params, cbf="exact"), rec)
 
 
 def test_fig_corner_closeup_is_a_figure_with_the_numbers_in_its_title() -> None:
-    cu = ev.minimal_corner_example()
+    cu = static_example()
     fig = ev.fig_corner_closeup(cu)
     assert isinstance(fig, Figure) and len(fig.axes) == 1
     ax = fig.axes[0]

@@ -31,7 +31,6 @@ from cbf_lab.course.widgets import (
     ScenarioView,
     draw,
     make_slider,
-    min_clearance,
     outcome_text,
     rerun,
     scenario_panel,
@@ -241,14 +240,14 @@ def test_rerun_without_dh_dt_collides_on_s1(s1) -> None:
     assert rerun(scenario, params).clearance.min() > 0.4
 
 
-def test_sweep_and_min_clearance(crossing) -> None:
+def test_sweep(crossing) -> None:
     scenario, params = crossing
     with_term = sweep(scenario, params, "obstacle_speed_scale", [0.5, 1.5])
     without = sweep(scenario, params, "obstacle_speed_scale", [0.5, 1.5], dh_dt=False)
     assert [r.params.dh_dt for r in without] == [False, False]
     np.testing.assert_allclose([r.obstacle_velocity[0, 0, 1] for r in with_term], [-0.5, -1.5])
-    assert all(min_clearance(r) > 0 for r in with_term)
-    assert min_clearance(without[0]) > 0 > min_clearance(without[1])
+    assert all(r.clearance.min() > 0 for r in with_term)
+    assert without[0].clearance.min() > 0 > without[1].clearance.min()
 
 
 # ---------------------------------------------------------------------------- drawing

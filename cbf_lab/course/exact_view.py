@@ -3,10 +3,10 @@
 The exact rows are built by :mod:`cbf_lab.barriers.exact_cbf`; this module only draws them
 (the notebook checks them itself, in a few lines of the library's API):
 
-- :func:`closeup_from_run` and :func:`minimal_corner_example` collect what the close-up figure
-  of a robot corner between two collision points needs (:class:`CornerCloseup`: the sampled h
-  of every point, the signed distance of every robot vertex in the obstacle's field, the exact
-  clearance, the overlap); :func:`fig_corner_closeup` draws it;
+- :func:`corner_closeup` collects what the close-up figure of a robot corner between two
+  collision points needs (:class:`CornerCloseup`: the sampled h of every point, the signed
+  distance of every robot vertex in the obstacle's field, the exact clearance, the overlap);
+  :func:`fig_corner_closeup` draws it;
 - :func:`fig_clearance_runs` draws the exact clearance of several runs over time;
 - :func:`exact_explorer` is the panel: a scenario of the seed set, a sampled run at a chosen M
   beside an exact run (:func:`explorer_view`, drawn by :func:`draw_pair`).
@@ -28,21 +28,20 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from cbf_lab.geometry.clearance import clearance
-from cbf_lab.geometry.frames import body_to_world, rotation, world_to_body
+from cbf_lab.geometry.frames import body_to_world, world_to_body
 from cbf_lab.study.generator import load_seed_set, random_scenario
-from cbf_lab.params import MODELS, Params, load_params
+from cbf_lab.params import MODELS, load_params
 from cbf_lab.output.plotting import draw_polygon, draw_scene, scene_extent
 from cbf_lab.record import Record
-from cbf_lab.scenario import Scenario
-from cbf_lab.geometry.shapes import Polygon, Rectangle, Shape, paper_L
-from cbf_lab.simulation import collision_points, simulate
+from cbf_lab.geometry.shapes import Shape
+from cbf_lab.simulation import simulate
 from cbf_lab.study.methods import Method, method_params
 from cbf_lab.course.panel import Panel
-from cbf_lab.course.widgets import min_clearance, outcome_text
+from cbf_lab.course.widgets import outcome_text
 
 __all__ = [
-    "CornerCloseup", "closeup_from_run", "corner_closeup", "draw_pair", "exact_explorer",
-    "explorer_view", "fig_clearance_runs", "fig_corner_closeup", "minimal_corner_example",
+    "CornerCloseup", "corner_closeup", "draw_pair", "exact_explorer",
+    "explorer_view", "fig_clearance_runs", "fig_corner_closeup",
 ]
 
 
@@ -184,96 +183,6 @@ def corner_closeup(
     overlap = (np.asarray(max(pieces, key=lambda g: g.area).exterior.coords)[:-1] if pieces else np.zeros((0, 2)))
     return CornerCloseup(label, pose, o, robot_field, robot_polygon, obstacle, robot_world, obstacle_world,
                          samples, h, vertex_sdf, corner, between, gap, overlap)
-
-
-def closeup_from_run(
-    scenario: Scenario, params: Params, record: Record, k: int | None = None, obstacle: int | None = None
-) -> CornerCloseup:
-    """The close-up of one recorded state of a sampled run (default: its smallest exact clearance).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        The scenario that was run.
-    params : Params
-        The parameters it ran with (``cbf = "sampled"``): they give the collision points.
-    record : Record
-        The run.
-    k : int, optional
-        Recorded state (default: where the exact clearance is smallest).
-    obstacle : int, optional
-        Obstacle index (default: the one with the smallest clearance at ``k``).
-
-    Returns
-    -------
-    CornerCloseup
-        Labelled with the scenario's name, M and the time.
-
-    Raises
-    ------
-    ValueError
-        If ``params`` is not a sampled CBF.
-    """
-    if params.cbf != "sampled":
-        raise ValueError(f"a close-up of collision points needs a sampled run, got cbf = {params.cbf!r}")
-    if k is None:
-        k = int(np.argmin(record.clearance.min(axis=1)))
-    if obstacle is None:
-        obstacle = int(np.argmin(record.clearance[k]))
-    points = collision_points(scenario, params)
-    mine = points.owner == obstacle
-    label = f"{scenario.name}, M = {params.M}, t = {record.t[k]:.1f} s"
-    return corner_closeup(scenario.robot_shape(params.body_model), Polygon(scenario.robot_vertices), record.pose[k],
-                          scenario.obstacles[obstacle].shape, record.obstacle_position[k, obstacle],
-                          points.local[mine], points.offset[mine], label)
-
-
-def minimal_corner_example(
-    M: int = 24, depth: float = 0.2, half_length: float = 2.0, half_width: float = 1.0
-) -> CornerCloseup:
-    """A static example: the paper's L, turned by 45 degrees, with a corner pushed into a big rectangle.
-
-    The obstacle is the rectangle ``[-half_length, half_length] x [-half_width, half_width]``
-    sampled with M points by arc length (Fig. 1). The L's corner (0, 0) of the start pose,
-    whose two edges make a right angle, points straight down into the top edge, midway
-    between the two collision points nearest to x = 0, ``depth`` metres deep. With ``depth``
-    below half the sample spacing both points stay outside the robot (h > 0), so every
-    sampled h is positive while the clearance is ``-depth``.
-
-    Parameters
-    ----------
-    M : int
-        Collision points on the rectangle.
-    depth : float
-        How far the corner is pushed in, metres (> 0).
-    half_length, half_width : float
-        Half sizes of the rectangle, metres.
-
-    Returns
-    -------
-    CornerCloseup
-
-    Raises
-    ------
-    ValueError
-        If ``depth`` is not positive or the rectangle has fewer than two points on its top edge.
-    """
-    if not depth > 0:
-        raise ValueError(f"depth must be > 0 metres, got {depth!r}")
-    obstacle = Rectangle(half_length, half_width)
-    samples = obstacle.sample_boundary(M)
-    top = samples[np.abs(samples[:, 1] - half_width) < 1e-9]
-    top = top[np.argsort(top[:, 0])]
-    if len(top) < 2:
-        raise ValueError(f"M = {M} puts fewer than two collision points on the top edge")
-    mids = 0.5 * (top[:-1, 0] + top[1:, 0])
-    x_c = float(mids[np.argmin(np.abs(mids))])
-    field, polygon = paper_L("union"), paper_L("polygon")
-    theta = math.pi / 4  # the corner's bisector (1, 1) turned to point up: the corner points down
-    corner_b = np.asarray(polygon.vertices)[0]
-    p = np.array([x_c, half_width - depth]) - rotation(theta) @ corner_b
-    return corner_closeup(field, polygon, np.array([p[0], p[1], theta]), obstacle, np.zeros(2), samples, 0.0,
-                          f"static example, M = {M}")
 
 
 def fig_corner_closeup(closeup: CornerCloseup, *, pad: float = 0.55, title: str | None = None) -> Figure:
@@ -496,8 +405,8 @@ def explorer_view(
     sampled, exact = runs
     if focus == "closest":
         t = float(sampled.t[int(np.argmin(sampled.clearance.min(axis=1)))])
-    title = (f"seed {seed} ({dyn.replace('_', ' ')}): sampled min clearance {_r3(min_clearance(sampled)):.3f} m, "
-             f"exact min clearance {_r3(min_clearance(exact)):.3f} m")
+    title = (f"seed {seed} ({dyn.replace('_', ' ')}): sampled min clearance {_r3(sampled.clearance.min()):.3f} m, "
+             f"exact min clearance {_r3(exact.clearance.min()):.3f} m")
     return sampled, exact, draw_pair(sampled, exact, t=t, title=title)
 
 

@@ -43,7 +43,7 @@ from cbf_lab.scenario import Scenario
 from cbf_lab.simulation import simulate
 
 __all__ = [
-    "SLIDERS", "ScenarioView", "draw", "make_slider", "min_clearance", "outcome_text", "rerun",
+    "SLIDERS", "ScenarioView", "draw", "make_slider", "outcome_text", "rerun",
     "scenario_panel", "scenario_view", "sweep", "with_obstacle_speed",
 ]
 
@@ -181,23 +181,6 @@ def sweep(scenario: Scenario, params: Params, name: str, values: Iterable[Any], 
     return [rerun(scenario, params, **{name: v}, **fixed) for v in values]
 
 
-def min_clearance(record: Record) -> float:
-    """Smallest exact robot-obstacle clearance over the whole run and all obstacles.
-
-    Parameters
-    ----------
-    record : Record
-        A run (its ``clearance`` is computed from the shapes, not from the sampled points).
-
-    Returns
-    -------
-    float
-        Metres; negative means the robot's polygon overlapped an obstacle's shape, by that
-        depth (inf for a scenario without obstacles).
-    """
-    return float(np.min(record.clearance)) if record.clearance.size else float("inf")
-
-
 def _loop_text(record: Record, outcome: str, step: int) -> str:
     """How the control loop ended, in words (``outcome`` one of the loop outcomes, at ``step``)."""
     t_end = step * record.params.dt
@@ -235,7 +218,7 @@ def outcome_text(record: Record) -> str:
                 f"{_loop_text(record, record.loop_outcome, record.loop_step)}")
     else:
         head = _loop_text(record, record.outcome, record.outcome_step)
-    gap = min_clearance(record)
+    gap = float(np.min(record.clearance)) if record.clearance.size else float("inf")
     # round first, then add 0.0, so that a touch at -1e-12 m prints as 0.000, not -0.000
     return f"{head}; min clearance {round(gap, 3) + 0.0:.3f} m"
 
