@@ -399,6 +399,33 @@ class Record:
 
         return steps_table(self)
 
+    def outcome_text(self) -> str:
+        """One sentence on how the run ended, with its smallest exact clearance (what the notebooks print).
+
+        A collided run says so first (the verdict, :attr:`collision`), then how its control loop ended.
+
+        Returns
+        -------
+        str
+            Seconds and metres, e.g. ``"arrived at t = 13.5 s; min clearance 0.470 m"`` or ``"COLLISION with
+            rectangle at t = 5.1 s (step 51), loop outcome: QP infeasible at t = 5.8 s (step 58); min clearance
+            -0.133 m"``. One ``"; "`` only, before the clearance (``inf`` without obstacles).
+        """
+        def loop(outcome: str, step: int) -> str:
+            t_end = step * self.params.dt
+            return {"arrived": f"arrived at t = {t_end:.1f} s",
+                    "timed_out": f"timed out at t = {t_end:.1f} s, goal not reached",
+                    "deadlocked": f"deadlocked from t = {t_end:.1f} s (step {step}), goal not reached",
+                    "infeasible": f"QP infeasible at t = {t_end:.1f} s (step {step})",
+                    }.get(outcome, f"QP solver failed at t = {t_end:.1f} s (step {step})")
+
+        hit = self.collision
+        head = (f"COLLISION with {hit.obstacle_name} at t = {hit.time:.1f} s (step {hit.step}), loop outcome: "
+                f"{loop(self.loop_outcome, self.loop_step)}" if hit is not None
+                else loop(self.outcome, self.outcome_step))
+        gap = float(np.min(self.clearance)) if self.clearance.size else math.inf
+        return f"{head}; min clearance {round(gap, 3) + 0.0:.3f} m"  # rounded, then + 0.0: a -1e-12 m touch prints 0.000
+
     def __repr__(self) -> str:
         """One line: scenario, dynamics, parameters, the verdict, steps and the smallest clearance.
 

@@ -20,7 +20,6 @@ import pytest
 
 from cbf_lab import Record, load_params, load_scenario, simulate
 from cbf_lab.cli import EXIT_CODES, main, run_outcome
-from cbf_lab.course.widgets import outcome_text
 from cbf_lab.errors import RecordError
 from cbf_lab.study.bakeoff import BakeoffResult
 from cbf_lab.output.plotting import verdict_note
@@ -121,7 +120,7 @@ def test_report_and_figure_titles(case, clean):
     assert rows["C1"]["measured"].startswith(f"collided (step {step}), loop outcome")
     assert verdict_note(rec) == f"\nCOLLISION with {name} at t = {rec.t[step]:.1f} s (step {step})"
     assert verdict_note(clean) == ""
-    assert outcome_text(rec).startswith(f"COLLISION with {name} at t = {rec.t[step]:.1f} s (step {step}), loop outcome: ")
+    assert rec.outcome_text().startswith(f"COLLISION with {name} at t = {rec.t[step]:.1f} s (step {step}), loop outcome: ")
 
 
 def test_a_saved_record_loads_collided(case, tmp_path):
@@ -177,7 +176,7 @@ def test_a_touch_within_the_tolerance_is_not_a_collision_anywhere(clean, tmp_pat
     assert Record.load(rec.save(tmp_path / "t.npz")).collided is expect
     c1 = next(r for r in claims({"single_integrator": rec}) if r["id"] == "C1")["verdict"]
     assert (c1 == "reproduced") is not expect
-    assert ("COLLISION" in outcome_text(rec)) is expect
+    assert ("COLLISION" in rec.outcome_text()) is expect
     assert (verdict_note(rec) != "") is expect
     # the study's and the bake-off's rows of an older file, judged again from their smallest clearance
     row = {"seed": 0, "dynamics": "single_integrator", "method": "M24", "outcome": "arrived", "outcome_step": 135,

@@ -121,11 +121,10 @@ def test_record_keeps_the_liveness_codes(tmp_path):
 
 
 def test_panels_name_a_deadlock():
-    from cbf_lab.course.widgets import outcome_text
-
+    
     sc = load_scenario("single_integrator")
     rec = simulate(sc, load_params("paper", sc.dynamics), cbf="exact")
-    assert outcome_text(rec).startswith(f"deadlocked from t = {rec.t[rec.outcome_step]:.1f} s (step {rec.outcome_step})")
+    assert rec.outcome_text().startswith(f"deadlocked from t = {rec.t[rec.outcome_step]:.1f} s (step {rec.outcome_step})")
 
 
 def test_cli_exit_status_of_a_deadlocked_run(tmp_path, capsys):

@@ -25,13 +25,12 @@ from cbf_lab.params import load_params
 from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulation import simulate
+from cbf_lab.output.plotting import fig_run
 from cbf_lab.course.panel import Panel, error_output, figure_of, figure_output
 from cbf_lab.course.widgets import (
     SLIDERS,
     ScenarioView,
-    draw,
     make_slider,
-    outcome_text,
     rerun,
     scenario_panel,
     scenario_view,
@@ -253,10 +252,10 @@ def test_sweep(crossing) -> None:
 # ---------------------------------------------------------------------------- drawing
 def test_outcome_text_for_each_outcome(s1) -> None:
     scenario, params = s1
-    assert outcome_text(rerun(scenario, params)).startswith("arrived at t = 13.5 s; min clearance 0.47")
-    timed = outcome_text(rerun(scenario, params, t_max=1.0))
+    assert rerun(scenario, params).outcome_text().startswith("arrived at t = 13.5 s; min clearance 0.47")
+    timed = rerun(scenario, params, t_max=1.0).outcome_text()
     assert timed.startswith("timed out at t = 1.0 s")
-    bad = outcome_text(rerun(scenario, params, dh_dt=False))
+    bad = rerun(scenario, params, dh_dt=False).outcome_text()
     assert bad == ("COLLISION with rectangle at t = 5.7 s (step 57), loop outcome: QP infeasible at t = 5.8 s (step 58); "
                    "min clearance -0.133 m")
 
@@ -265,10 +264,10 @@ def test_outcome_text_for_each_outcome(s1) -> None:
 def test_draw_any_outcome(s1, change) -> None:
     scenario, params = s1
     rec = rerun(scenario, params, **change)
-    fig = draw(rec)
+    fig = fig_run(rec)
     assert isinstance(fig, Figure)
     assert len(fig.axes) == 3
-    assert outcome_text(rec) in fig.get_suptitle()
+    assert rec.outcome_text() in fig.get_suptitle()
     for ax in fig.axes:
         assert ax.get_xlabel() and ax.get_ylabel() and ax.get_title()
     fig.canvas.draw()  # renders without error
@@ -286,7 +285,7 @@ def test_draw_a_run_that_failed_at_the_first_step(s1) -> None:
         outcome="infeasible",  # the first state is clear: no collision, so the loop's outcome is the verdict
     )
     assert empty.outcome == "infeasible" and not empty.collided
-    fig = draw(empty)
+    fig = fig_run(empty)
     assert "QP infeasible at t = 0.0 s (step 0)" in fig.get_suptitle()
     fig.canvas.draw()
 
@@ -294,7 +293,7 @@ def test_draw_a_run_that_failed_at_the_first_step(s1) -> None:
 def test_draw_state_marker_and_title(s1) -> None:
     scenario, params = s1
     rec = rerun(scenario, params)
-    fig = draw(rec, 23, title="Fig. 2 explorer")
+    fig = fig_run(rec, 23, title="Fig. 2 explorer")
     assert fig.axes[0].get_title() == "scene at t = 2.3 s"
     assert fig.get_suptitle().startswith("Fig. 2 explorer [paper parameters]\narrived at t = 13.5 s")
     assert fig.axes[0].get_xlabel() == "x (m)"

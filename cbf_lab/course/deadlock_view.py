@@ -17,10 +17,9 @@ from matplotlib.figure import Figure
 from cbf_lab.barriers.cbf import smallest_per_obstacle
 from cbf_lab.barriers.clf import V_d
 from cbf_lab.course.panel import Panel
-from cbf_lab.course.widgets import draw, outcome_text
 from cbf_lab.liveness import ESCAPES
 from cbf_lab.liveness.detector import active_rows, in_kkt_cone
-from cbf_lab.output.plotting import draw_scene, scene_extent
+from cbf_lab.output.plotting import draw_scene, fig_run, scene_extent
 from cbf_lab.params import Params
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
@@ -165,7 +164,7 @@ def fig_escapes(records: dict[str, Record], title: str = "", key: str = "escape"
         ax.set_xlabel("x (m)")
         if j == 0:
             ax.set_ylabel("y (m)")
-        ax.set_title(f"{key} = {name}\n" + textwrap.fill(outcome_text(rec), 48), fontsize=8)  # wrapped: no overlap
+        ax.set_title(f"{key} = {name}\n" + textwrap.fill(rec.outcome_text(), 48), fontsize=8)  # wrapped: no overlap
         if j == 0:
             ax.legend(loc="lower right", fontsize=6)   # draw_scene labels every line and marker
     fig.suptitle(title or next(iter(records.values())).title)
@@ -184,12 +183,12 @@ def escape_view(scenarios: dict[str, tuple[Scenario, Params]], label: str, escap
         raise ValueError(f"unknown scenario {label!r}; known: {', '.join(scenarios)}")
     scenario, params = scenarios[label]
     record = simulate(scenario, params, escape=escape)
-    return record, draw(record, title=f"{label}, escape = {escape}")
+    return record, fig_run(record, title=f"{label}, escape = {escape}")
 
 
 def escape_panel(scenarios: dict[str, tuple[Scenario, Params]], escapes: Sequence[str] = tuple(ESCAPES),
                  start: tuple[str, str] | None = None) -> Panel:
-    """Pick a scenario and an escape, see the run (:func:`cbf_lab.course.widgets.draw`).
+    """Pick a scenario and an escape, see the run (:func:`cbf_lab.output.plotting.fig_run`).
 
     Parameters
     ----------

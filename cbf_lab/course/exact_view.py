@@ -37,7 +37,6 @@ from cbf_lab.geometry.shapes import Shape
 from cbf_lab.simulation import simulate
 from cbf_lab.study.methods import Method, method_params
 from cbf_lab.course.panel import Panel
-from cbf_lab.course.widgets import outcome_text
 
 __all__ = [
     "CornerCloseup", "corner_closeup", "draw_pair", "exact_explorer",
@@ -338,7 +337,7 @@ def draw_pair(sampled: Record, exact: Record, k: int | None = None, t: float | N
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         gap = rec.clearance[kk].min() if rec.clearance.size else math.inf
-        head, _, tail = outcome_text(rec).partition("; ")
+        head, _, tail = rec.outcome_text().partition("; ")
         ax.set_title(f"{_method_label(rec)}: t = {rec.t[kk]:.1f} s, clearance {_r3(gap):.3f} m\n{head}\n{tail}",
                      fontsize=8)
     axes[0].legend(loc="lower right", fontsize=7)

@@ -9,10 +9,8 @@ a browser:
   :func:`dataclasses.replace`, which validates) and the modified scenario, then simulates;
   it draws nothing;
 - :func:`sweep` is the static counterpart of a slider: one :func:`rerun` per value;
-- :func:`outcome_text` and :func:`draw` turn a record into a sentence and a figure (the
-  scene, the CBF values and the controls), for any outcome: a run that timed out or ended
-  in an infeasible QP is drawn up to its last step and the title says what happened;
-- :func:`scenario_view` is the panels' view: :func:`rerun`, then :func:`draw` at the state
+- :func:`scenario_view` is the panels' view: :func:`rerun`, then
+  :func:`cbf_lab.output.plotting.fig_run` (any outcome) at the state
   asked for (the end, the closest approach, or a time);
 - :func:`scenario_panel` wires sliders to :func:`scenario_view` with the series' one panel
   mechanism, :class:`cbf_lab.course.panel.Panel` (sliders with ``continuous_update=False``,
@@ -37,13 +35,13 @@ from matplotlib.figure import Figure
 from cbf_lab.course.panel import Panel
 from cbf_lab.errors import StateError
 from cbf_lab.params import Params
-from cbf_lab.output.plotting import draw_scene, plot_cbf, plot_controls, scene_extent
+from cbf_lab.output.plotting import fig_run
 from cbf_lab.record import Record
 from cbf_lab.scenario import Scenario
 from cbf_lab.simulation import simulate
 
 __all__ = [
-    "SLIDERS", "ScenarioView", "draw", "make_slider", "outcome_text", "rerun",
+    "SLIDERS", "ScenarioView", "make_slider", "rerun",
     "scenario_panel", "scenario_view", "sweep", "with_obstacle_speed",
 ]
 
@@ -51,6 +49,18 @@ __all__ = [
 #: eqs. (24b)-(24d), the slack weight, M, the obstacles' speed, dh/dt on or off, and the entries of
 #: the control weight ``R = diag(R_1, R_2)`` of eq. (24a) (``R_1``: v_x or v, ``R_2``: v_y or omega).
 SLIDERS = ("alpha", "gamma_d", "slack_weight", "M", "obstacle_speed_scale", "dh_dt", "gamma_theta", "R_1", "R_2")
+_LOG = dict(base=10, readout_format=".3g")  # log sliders: min and max are exponents of 10
+_CONTROLS = {  # name -> (widget, its settings)
+    "alpha": (widgets.FloatSlider, dict(min=0.1, max=5.0, step=0.1, description="alpha (1/s)")),
+    "gamma_d": (widgets.FloatSlider, dict(min=0.1, max=3.0, step=0.05, description="gamma_d (1/s)")),
+    "slack_weight": (widgets.FloatLogSlider, dict(min=0, max=5, step=0.25, description="slack weight p", **_LOG)),
+    "M": (widgets.IntSlider, dict(min=4, max=64, step=1, description="M (points/obstacle)")),
+    "obstacle_speed_scale": (widgets.FloatSlider, dict(min=0.0, max=3.0, step=0.1, description="obstacle speed (x)")),
+    "dh_dt": (widgets.Checkbox, dict(description="include dh/dt")),
+    "gamma_theta": (widgets.FloatSlider, dict(min=0.1, max=10.0, step=0.1, description="gamma_theta (1/s)")),
+    **{f"R_{j}": (widgets.FloatLogSlider, dict(min=-2, max=2, step=0.1, description=f"R entry {j} (weight)", **_LOG))
+       for j in (1, 2)},
+}
 
 
 def with_obstacle_speed(scenario: Scenario, scale: float) -> Scenario:
@@ -181,92 +191,6 @@ def sweep(scenario: Scenario, params: Params, name: str, values: Iterable[Any], 
     return [rerun(scenario, params, **{name: v}, **fixed) for v in values]
 
 
-def _loop_text(record: Record, outcome: str, step: int) -> str:
-    """How the control loop ended, in words (``outcome`` one of the loop outcomes, at ``step``)."""
-    t_end = step * record.params.dt
-    if outcome == "arrived":
-        return f"arrived at t = {t_end:.1f} s"
-    if outcome == "timed_out":
-        return f"timed out at t = {t_end:.1f} s, goal not reached"
-    if outcome == "deadlocked":
-        return f"deadlocked from t = {t_end:.1f} s (step {step}), goal not reached"
-    if outcome == "infeasible":
-        return f"QP infeasible at t = {t_end:.1f} s (step {step})"
-    return f"QP solver failed at t = {t_end:.1f} s (step {step})"
-
-
-def outcome_text(record: Record) -> str:
-    """One sentence on how a run ended, with its smallest exact clearance.
-
-    The verdict is the record's ``outcome`` (:func:`cbf_lab.verdict.collision`): a collided run
-    says so first, then how its control loop ended.
-
-    Parameters
-    ----------
-    record : Record
-
-    Returns
-    -------
-    str
-        E.g. ``"arrived at t = 13.5 s; min clearance 0.470 m"`` or ``"COLLISION with rectangle
-        at t = 5.1 s (step 51), loop outcome: QP infeasible at t = 5.8 s (step 58); min clearance -0.133 m"``.
-        One ``"; "`` only, before the clearance.
-    """
-    if record.collided:
-        hit = record.collision
-        head = (f"COLLISION with {hit.obstacle_name} at t = {hit.time:.1f} s (step {hit.step}), loop outcome: "
-                f"{_loop_text(record, record.loop_outcome, record.loop_step)}")
-    else:
-        head = _loop_text(record, record.outcome, record.outcome_step)
-    gap = float(np.min(record.clearance)) if record.clearance.size else float("inf")
-    # round first, then add 0.0, so that a touch at -1e-12 m prints as 0.000, not -0.000
-    return f"{head}; min clearance {round(gap, 3) + 0.0:.3f} m"
-
-
-def draw(record: Record, k: int | None = None, *, title: str | None = None) -> Figure:
-    """The explorer's figure: scene at one state, CBF values over time, controls over time.
-
-    Parameters
-    ----------
-    record : Record
-        A run of any outcome; one that stopped early is drawn up to its last state.
-    k : int or None
-        Recorded state shown in the scene panel (None: the last one). The CBF and control
-        panels mark its time with a vertical line.
-    title : str or None
-        First line of the figure title (None: the scenario's title), followed by the
-        parameter-set name; the second line is always the outcome (:func:`outcome_text`).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    last = record.t.size - 1
-    k = last if k is None else int(np.clip(k, 0, last))
-    fig = Figure(figsize=(12.0, 6.4), layout="constrained")
-    axes = fig.subplot_mosaic([["scene", "cbf"], ["scene", "u"]], width_ratios=(1.25, 1.0))
-    ax_s, ax_h, ax_u = axes["scene"], axes["cbf"], axes["u"]
-    draw_scene(ax_s, record, k)
-    lo, hi = scene_extent(record, pad=1.0)
-    ax_s.set_xlim(lo[0], hi[0])
-    ax_s.set_ylim(lo[1], hi[1])
-    ax_s.set_aspect("equal")
-    ax_s.set_xlabel("x (m)")
-    ax_s.set_ylabel("y (m)")
-    ax_s.set_title(f"scene at t = {record.t[k]:.1f} s")
-    ax_s.legend(loc="lower right", fontsize=7)
-    plot_cbf(ax_h, record)
-    ax_h.set_title("smallest CBF value per obstacle")
-    plot_controls(ax_u, record)
-    ax_u.set_title("controls")
-    for ax in (ax_h, ax_u):
-        ax.axvline(record.t[k], color="grey", lw=0.8, ls=":")
-        ax.set_xlim(0.0, max(float(record.t[-1]), record.params.dt))
-    name = record.params.name
-    fig.suptitle(f"{title or record.title} [{name} parameters]\n{outcome_text(record)}")
-    return fig
-
-
 def make_slider(name: str, value: Any) -> widgets.ValueWidget:
     """The control :func:`scenario_panel` uses for one parameter, starting at ``value``.
 
@@ -288,29 +212,13 @@ def make_slider(name: str, value: Any) -> widgets.ValueWidget:
     ValueError
         For a name not in :data:`SLIDERS`.
     """
-    style = {"description_width": "11em"}
-    layout = widgets.Layout(width="30em")
-    common = dict(continuous_update=False, style=style, layout=layout)
-    if name == "alpha":
-        return widgets.FloatSlider(value=value, min=0.1, max=5.0, step=0.1, description="alpha (1/s)", **common)
-    if name == "gamma_d":
-        return widgets.FloatSlider(value=value, min=0.1, max=3.0, step=0.05, description="gamma_d (1/s)", **common)
-    if name == "slack_weight":
-        return widgets.FloatLogSlider(value=value, base=10, min=0, max=5, step=0.25, description="slack weight p",
-                                      readout_format=".3g", **common)
-    if name == "M":
-        return widgets.IntSlider(value=int(value), min=4, max=64, step=1, description="M (points/obstacle)", **common)
-    if name == "obstacle_speed_scale":
-        return widgets.FloatSlider(value=value, min=0.0, max=3.0, step=0.1, description="obstacle speed (x)",
-                                   **common)
-    if name == "dh_dt":
-        return widgets.Checkbox(value=bool(value), description="include dh/dt", style=style, layout=layout)
-    if name == "gamma_theta":
-        return widgets.FloatSlider(value=value, min=0.1, max=10.0, step=0.1, description="gamma_theta (1/s)", **common)
-    if name in ("R_1", "R_2"):
-        return widgets.FloatLogSlider(value=value, base=10, min=-2, max=2, step=0.1,
-                                      description=f"R entry {name[-1]} (weight)", readout_format=".3g", **common)
-    raise ValueError(f"no slider for {name!r}; known: {', '.join(SLIDERS)}")
+    if name not in _CONTROLS:
+        raise ValueError(f"no slider for {name!r}; known: {', '.join(SLIDERS)}")
+    kind, settings = _CONTROLS[name]
+    common = dict(style={"description_width": "11em"}, layout=widgets.Layout(width="30em"))
+    if kind is widgets.Checkbox:
+        return kind(value=bool(value), **settings, **common)
+    return kind(value=int(value) if kind is widgets.IntSlider else value, continuous_update=False, **settings, **common)
 
 
 class ScenarioView(NamedTuple):
@@ -354,7 +262,7 @@ def scenario_view(
     Returns
     -------
     ScenarioView
-        ``record`` (the run of :func:`rerun`) and ``figure`` (:func:`draw`).
+        ``record`` (the run of :func:`rerun`) and ``figure`` (:func:`cbf_lab.output.plotting.fig_run`).
 
     Raises
     ------
@@ -381,7 +289,7 @@ def scenario_view(
         k = record.index_at(t)
     elif focus == "closest" and record.clearance.size:
         k = int(np.argmin(record.clearance.min(axis=1)))
-    fig = draw(record, k, title=title)
+    fig = fig_run(record, k, title=title)
     if t is not None and t > record.t[-1] + record.params.dt / 2:
         ax = fig.axes[0]
         ax.set_title(f"{ax.get_title()} (run ended; asked for t = {float(t):.1f} s)")

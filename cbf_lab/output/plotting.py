@@ -1,4 +1,5 @@
-"""Figures 1-5 of the paper, drawn from a :class:`~cbf_lab.record.Record` (or a shape).
+"""Figures 1-5 of the paper, and a run at one state (:func:`fig_run`), drawn from a
+:class:`~cbf_lab.record.Record` (or a shape).
 
 Every function returns a :class:`matplotlib.figure.Figure` built without pyplot, so the
 caller decides what to do with it (``fig.savefig(...)``, or leave it as a notebook cell's
@@ -340,4 +341,48 @@ def fig_clearance(record: Record, title: str | None = None) -> Figure:
     ax.set_title(title or f"Exact clearance vs sampled h: {record.title}{verdict_note(record)}")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    return fig
+
+
+def fig_run(record: Record, k: int | None = None, *, title: str | None = None) -> Figure:
+    """A run at one state: its scene then, its CBF values and its controls over time (the explorers' figure).
+
+    Parameters
+    ----------
+    record : Record
+        A run of any outcome; one that stopped early is drawn up to its last state.
+    k : int or None
+        Recorded state shown in the scene panel (None: the last one). The CBF and control
+        panels mark its time with a vertical line.
+    title : str or None
+        First line of the figure title (None: the scenario's title), followed by the
+        parameter-set name; the second line is always the outcome (:meth:`Record.outcome_text`).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    last = record.t.size - 1
+    k = last if k is None else int(np.clip(k, 0, last))
+    fig = Figure(figsize=(12.0, 6.4), layout="constrained")
+    axes = fig.subplot_mosaic([["scene", "cbf"], ["scene", "u"]], width_ratios=(1.25, 1.0))
+    ax_s, ax_h, ax_u = axes["scene"], axes["cbf"], axes["u"]
+    draw_scene(ax_s, record, k)
+    lo, hi = scene_extent(record, pad=1.0)
+    ax_s.set_xlim(lo[0], hi[0])
+    ax_s.set_ylim(lo[1], hi[1])
+    ax_s.set_aspect("equal")
+    ax_s.set_xlabel("x (m)")
+    ax_s.set_ylabel("y (m)")
+    ax_s.set_title(f"scene at t = {record.t[k]:.1f} s")
+    ax_s.legend(loc="lower right", fontsize=7)
+    plot_cbf(ax_h, record)
+    ax_h.set_title("smallest CBF value per obstacle")
+    plot_controls(ax_u, record)
+    ax_u.set_title("controls")
+    for ax in (ax_h, ax_u):
+        ax.axvline(record.t[k], color="grey", lw=0.8, ls=":")
+        ax.set_xlim(0.0, max(float(record.t[-1]), record.params.dt))
+    name = record.params.name
+    fig.suptitle(f"{title or record.title} [{name} parameters]\n{record.outcome_text()}")
     return fig
