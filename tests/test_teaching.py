@@ -263,17 +263,6 @@ def test_fig_sdf_panels_and_errors() -> None:
     assert labels == ["h = 0 (zero level set)", "contours every 0.25 m", "the rectangle itself", "gradient dh/dq_b"]
 
 
-def test_fig_map_values_and_log() -> None:
-    f = lambda q: q[:, 0] ** 2 + q[:, 1]  # noqa: E731
-    fig = teaching.fig_map(f, (-1, 1, -1, 1), "T", "v (m)", resolution=21, levels=[0.0, 0.5])
-    X, Y, pts = grid((-1, 1, -1, 1), 21)
-    assert not hasattr(fig, "values")  # the data is in the artists, not attached to the figure
-    assert np.allclose(np.asarray(fig.axes[0].collections[0].get_array()).reshape(X.shape), f(pts).reshape(X.shape))
-    assert fig.axes[0].get_title() == "T" and len(fig.axes) == 2
-    flog = teaching.fig_map(lambda q: np.zeros(len(q)), (-1, 1, -1, 1), "L", "d", log=True, resolution=11)
-    assert np.allclose(np.asarray(flog.axes[0].collections[0].get_array()), -16.0)
-
-
 # ------------------------------------------------------------------ notebooks 02-04: the checkers' references, legends
 def test_a_right_angled_corner_half_the_spacing_deep_has_both_points_on_its_edges() -> None:
     # independent: the corner's edges are the lines y = -d + |x| (phi = pi/2); a point (x, 0) is |x| - d above them
@@ -295,14 +284,6 @@ def test_the_cbf_margin_is_the_box_support_plus_dh_dt() -> None:
     want = np.einsum("ij,ij->i", -n, corners) + n @ v_o
     assert np.allclose(teaching.cbf_margin(n, u_max, v_o), want, atol=1e-12)
     assert teaching.cbf_margin(np.array([[0.0, 1.0]]), (2.0, 2.0), (0.0, -2.0))[0] == pytest.approx(0.0, abs=1e-12)
-
-
-def test_fig_map_names_its_outlines_in_a_legend() -> None:
-    rect = Rectangle(1.0, 0.5)
-    fig = teaching.fig_map(lambda q: rect.sdf(q)[0], (-2, 2, -1.5, 1.5), "t", "h (m)", resolution=21,
-                           outlines=[rect.vertices], outline_label="the rectangle")
-    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["the rectangle"]
-    assert teaching.fig_map(lambda q: rect.sdf(q)[0], (-2, 2, -1.5, 1.5), "t", "h (m)", resolution=21).axes[0].get_legend() is None
 
 
 def test_a_scene_names_every_line_and_marker_it_draws() -> None:

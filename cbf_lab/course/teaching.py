@@ -13,7 +13,7 @@ Notebook 01 (CLF and CBF on a point robot)
     :func:`control_plane_view`, :func:`point_robot_view` (the explorer's view),
     :func:`point_robot_explorer`.
 Notebook 02 (the RC-ESDF)
-    :func:`fig_sdf`, :func:`fig_map`, :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`,
+    :func:`fig_sdf`, :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`,
     :func:`corner_wedge`, :func:`corner_points_h`.
 Notebook 03 (time-varying CBFs)
     :func:`cbf_margin`.
@@ -64,7 +64,6 @@ __all__ = [
     "brute_force_sdf",
     "rectangle_nonsmooth_distance",
     "fig_sdf",
-    "fig_map",
     "corner_wedge",
     "corner_points_h",
     "cbf_margin",
@@ -884,77 +883,3 @@ def fig_sdf(
     if suptitle:
         fig.suptitle(suptitle)
     return fig
-
-
-def fig_map(
-    values: Callable[[np.ndarray], np.ndarray],
-    extent: Sequence[float],
-    title: str,
-    label: str,
-    *,
-    log: bool = False,
-    floor: float = 1e-16,
-    cmap: str = "viridis",
-    resolution: int = 241,
-    outlines: Sequence[np.ndarray] = (),
-    outline_label: str = "the shape's outline",
-    levels: Sequence[float] | None = None,
-    xlabel: str = "q_b,x (m)",
-    ylabel: str = "q_b,y (m)",
-) -> Figure:
-    """A scalar map over a window: e.g. a disagreement, a difference of fields, a CLF.
-
-    Parameters
-    ----------
-    values : callable
-        Function of (N, 2) points returning (N,) values.
-    extent : (xmin, xmax, ymin, ymax)
-        Window, metres.
-    title, label : str
-        Axes title and colour-bar label (with units).
-    log : bool
-        Show log10(max(|value|, floor)).
-    floor : float
-        Smallest magnitude shown when ``log``.
-    cmap : str
-        Matplotlib colour map.
-    resolution : int
-        Grid points along x.
-    outlines : sequence of (V, 2) arrays
-        Drawn in white over the map.
-    outline_label : str
-        The outlines' legend entry (a legend is drawn when there are outlines).
-    levels : sequence of float or None
-        Contour lines of the (unlogged) values, labelled.
-    xlabel, ylabel : str
-        Axis labels.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        One axes and a colour bar; its mesh (``fig.axes[0].collections[0]``) holds the (R, C)
-        values shown (after the log when ``log``).
-    """
-    X, Y, pts = _grid(extent, resolution)
-    V = np.asarray(values(pts), dtype=float).reshape(X.shape)
-    shown = np.log10(np.maximum(np.abs(V), floor)) if log else V
-    aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
-    fig, (ax,) = _new_figure(width=6.4, height=6.4 * aspect * 0.85 + 0.8)
-    im = ax.pcolormesh(X, Y, shown, cmap=cmap, shading="auto")
-    fig.colorbar(im, ax=ax, label=f"log10 {label}" if log else label, shrink=0.85)
-    if levels is not None:
-        cs = ax.contour(X, Y, V, levels=list(levels), colors="white", linewidths=0.8)
-        ax.clabel(cs, fontsize=7, fmt="%g")
-    for v in outlines:
-        _outline_patch(ax, v, color="white", lw=1.2)
-    if len(outlines):
-        ax.plot([], [], color="white", lw=1.2, label=outline_label)
-        ax.legend(loc="upper right", fontsize=7, facecolor="grey", labelcolor="white", framealpha=0.7)
-    ax.set_aspect("equal")
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=10)
-    return fig
-
