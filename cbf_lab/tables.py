@@ -19,21 +19,25 @@ is unchanged.
 per column, K = ``len(record.t)`` rows: row k is recorded state k at t_k, with the step taken
 from it (the control held over [t_k, t_k+1), its slacks, CLF values, CBF values, rows, time and
 liveness). The last state starts no step, so its per-step columns are NaN ("" for liveness).
+
+:func:`format_table` prints columns as aligned plain text with rounded floats (what the notebooks print).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cbf_lab.errors import ArgumentError
 from cbf_lab.params import Params
 
 if TYPE_CHECKING:
     from cbf_lab.record import Record
 
-__all__ = ["param_columns", "steps_table", "summary_row"]
+__all__ = ["format_table", "param_columns", "steps_table", "summary_row"]
 
 #: Columns of :func:`steps_table` before the named ones (controls, obstacles), which may not reuse them.
 _FIXED = ("step", "t", "x", "y", "theta", "V_d", "V_theta", "n_rows", "max_violation", "step_ms", "liveness")
@@ -220,3 +224,46 @@ def steps_table(record: Record) -> dict[str, np.ndarray]:
         live[: codes.shape[0]] = np.where(known, np.asarray(STATUSES)[np.where(known, codes, 0)], "?")
     table["liveness"] = live
     return table
+
+
+def format_table(columns: Mapping[str, Sequence[Any]], decimals: int = 3) -> str:
+    """A plain-text table with every float rounded: the same text on every machine (for notebooks, logs).
+
+    Parameters
+    ----------
+    columns : mapping of str to sequence
+        Column name -> values, all of the same length K. Floats (and numpy floats) are
+        printed with ``decimals`` decimals (negative zero printed as 0); anything else
+        with ``str``.
+    decimals : int
+        Decimals of the floats.
+
+    Returns
+    -------
+    str
+        K + 2 lines: header, rule, rows; columns right-aligned.
+
+    Raises
+    ------
+    ArgumentError
+        If the columns do not all have the same length.
+    """
+
+    def cell(v: Any) -> str:
+        if isinstance(v, (float, np.floating)):
+            r = round(float(v), decimals)
+            return f"{0.0 if r == 0 else r:.{decimals}f}"
+        return str(v)
+
+    names = list(columns)
+    rows = [[cell(v) for v in columns[n]] for n in names]
+    lengths = {len(r) for r in rows}
+    if len(lengths) > 1:
+        raise ArgumentError("format_table()", "columns", {n: len(r) for n, r in zip(names, rows)},
+                            "must all have the same length")
+    widths = [max(len(n), *(len(c) for c in r)) if r else len(n) for n, r in zip(names, rows)]
+    lines = ["  ".join(n.rjust(w) for n, w in zip(names, widths))]
+    lines.append("  ".join("-" * w for w in widths))
+    for i in range(len(rows[0]) if rows else 0):
+        lines.append("  ".join(r[i].rjust(w) for r, w in zip(rows, widths)))
+    return "\n".join(lines)

@@ -24,6 +24,7 @@ from cbf_lab.errors import ArgumentError, ModelError, ScenarioError
 from cbf_lab.models import LookAheadUnicycle
 from cbf_lab.simulation import check_simulation
 from cbf_lab.study.sweep import sweep
+from cbf_lab.tables import format_table
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 
@@ -467,3 +468,14 @@ def test_check_simulation_gives_the_params_of_the_run(s1, p1, p2):
     assert simulate(s1, dataclasses.replace(p2, t_max=0.2), dynamics=model).params == dataclasses.replace(used, t_max=0.2)
     with pytest.raises(ScenarioError, match="dynamics"):
         check_simulation(s1, p2)  # the unicycle's set for the single integrator's scenario
+
+
+def test_format_table_rounds_and_aligns() -> None:
+    text = format_table({"a": [1.23456, -0.0001], "name": ["x", "yy"]}, decimals=2)
+    lines = text.splitlines()
+    assert len(lines) == 4
+    assert lines[2].split() == ["1.23", "x"]
+    assert lines[3].split() == ["0.00", "yy"]  # negative zero printed as 0.00
+    assert len({len(line) for line in lines}) == 1  # aligned
+    with pytest.raises(ArgumentError, match=r"format_table\(\): columns = .*must all have the same length"):
+        format_table({"a": [1.0], "b": [1.0, 2.0]})

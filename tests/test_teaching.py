@@ -42,17 +42,6 @@ def shoelace(v: np.ndarray) -> float:
 
 
 # ------------------------------------------------------------------ shared
-def test_format_table_rounds_and_aligns() -> None:
-    text = teaching.format_table({"a": [1.23456, -0.0001], "name": ["x", "yy"]}, decimals=2)
-    lines = text.splitlines()
-    assert len(lines) == 4
-    assert lines[2].split() == ["1.23", "x"]
-    assert lines[3].split() == ["0.00", "yy"]  # negative zero printed as 0.00
-    assert len({len(line) for line in lines}) == 1  # aligned
-    with pytest.raises(ValueError):
-        teaching.format_table({"a": [1.0], "b": [1.0, 2.0]})
-
-
 # ------------------------------------------------------------------ notebook 01
 @pytest.mark.parametrize("seed", range(5))
 def test_point_robot_rows_is_the_disc_cbf(seed: int) -> None:

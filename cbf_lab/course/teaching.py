@@ -1,4 +1,4 @@
-"""Helpers of the course notebooks 00-04: small worlds, pictures, the checkers' reference rows.
+"""Helpers of the course notebooks 01-03: small worlds, pictures, the checkers' reference rows.
 
 Nothing here is a new method: every number comes from the library (the CBF rows of
 :func:`cbf_lab.barriers.cbf.point_rows`, the QP of :class:`cbf_lab.controller.CLFCBFQP`, the
@@ -17,8 +17,6 @@ Notebook 02 (the RC-ESDF)
     :func:`corner_wedge`, :func:`corner_points_h`.
 Notebook 03 (time-varying CBFs)
     :func:`cbf_margin`.
-All notebooks
-    :func:`format_table`.
 
 What a notebook says in a few lines of the library (finite differences, eq. (22) as printed beside
 the corrected form, the run time of a notebook, a figure drawn once) is written in the notebook; the
@@ -67,7 +65,6 @@ __all__ = [
     "corner_wedge",
     "corner_points_h",
     "cbf_margin",
-    "format_table",
 ]
 
 #: The point-robot world of notebook 01: start, goal, obstacle centre (metres), radius (m).
@@ -204,43 +201,6 @@ def cbf_margin(normals: ArrayLike, u_max: ArrayLike, v_o: ArrayLike) -> np.ndarr
     rows = point_rows(SingleIntegrator(u_max=(float(box[0]), float(box[1]))), Circle(1.0), np.zeros(2), n,
                       np.tile(np.asarray(v_o, dtype=float), (len(n), 1)), np.zeros(len(n), dtype=int))
     return np.abs(rows.Lgh) @ box + rows.dh_dt
-
-
-def format_table(columns: Mapping[str, Sequence[Any]], decimals: int = 3) -> str:
-    """A plain-text table with every float rounded, for deterministic notebook output.
-
-    Parameters
-    ----------
-    columns : mapping of str to sequence
-        Column name -> values, all of the same length K. Floats (and numpy floats) are
-        printed with ``decimals`` decimals (negative zero printed as 0); anything else
-        with ``str``.
-    decimals : int
-        Decimals of the floats.
-
-    Returns
-    -------
-    str
-        K + 2 lines: header, rule, rows; columns right-aligned.
-    """
-
-    def cell(v: Any) -> str:
-        if isinstance(v, (float, np.floating)):
-            r = round(float(v), decimals)
-            return f"{0.0 if r == 0 else r:.{decimals}f}"
-        return str(v)
-
-    names = list(columns)
-    rows = [[cell(v) for v in columns[n]] for n in names]
-    lengths = {len(r) for r in rows}
-    if len(lengths) > 1:
-        raise ValueError(f"columns have different lengths: {sorted(lengths)}")
-    widths = [max(len(n), *(len(c) for c in r)) if r else len(n) for n, r in zip(names, rows)]
-    lines = ["  ".join(n.rjust(w) for n, w in zip(names, widths))]
-    lines.append("  ".join("-" * w for w in widths))
-    for i in range(len(rows[0]) if rows else 0):
-        lines.append("  ".join(r[i].rjust(w) for r, w in zip(rows, widths)))
-    return "\n".join(lines)
 
 
 def _grid(extent: Sequence[float], resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
