@@ -5,8 +5,8 @@ import json
 import pytest
 
 from cbf_lab.cli import main
-from cbf_lab.errors import ArgumentError
-from cbf_lab.study.fleet import fleet_study, fleet_tasks, parse_seeds, read_partial
+from cbf_lab.errors import ArgumentError, RecordError
+from cbf_lab.study.fleet import FleetStudy, fleet_study, fleet_tasks, parse_seeds, read_partial
 
 
 def test_the_default_mode_and_the_discs_run_first():
@@ -35,6 +35,18 @@ def test_a_study_writes_its_runs_as_they_come_and_a_resumed_one_runs_nothing_aga
     doc = json.loads((tmp_path / "out" / "fleet.json").read_text())
     assert doc["meta"]["runs"] == 2 and len(doc["rows"]) == 2
     assert "| swap | exact-reciprocal | 2 |" in (tmp_path / "out" / "fleet.md").read_text()
+    back = FleetStudy.load(tmp_path / "out")
+    assert back.rows == study.rows and back.table() == table and back.markdown() == study.markdown()
+
+
+@pytest.mark.parametrize("text, why", [(None, "not found"), ("{not json", "not JSON"), ('{"meta": {}}', "rows"),
+                                       ('{"meta": {}, "rows": [{"scene": "swap"}]}', "run 0 lacks")])
+def test_a_broken_fleet_json_is_refused_naming_the_file(tmp_path, text, why):
+    if text is not None:
+        (tmp_path / "fleet.json").write_text(text, encoding="utf-8")
+    with pytest.raises(RecordError, match=why) as err:
+        FleetStudy.load(tmp_path)
+    assert str(err.value).startswith("fleet.json: ")
 
 
 def test_bad_study_flags_are_one_line_errors(tmp_path, capsys):

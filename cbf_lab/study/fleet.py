@@ -27,7 +27,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from cbf_lab.errors import ArgumentError
+from cbf_lab.errors import ArgumentError, RecordError
 from cbf_lab.files import atomic_write, atomic_write_text
 from cbf_lab.fleet import simulate_fleet
 from cbf_lab.fleet.generators import doorway, swap, swap_radius
@@ -78,10 +78,13 @@ def run_fleet_task(task: tuple) -> dict[str, Any]:
     }
 
 
+#: What identifies a run (and a task): its place in the grid.
+_GRID = ("scene", "seed", "n", "mode", "dynamics", "t_max", "sensing")
+
+
 def _key(row_or_task: Any) -> tuple:
     if isinstance(row_or_task, dict):
-        r = row_or_task
-        return (r["scene"], r["seed"], r["n"], r["mode"], r["dynamics"], r["t_max"], r["sensing"])
+        return tuple(row_or_task[k] for k in _GRID)
     return tuple(row_or_task)
 
 
@@ -299,6 +302,40 @@ class FleetStudy:
                 ax.legend(fontsize=7)
         fig.tight_layout()
         return fig
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "FleetStudy":
+        """The study :meth:`save` wrote into ``folder``, read back from its ``fleet.json``.
+
+        Parameters
+        ----------
+        folder : path
+            A folder holding ``fleet.json`` (``python -m cbf_lab study fleet --out FOLDER``).
+
+        Returns
+        -------
+        FleetStudy
+            Its rows and meta as saved (:meth:`table` and :meth:`markdown` recompute the rest).
+
+        Raises
+        ------
+        RecordError
+            ``fleet.json`` is missing or not JSON, lacks a ``meta`` object or a ``rows`` list, or a run
+            lacks a key of the grid (``scene``, ``seed``, ``n``, ``mode``, ``dynamics``, ``t_max``, ``sensing``).
+        """
+        path = Path(folder) / "fleet.json"
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise RecordError(path.name, f"not found in {Path(folder).name}/ (FleetStudy.save writes it)") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+            raise RecordError(path.name, f"is not JSON ({error})") from None
+        if not isinstance(doc, dict) or not isinstance(doc.get("meta"), dict) or not isinstance(doc.get("rows"), list):
+            raise RecordError(path.name, "needs a 'meta' object and a 'rows' list (FleetStudy.save writes them)")
+        for k, row in enumerate(doc["rows"]):
+            if not isinstance(row, dict) or any(key not in row for key in _GRID):
+                raise RecordError(path.name, f"run {k} lacks one of {', '.join(_GRID)}")
+        return cls(doc["rows"], doc["meta"])
 
     def save(self, out: str | Path) -> dict[str, Path]:
         """Write fleet.json (meta, table, rows), fleet.md and fleet.png into ``out``, each atomically."""
