@@ -1,4 +1,4 @@
-"""Helpers of the course notebooks 00-04: small worlds, pictures, the checkers' reference rows.
+"""Helpers of the course notebooks 01-03: small worlds, pictures, the checkers' reference rows.
 
 Nothing here is a new method: every number comes from the library (the CBF rows of
 :func:`cbf_lab.barriers.cbf.point_rows`, the QP of :class:`cbf_lab.controller.CLFCBFQP`, the
@@ -13,13 +13,10 @@ Notebook 01 (CLF and CBF on a point robot)
     :func:`control_plane_view`, :func:`point_robot_view` (the explorer's view),
     :func:`point_robot_explorer`.
 Notebook 02 (the RC-ESDF)
-    :func:`fig_sdf`, :func:`fig_map`, :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`,
-    :func:`fig1_view` (the explorer's view), :func:`fig1_explorer`,
+    :func:`fig_sdf`, :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`,
     :func:`corner_wedge`, :func:`corner_points_h`.
 Notebook 03 (time-varying CBFs)
     :func:`cbf_margin`.
-All notebooks
-    :func:`format_table`.
 
 What a notebook says in a few lines of the library (finite differences, eq. (22) as printed beside
 the corrected form, the run time of a notebook, a figure drawn once) is written in the notebook; the
@@ -48,7 +45,7 @@ from cbf_lab.course.panel import Panel
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.errors import SolverError
 from cbf_lab.geometry.frames import cos_sin
-from cbf_lab.output.plotting import ROBOT_COLOR, fig1_collision_points
+from cbf_lab.output.plotting import ROBOT_COLOR
 from cbf_lab.geometry.shapes import Circle, Polygon, Shape
 
 __all__ = [
@@ -65,13 +62,9 @@ __all__ = [
     "brute_force_sdf",
     "rectangle_nonsmooth_distance",
     "fig_sdf",
-    "fig_map",
-    "fig1_view",
-    "fig1_explorer",
     "corner_wedge",
     "corner_points_h",
     "cbf_margin",
-    "format_table",
 ]
 
 #: The point-robot world of notebook 01: start, goal, obstacle centre (metres), radius (m).
@@ -208,43 +201,6 @@ def cbf_margin(normals: ArrayLike, u_max: ArrayLike, v_o: ArrayLike) -> np.ndarr
     rows = point_rows(SingleIntegrator(u_max=(float(box[0]), float(box[1]))), Circle(1.0), np.zeros(2), n,
                       np.tile(np.asarray(v_o, dtype=float), (len(n), 1)), np.zeros(len(n), dtype=int))
     return np.abs(rows.Lgh) @ box + rows.dh_dt
-
-
-def format_table(columns: Mapping[str, Sequence[Any]], decimals: int = 3) -> str:
-    """A plain-text table with every float rounded, for deterministic notebook output.
-
-    Parameters
-    ----------
-    columns : mapping of str to sequence
-        Column name -> values, all of the same length K. Floats (and numpy floats) are
-        printed with ``decimals`` decimals (negative zero printed as 0); anything else
-        with ``str``.
-    decimals : int
-        Decimals of the floats.
-
-    Returns
-    -------
-    str
-        K + 2 lines: header, rule, rows; columns right-aligned.
-    """
-
-    def cell(v: Any) -> str:
-        if isinstance(v, (float, np.floating)):
-            r = round(float(v), decimals)
-            return f"{0.0 if r == 0 else r:.{decimals}f}"
-        return str(v)
-
-    names = list(columns)
-    rows = [[cell(v) for v in columns[n]] for n in names]
-    lengths = {len(r) for r in rows}
-    if len(lengths) > 1:
-        raise ValueError(f"columns have different lengths: {sorted(lengths)}")
-    widths = [max(len(n), *(len(c) for c in r)) if r else len(n) for n, r in zip(names, rows)]
-    lines = ["  ".join(n.rjust(w) for n, w in zip(names, widths))]
-    lines.append("  ".join("-" * w for w in widths))
-    for i in range(len(rows[0]) if rows else 0):
-        lines.append("  ".join(r[i].rjust(w) for r, w in zip(rows, widths)))
-    return "\n".join(lines)
 
 
 def _grid(extent: Sequence[float], resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -887,119 +843,3 @@ def fig_sdf(
     if suptitle:
         fig.suptitle(suptitle)
     return fig
-
-
-def fig_map(
-    values: Callable[[np.ndarray], np.ndarray],
-    extent: Sequence[float],
-    title: str,
-    label: str,
-    *,
-    log: bool = False,
-    floor: float = 1e-16,
-    cmap: str = "viridis",
-    resolution: int = 241,
-    outlines: Sequence[np.ndarray] = (),
-    outline_label: str = "the shape's outline",
-    levels: Sequence[float] | None = None,
-    xlabel: str = "q_b,x (m)",
-    ylabel: str = "q_b,y (m)",
-) -> Figure:
-    """A scalar map over a window: e.g. a disagreement, a difference of fields, a CLF.
-
-    Parameters
-    ----------
-    values : callable
-        Function of (N, 2) points returning (N,) values.
-    extent : (xmin, xmax, ymin, ymax)
-        Window, metres.
-    title, label : str
-        Axes title and colour-bar label (with units).
-    log : bool
-        Show log10(max(|value|, floor)).
-    floor : float
-        Smallest magnitude shown when ``log``.
-    cmap : str
-        Matplotlib colour map.
-    resolution : int
-        Grid points along x.
-    outlines : sequence of (V, 2) arrays
-        Drawn in white over the map.
-    outline_label : str
-        The outlines' legend entry (a legend is drawn when there are outlines).
-    levels : sequence of float or None
-        Contour lines of the (unlogged) values, labelled.
-    xlabel, ylabel : str
-        Axis labels.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        One axes and a colour bar; its mesh (``fig.axes[0].collections[0]``) holds the (R, C)
-        values shown (after the log when ``log``).
-    """
-    X, Y, pts = _grid(extent, resolution)
-    V = np.asarray(values(pts), dtype=float).reshape(X.shape)
-    shown = np.log10(np.maximum(np.abs(V), floor)) if log else V
-    aspect = (extent[3] - extent[2]) / (extent[1] - extent[0])
-    fig, (ax,) = _new_figure(width=6.4, height=6.4 * aspect * 0.85 + 0.8)
-    im = ax.pcolormesh(X, Y, shown, cmap=cmap, shading="auto")
-    fig.colorbar(im, ax=ax, label=f"log10 {label}" if log else label, shrink=0.85)
-    if levels is not None:
-        cs = ax.contour(X, Y, V, levels=list(levels), colors="white", linewidths=0.8)
-        ax.clabel(cs, fontsize=7, fmt="%g")
-    for v in outlines:
-        _outline_patch(ax, v, color="white", lw=1.2)
-    if len(outlines):
-        ax.plot([], [], color="white", lw=1.2, label=outline_label)
-        ax.legend(loc="upper right", fontsize=7, facecolor="grey", labelcolor="white", framealpha=0.7)
-    ax.set_aspect("equal")
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=10)
-    return fig
-
-
-def _max_gap(points: np.ndarray) -> float:
-    """Largest distance (m) between consecutive points of a closed ring (M, 2)."""
-    return float(np.hypot(*(np.roll(points, -1, axis=0) - points).T).max())
-
-
-def fig1_view(shape: Shape, M: int = 24) -> Figure:
-    """The view of notebook 02's explorer: Fig. 1 of the paper for M collision points.
-
-    Parameters
-    ----------
-    shape : Shape
-        The obstacle in its own frame (notebook 02: the S1 rectangle).
-    M : int
-        Number of collision points, >= 3 (arc-length sampling).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        :func:`cbf_lab.output.plotting.fig1_collision_points`, titled with M and the largest gap.
-    """
-    pts = shape.sample_boundary(int(M))
-    title = f"Fig. 1: M = {int(M)} collision points, largest gap {_max_gap(pts):.2f} m"
-    return fig1_collision_points(shape, M=int(M), title=title)
-
-
-def fig1_explorer(shape: Shape) -> Panel:
-    """A slider for M (4 to 64, continuous_update=False) above the figure of :func:`fig1_view`.
-
-    Parameters
-    ----------
-    shape : Shape
-        The obstacle in its own frame.
-
-    Returns
-    -------
-    cbf_lab.course.panel.Panel
-        ``controls["M"]`` is the slider; ``figure`` (also ``result``) the current Figure,
-        shown in ``output``.
-    """
-    slider = widgets.IntSlider(value=24, min=4, max=64, step=1, description="M", continuous_update=False)
-    return Panel(functools.partial(fig1_view, shape), {"M": slider})
