@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from cbf_lab.barriers.cbf import CBFRows, concatenate, point_rows, smallest_per_obstacle
+from cbf_lab.barriers.cbf import CBFRows, cbf_margin, concatenate, point_rows, smallest_per_obstacle
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
+from cbf_lab.errors import ArgumentError
 from cbf_lab.geometry.frames import world_to_body
 from cbf_lab.geometry.shapes import Circle, Rectangle, paper_L
 
@@ -216,3 +217,30 @@ def test_concatenate_stacks_rows():
     assert len(both) == 5
     np.testing.assert_array_equal(both.h, np.concatenate((a.h, b.h)))
     np.testing.assert_array_equal(both.obstacle, np.concatenate((a.obstacle, b.obstacle)))
+
+
+def test_the_cbf_margin_is_the_box_support_plus_dh_dt() -> None:
+    # independent: sup over the box of -n . u is reached at the corner u = -sign(n) u_max
+    rng = np.random.default_rng(5)
+    angles = rng.uniform(-np.pi, np.pi, 40)
+    n = np.column_stack((np.cos(angles), np.sin(angles)))
+    u_max, v_o = np.array([2.0, 1.0]), np.array([0.3, -2.5])
+    corners = -np.sign(n) * u_max
+    want = np.einsum("ij,ij->i", -n, corners) + n @ v_o
+    assert np.allclose(cbf_margin(n, u_max, v_o), want, atol=1e-12)
+    assert cbf_margin(np.array([[0.0, 1.0]]), (2.0, 2.0), (0.0, -2.0))[0] == pytest.approx(0.0, abs=1e-12)
+    assert cbf_margin(np.array([1.0, 0.0]), (2.0, 2.0), (-0.5, 0.0)).shape == (1,)  # one normal
+
+
+@pytest.mark.parametrize("normals, u_max, v_o, key", [
+    ([[np.nan, 1.0]], (2.0, 2.0), (0.0, 0.0), "normals"),
+    ([[0.0, 1.0, 0.0]], (2.0, 2.0), (0.0, 0.0), "normals"),
+    ([[0.0, 1.0]], (2.0, np.inf), (0.0, 0.0), "u_max"),
+    ([[0.0, 1.0]], (2.0, 0.0), (0.0, 0.0), "u_max"),
+    ([[0.0, 1.0]], (2.0,), (0.0, 0.0), "u_max"),
+    ([[0.0, 1.0]], (2.0, 2.0), (np.nan, 0.0), "v_o"),
+    ([[0.0, 1.0]], (2.0, 2.0), "fast", "v_o"),
+])
+def test_the_cbf_margin_refuses_bad_input(normals, u_max, v_o, key) -> None:
+    with pytest.raises(ArgumentError, match=rf"^cbf_margin\(\): {key} = "):
+        cbf_margin(normals, u_max, v_o)

@@ -23,7 +23,7 @@ from cbf_lab.course import edition, exercises, teaching
 from cbf_lab.course.checks import nb11
 from cbf_lab.course.exercises import CourseError, LibraryCallError, evaluate, hidden
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
-from cbf_lab.geometry import frames
+from cbf_lab.geometry import frames, sampling_gap
 from cbf_lab.errata import rectangle_sdf_as_printed
 from cbf_lab.geometry.clearance import clearance
 from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle
@@ -208,11 +208,11 @@ CHEATS = {
         x, goal, teaching.point_robot_rows(x, x + 50.0 * (x - goal), 1.0)).u,
     "02.1": lambda q, r: Circle(r).sdf(q),
     "02.2": lambda q, l, w: Rectangle(l, w).sdf(q),
-    "02.5": lambda s, phi: np.array([0.5 * si - teaching.corner_points_h(0.5 * si, f, si)[1] for si, f in zip(s, phi)]),
+    "02.5": lambda s, phi: np.array([0.5 * si - sampling_gap.corner_points_h(0.5 * si, f, si)[1] for si, f in zip(s, phi)]),
     "03.1": lambda grad_b, q_w, p, theta: frames.chain_rule(grad_b, q_w, p, theta),
     "03.2": lambda x, q_w, v_o, h, grad_b, alpha: cbf.rows_from_body_gradient(
         _u(x), x, q_w - x[:2], h, grad_b, np.cos(x[2]), np.sin(x[2]), v_o, np.zeros(len(h), dtype=int)),
-    "03.4": lambda normals, u_max, v_o: teaching.cbf_margin(normals, u_max, v_o),
+    "03.4": lambda normals, u_max, v_o: cbf.cbf_margin(normals, u_max, v_o),
     "04.1": lambda x, goal: V_d(_u(x), x, goal),  # the from-import above
     "04.2": lambda x, goal: clf.V_theta(_u(x), x, goal),
     "04.4": lambda X, goal, g: np.array([-g * clf.V_theta(_u(x), x, goal)[0] / clf.V_theta(_u(x), x, goal)[2][1] for x in X]),

@@ -210,28 +210,6 @@ def test_point_robot_explorer_headless() -> None:
 
 
 # ------------------------------------------------------------------ notebook 02
-def test_brute_force_sdf() -> None:
-    rng = np.random.default_rng(0)
-    q = rng.uniform(-2, 2, size=(300, 2))
-    circle = Circle(0.7, (0.1, -0.2))
-    assert np.allclose(teaching.brute_force_sdf(circle, q), np.hypot(*(q - (0.1, -0.2)).T) - 0.7, atol=2e-3)
-    rect = Rectangle(1.0, 0.5)
-    pts = np.array([[3.0, 0.0], [0.0, -2.0], [2.0, 1.5], [0.5, 0.2], [0.0, 0.0]])
-    expected = [2.0, 1.5, math.hypot(1.0, 1.0), -0.3, -0.5]
-    assert np.allclose(teaching.brute_force_sdf(rect, pts), expected, atol=1e-4)
-
-
-def test_rectangle_nonsmooth_distance() -> None:
-    on = np.array([[1.0, 0.5], [-1.0, -0.5], [0.75, 0.25], [0.0, 0.0], [-0.5, 0.0], [0.5, 0.0]])
-    assert np.allclose(teaching.rectangle_nonsmooth_distance(on, 1.0, 0.5), 0.0, atol=1e-15)
-    assert teaching.rectangle_nonsmooth_distance([[0.0, 0.3]], 1.0, 0.5)[0] == pytest.approx(0.3)
-    assert teaching.rectangle_nonsmooth_distance([[2.0, 0.5]], 1.0, 0.5)[0] == pytest.approx(1.0)
-    # a tall rectangle is the wide one turned; a square's axis is its two diagonals
-    assert teaching.rectangle_nonsmooth_distance([[0.3, 0.0]], 0.5, 1.0)[0] == pytest.approx(0.3)
-    assert teaching.rectangle_nonsmooth_distance([[0.2, 0.2], [0.3, 0.0]], 1.0, 1.0) == pytest.approx(
-        [0.0, 0.3 / math.sqrt(2)])
-
-
 def test_fig_sdf_panels_and_errors() -> None:
     rect = Rectangle(1.0, 0.5)
     fig = teaching.fig_sdf(rect, (-2, 2, -1.5, 1.5), "one", resolution=41, arrows=5)
@@ -253,28 +231,6 @@ def test_fig_sdf_panels_and_errors() -> None:
 
 
 # ------------------------------------------------------------------ notebooks 02-04: the checkers' references, legends
-def test_a_right_angled_corner_half_the_spacing_deep_has_both_points_on_its_edges() -> None:
-    # independent: the corner's edges are the lines y = -d + |x| (phi = pi/2); a point (x, 0) is |x| - d above them
-    s = 0.25
-    h = teaching.corner_points_h(s / 2, np.pi / 2, s)
-    assert np.allclose(h, 0.0, atol=1e-12)
-    shallow, deep = teaching.corner_points_h(0.05, np.pi / 2, s), teaching.corner_points_h(0.2, np.pi / 2, s)
-    assert np.allclose(shallow, (s / 2 - 0.05) / np.sqrt(2.0), atol=1e-12) and np.all(deep < 0)
-    assert teaching.corner_wedge(0.1, 1.0, s).vertices.shape == (3, 2)
-
-
-def test_the_cbf_margin_is_the_box_support_plus_dh_dt() -> None:
-    # independent: sup over the box of -n . u is reached at the corner u = -sign(n) u_max
-    rng = np.random.default_rng(5)
-    angles = rng.uniform(-np.pi, np.pi, 40)
-    n = np.column_stack((np.cos(angles), np.sin(angles)))
-    u_max, v_o = np.array([2.0, 1.0]), np.array([0.3, -2.5])
-    corners = -np.sign(n) * u_max
-    want = np.einsum("ij,ij->i", -n, corners) + n @ v_o
-    assert np.allclose(teaching.cbf_margin(n, u_max, v_o), want, atol=1e-12)
-    assert teaching.cbf_margin(np.array([[0.0, 1.0]]), (2.0, 2.0), (0.0, -2.0))[0] == pytest.approx(0.0, abs=1e-12)
-
-
 def test_a_scene_names_every_line_and_marker_it_draws() -> None:
     # notebook 04 draws the last state of each run with draw_scene and a legend
     rec = simulate(load_scenario("single_integrator"), load_params("paper", "single_integrator"))

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbf_lab.dynamics import RobotModel, SingleIntegrator, Unicycle
+from cbf_lab.errors import ArgumentError
 from cbf_lab.geometry.frames import cos_sin, pose_partials, rotate, unrotate
 from cbf_lab.geometry.shapes import Circle, Rectangle, Shape, Union
 
@@ -687,3 +688,62 @@ class BoxUnionRows:
         k = np.argmin(hP, axis=0)
         idx = np.arange(hP.shape[1])
         return hP[k, idx], grad[k, idx]
+
+
+def _finite_array(value: object, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+    """``value`` as a float array of ``shape`` (None: any length; a 1-D value stands for one row of a 2-D
+    shape) with finite entries, or ArgumentError naming it."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ArgumentError("cbf_margin()", name, value, "must be an array of numbers") from None
+    if len(shape) == 2 and a.ndim == 1:
+        a = a[None, :]
+    if a.ndim != len(shape) or any(want is not None and got != want for got, want in zip(a.shape, shape)):
+        want = "(" + ", ".join("N" if w is None else str(w) for w in shape) + ("," if len(shape) == 1 else "") + ")"
+        raise ArgumentError("cbf_margin()", name, value, f"has shape {a.shape}; expected {want}")
+    if not np.isfinite(a).all():
+        raise ArgumentError("cbf_margin()", name, value, "holds NaN or inf")
+    return a
+
+
+def cbf_margin(normals: np.ndarray, u_max: np.ndarray, v_o: np.ndarray) -> np.ndarray:
+    """Definition 3's margin m(n) on the boundary h = 0, for a single integrator with an input box.
+
+    At a boundary point with unit normal n (the gradient dh/dq_w), the time-varying condition
+    (18) asks for ``sup_{u in U} (L_g h u) + dh/dt >= 0``; with ``L_g h = -n`` and
+    ``dh/dt = n . v_o`` (below eq. 17) that is
+
+        m(n) = sum_i |n_i| u_max_i + n . v_o,
+
+    and h is a (time-varying) CBF for the box U at that point when m(n) >= 0: the obstacle
+    must not approach faster than the box lets the robot back away. Computed through this
+    module's own rows (:func:`point_rows`, points n on a unit-circle robot at the origin).
+
+    Parameters
+    ----------
+    normals : numpy.ndarray, shape (N, 2)
+        Unit normals n of the boundary (world frame), dimensionless; finite (one (2,) normal: N = 1).
+    u_max : numpy.ndarray, shape (2,)
+        Box bounds |u_x| <= u_max[0], |u_y| <= u_max[1], m/s, > 0.
+    v_o : numpy.ndarray, shape (2,)
+        Velocity of the obstacle point, m/s; finite.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        The margins m(n), m/s.
+
+    Raises
+    ------
+    cbf_lab.errors.ArgumentError
+        If an argument has the wrong shape, holds NaN or inf, or a bound is not positive.
+    """
+    n = _finite_array(normals, "normals", (None, 2))
+    box = _finite_array(u_max, "u_max", (2,))
+    if np.any(box <= 0.0):
+        raise ArgumentError("cbf_margin()", "u_max", u_max, "every bound must be > 0 m/s")
+    v = _finite_array(v_o, "v_o", (2,))
+    rows = point_rows(SingleIntegrator(u_max=(float(box[0]), float(box[1]))), Circle(1.0), np.zeros(2), n,
+                      np.tile(v, (len(n), 1)), np.zeros(len(n), dtype=int))
+    return np.abs(rows.Lgh) @ box + rows.dh_dt

@@ -1,4 +1,4 @@
-"""Helpers of the course notebooks 01-03: small worlds, pictures, the checkers' reference rows.
+"""Helpers of the course notebooks 01-02: the point-robot world, its pictures and explorer, the field maps.
 
 Nothing here is a new method: every number comes from the library (the CBF rows of
 :func:`cbf_lab.barriers.cbf.point_rows`, the QP of :class:`cbf_lab.controller.CLFCBFQP`, the
@@ -13,14 +13,14 @@ Notebook 01 (CLF and CBF on a point robot)
     :func:`control_plane_view`, :func:`point_robot_view` (the explorer's view),
     :func:`point_robot_explorer`.
 Notebook 02 (the RC-ESDF)
-    :func:`fig_sdf`, :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`,
-    :func:`corner_wedge`, :func:`corner_points_h`.
-Notebook 03 (time-varying CBFs)
-    :func:`cbf_margin`.
+    :func:`fig_sdf`.
 
+The method's own references live in the library: the sampled reference field and the rectangle's
+non-smooth set in :mod:`cbf_lab.geometry.reference`, the sampling-gap corner in
+:mod:`cbf_lab.geometry.sampling_gap`, the margin m(n) in :func:`cbf_lab.barriers.cbf.cbf_margin`.
 What a notebook says in a few lines of the library (finite differences, eq. (22) as printed beside
 the corrected form, the run time of a notebook, a figure drawn once) is written in the notebook; the
-graded checks live in :mod:`cbf_lab.course.checks`, which use the row builders above as references.
+graded checks live in :mod:`cbf_lab.course.checks`, which use :func:`point_robot_rows` as a reference.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from typing import Any, NamedTuple
 
 import ipywidgets as widgets
 import numpy as np
-import shapely
 from matplotlib.axes import Axes
 from matplotlib.colors import TwoSlopeNorm
 from matplotlib.figure import Figure
@@ -44,9 +43,8 @@ from cbf_lab.controller import CLFCBFQP
 from cbf_lab.course.panel import Panel
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.errors import SolverError
-from cbf_lab.geometry.frames import cos_sin
 from cbf_lab.output.plotting import ROBOT_COLOR
-from cbf_lab.geometry.shapes import Circle, Polygon, Shape
+from cbf_lab.geometry.shapes import Circle, Shape
 
 __all__ = [
     "POINT_SCENE",
@@ -59,12 +57,7 @@ __all__ = [
     "PointRobotView",
     "point_robot_view",
     "point_robot_explorer",
-    "brute_force_sdf",
-    "rectangle_nonsmooth_distance",
     "fig_sdf",
-    "corner_wedge",
-    "corner_points_h",
-    "cbf_margin",
 ]
 
 #: The point-robot world of notebook 01: start, goal, obstacle centre (metres), radius (m).
@@ -130,77 +123,6 @@ class PointRobotView(NamedTuple):
 # ======================================================================================
 # small shared helpers
 # ======================================================================================
-
-
-def corner_wedge(depth: float, phi: float, s: float) -> Polygon:
-    """A convex robot corner of interior angle ``phi`` whose apex is ``depth`` below the line y = 0.
-
-    Parameters
-    ----------
-    depth : float
-        Depth of the apex below y = 0, metres (the obstacle's edge is the line y = 0).
-    phi : float
-        Interior angle of the corner, rad, in (0, pi).
-    s : float
-        Spacing of the two collision points (+-s/2, 0), metres: the corner is made long enough
-        that both are nearest to its two slanted edges.
-
-    Returns
-    -------
-    cbf_lab.geometry.shapes.Polygon
-        A triangle (counter-clockwise), opening upwards, symmetric about the y axis.
-    """
-    c, s_half = cos_sin(0.5 * phi)
-    length = (abs(depth) + 4.0 * s) / float(c)
-    apex = np.array([0.0, -depth])
-    side = length * np.array([float(s_half), float(c)])
-    return Polygon(np.array([apex, apex + side, apex + side * np.array([-1.0, 1.0])]))
-
-
-def corner_points_h(depth: float, phi: float, s: float) -> np.ndarray:
-    """The corner's field at the two collision points (+-s/2, 0) (notebook 02, the depth behind a gap).
-
-    Parameters
-    ----------
-    depth, phi, s : float
-        As for :func:`corner_wedge` (m, rad, m).
-
-    Returns
-    -------
-    numpy.ndarray
-        (2,) RC-ESDF values h of the two points, metres (0: on the corner's edges), from
-        :meth:`Polygon.sdf`.
-    """
-    return corner_wedge(depth, phi, s).sdf(np.array([[-0.5 * s, 0.0], [0.5 * s, 0.0]]))[0]
-
-
-def cbf_margin(normals: ArrayLike, u_max: ArrayLike, v_o: ArrayLike) -> np.ndarray:
-    """Definition 3's margin on the boundary h = 0 of a single integrator with an input box (notebook 03).
-
-    At a boundary point with unit normal n (the gradient dh/dq_w), the time-varying condition (18)
-    asks for ``sup_{u in U} L_g h u + dh/dt >= 0``; with ``L_g h = -n`` and ``dh/dt = n . v_o`` that
-    is ``m(n) = sum_i |n_i| u_max_i + n . v_o``. Computed here through the library's own CBF rows
-    (:func:`cbf_lab.barriers.cbf.point_rows`) of points on a unit-circle robot.
-
-    Parameters
-    ----------
-    normals : array_like, shape (N, 2)
-        Unit normals n of the robot's boundary (world frame).
-    u_max : array_like, shape (2,)
-        Box bounds |u_x| <= u_max[0], |u_y| <= u_max[1], m/s.
-    v_o : array_like, shape (2,)
-        Velocity of the obstacle point, m/s.
-
-    Returns
-    -------
-    numpy.ndarray
-        (N,) margins m(n), m/s: h is a CBF for this box at that boundary point when m(n) >= 0.
-    """
-    n = np.atleast_2d(np.asarray(normals, dtype=float))
-    box = np.asarray(u_max, dtype=float)
-    rows = point_rows(SingleIntegrator(u_max=(float(box[0]), float(box[1]))), Circle(1.0), np.zeros(2), n,
-                      np.tile(np.asarray(v_o, dtype=float), (len(n), 1)), np.zeros(len(n), dtype=int))
-    return np.abs(rows.Lgh) @ box + rows.dh_dt
 
 
 def _grid(extent: Sequence[float], resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -659,87 +581,6 @@ def _forward_difference(field: FieldLike, q: np.ndarray, step: float = 1e-6) -> 
     """(N, 2) forward-difference gradient, eq. (23), of a field at (N, 2) points (m)."""
     h0 = _field_value(field, q)
     return np.column_stack([(_field_value(field, q + step * e) - h0) / step for e in np.eye(2)])
-
-
-def brute_force_sdf(shape: Shape, points: ArrayLike, n_boundary: int = 60_000) -> np.ndarray:
-    """Signed distance by brute force: nearest of ``n_boundary`` boundary samples, GEOS sign.
-
-    Independent of the closed forms of :mod:`cbf_lab.geometry.shapes`: the magnitude is the
-    smallest distance to ``n_boundary`` points spread evenly along the boundary (error
-    at most half their spacing), the sign comes from shapely's point-in-polygon test.
-
-    Parameters
-    ----------
-    shape : Shape
-        A polygonal shape or a circle.
-    points : array_like, shape (N, 2)
-        Points, metres.
-    n_boundary : int
-        Number of boundary samples.
-
-    Returns
-    -------
-    numpy.ndarray, shape (N,)
-        Signed distance, metres (negative inside).
-    """
-    q = np.asarray(points, dtype=float)
-    geom = shape.to_shapely()
-    ring = np.asarray(geom.exterior.coords)
-    seg = np.diff(ring, axis=0)
-    lengths = np.hypot(seg[:, 0], seg[:, 1])
-    cum = np.concatenate(([0.0], np.cumsum(lengths)))
-    s = np.linspace(0.0, cum[-1], n_boundary, endpoint=False)
-    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
-    samples = ring[k] + ((s - cum[k]) / lengths[k])[:, None] * seg[k]
-    dist = np.empty(len(q))
-    for start in range(0, len(q), 256):
-        block = q[start:start + 256]
-        d2 = ((block[:, None, :] - samples[None, :, :]) ** 2).sum(axis=2)
-        dist[start:start + 256] = np.sqrt(d2.min(axis=1))
-    inside = shapely.contains_xy(geom, q[:, 0], q[:, 1])
-    return np.where(inside, -dist, dist)
-
-
-def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N,) distance from points q (N, 2) to the nearest of the segments a[k]-b[k], (S, 2) each."""
-    e = b - a  # (S, 2)
-    w = q[:, None, :] - a[None, :, :]  # (N, S, 2)
-    len2 = (e * e).sum(axis=1)
-    t = np.clip((w * e).sum(axis=2) / np.where(len2 > 0.0, len2, 1.0), 0.0, 1.0)  # a point-segment: t = 0
-    d = w - t[..., None] * e
-    return np.sqrt((d * d).sum(axis=2)).min(axis=1)
-
-
-def rectangle_nonsmooth_distance(points: ArrayLike, half_length: float, half_width: float) -> np.ndarray:
-    """Distance to the set where a centred rectangle's field is not differentiable.
-
-    That set (erratum 5) is the four corners and the medial axis inside the rectangle:
-    for ``l_r >= w_r`` the four diagonals from the corners to ``(+-(l_r - w_r), 0)`` and
-    the segment between those two points (a square's axis is its two diagonals).
-
-    Parameters
-    ----------
-    points : array_like, shape (N, 2)
-        Body-frame points, metres.
-    half_length, half_width : float
-        ``l_r`` and ``w_r``, metres.
-
-    Returns
-    -------
-    numpy.ndarray, shape (N,)
-        Distance, metres.
-    """
-    q = np.asarray(points, dtype=float)
-    l, w = float(half_length), float(half_width)
-    swap = w > l
-    if swap:  # the axis of a tall rectangle is that of the wide one, turned by 90 degrees
-        q, l, w = q[:, ::-1], w, l
-    m = l - w
-    corners = np.array([[l, w], [-l, w], [-l, -w], [l, -w]])
-    ends = np.array([[m, 0.0], [-m, 0.0], [-m, 0.0], [m, 0.0]])
-    a = np.vstack((corners, [[-m, 0.0]]))
-    b = np.vstack((ends, [[m, 0.0]]))
-    return _segment_distance(q, a, b)
 
 
 def _outlines_of(field: FieldLike) -> list[np.ndarray]:

@@ -8,9 +8,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cbf_lab.course import teaching
 from cbf_lab.course.exercises import Wrong, answered_choice, exercise, outputs
 from cbf_lab.errata import rectangle_sdf_as_printed
+from cbf_lab.geometry import sampling_gap
 from cbf_lab.geometry.shapes import Circle, Rectangle
 
 #: Every field the solutions could borrow instead of writing eq. (21) or (22).
@@ -25,8 +25,8 @@ FIELDS = (
     "cbf_lab.geometry.shapes:_polygon_field",
     "cbf_lab.geometry.shapes:signed_distance_to_rings",
     "cbf_lab.errata:rectangle_sdf_as_printed",
-    "cbf_lab.course.teaching:brute_force_sdf",
-    "cbf_lab.course.teaching:rectangle_nonsmooth_distance",
+    "cbf_lab.geometry.reference:brute_force_sdf",
+    "cbf_lab.geometry.reference:rectangle_nonsmooth_distance",
 )
 
 
@@ -94,8 +94,8 @@ def union_exact(answer: Any) -> str:
 
 
 @exercise("02.5", "the depth a robot corner of angle phi reaches between two collision points s apart",
-          hide=("cbf_lab.geometry.shapes:Polygon.sdf", "cbf_lab.course.teaching:corner_points_h",
-                "cbf_lab.course.teaching:corner_wedge"), cases=12,
+          hide=("cbf_lab.geometry.shapes:Polygon.sdf", "cbf_lab.geometry.sampling_gap:corner_points_h",
+                "cbf_lab.geometry.sampling_gap:corner_wedge"), cases=12,
           passed="the depths put both points exactly on the corner's edges (h = 0, library field) in {n} random cases")
 def corner_depth(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
     N = int(rng.integers(1, 30))
@@ -104,8 +104,8 @@ def corner_depth(student: Callable[..., Any], rng: np.random.Generator, i: int) 
     if N > 2:
         phi[0] = 0.5 * np.pi                                    # the right angle of the L is always among them
     # the library's field at the two points is linear in the depth here: its root from two evaluations
-    h0 = np.array([teaching.corner_points_h(0.0, f, si)[1] for si, f in zip(s, phi)])
-    h1 = np.array([teaching.corner_points_h(si, f, si)[1] for si, f in zip(s, phi)])
+    h0 = np.array([sampling_gap.corner_points_h(0.0, f, si)[1] for si, f in zip(s, phi)])
+    h1 = np.array([sampling_gap.corner_points_h(si, f, si)[1] for si, f in zip(s, phi)])
     outputs(student(s.copy(), phi.copy()), ("depth", (N,), -h0 * s / (h1 - h0), [
         (s / 2.0, "s/2 is the depth of a right angle only: a corner of angle phi is 2 d tan(phi/2) wide at depth d"),
         (s / (2.0 * np.tan(phi)), "the half-angle: each edge of the corner makes phi/2 with its bisector"),

@@ -9,8 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cbf_lab.barriers.cbf import point_rows, rows_from_body_gradient
-from cbf_lab.course import teaching
+from cbf_lab.barriers.cbf import cbf_margin, point_rows, rows_from_body_gradient
 from cbf_lab.course.checks import common
 from cbf_lab.course.exercises import exercise, number, outputs
 from cbf_lab.dynamics import SingleIntegrator, Unicycle
@@ -104,14 +103,14 @@ def escape_speed(answer: Any) -> str:
 
 
 @exercise("03.4", "the input-bound margin m(n) of Definition 3 at the boundary h = 0 (single integrator, box U)",
-          hide=("cbf_lab.course.teaching:cbf_margin",) + ROW_BUILDERS, cases=15,
+          hide=("cbf_lab.barriers.cbf:cbf_margin",) + ROW_BUILDERS, cases=15,
           passed="m(n) agrees with the library's CBF rows on {n} random boxes, velocities and sets of normals")
 def margin(student: Callable[..., Any], rng: np.random.Generator, i: int) -> None:
     N = int(rng.integers(1, 60))
     normals = frames.directions(rng.uniform(-math.pi, math.pi, N))
     u_max = rng.uniform(0.5, 3.0, 2)
     v_o = rng.uniform(-3.0, 3.0, 2)
-    outputs(student(normals.copy(), u_max.copy(), v_o.copy()), ("m", (N,), teaching.cbf_margin(normals, u_max, v_o), [
+    outputs(student(normals.copy(), u_max.copy(), v_o.copy()), ("m", (N,), cbf_margin(normals, u_max, v_o), [
         (normals @ u_max + normals @ v_o, "sup over the box: each component gives |n_i| u_max_i (the robot can "
                                           "push either way)"),
         (np.abs(normals) @ u_max - normals @ v_o, "sign of dh/dt: a point moving along n, away from the robot, "
