@@ -1,8 +1,7 @@
-"""Notebook 10's helpers (cbf_lab.course.deadlock_view): the KKT picture of a deadlock and the escape panel."""
+"""Notebook 10's helpers (cbf_lab.course.deadlock_view): runs side by side and the escape panel."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from cbf_lab.course import deadlock_view as view
@@ -19,25 +18,6 @@ def pocket():
     sc = deadlock_scenario(0, "single_integrator")
     p = method_params(sc, load_params("paper", sc.dynamics), "exact_guard")
     return sc, p, simulate(sc, p)
-
-
-def test_step_picture_of_a_deadlock_is_in_the_cone(pocket):
-    sc, p, rec = pocket
-    assert rec.outcome == "deadlocked"
-    pic = view.step_picture(sc, p, rec, rec.steps - 1)
-    assert pic.inside and pic.residual < 0.05 and len(pic.b) >= 1
-    # the recorded control satisfies every active row with equality (within the active tolerance)
-    assert np.all(np.abs(pic.Lgh @ pic.u + pic.b) <= 1e-4)
-    fig = view.fig_control_plane(pic, title="t: ")
-    assert "inside the cone" in fig.axes[0].get_title()
-    with pytest.raises(ValueError, match="outside the record"):
-        view.step_picture(sc, p, rec, rec.steps)
-
-
-def test_step_picture_of_a_free_step_is_outside_the_cone(pocket):
-    sc, p, rec = pocket
-    pic = view.step_picture(sc, p, rec, 0)  # at the start nothing blocks the way
-    assert not pic.inside and pic.residual == pytest.approx(1.0)
 
 
 def test_figures_of_runs(pocket):

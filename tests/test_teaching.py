@@ -140,8 +140,9 @@ def test_fig_control_plane_numbers_and_artists(x) -> None:
     assert info.delta == pytest.approx(z_ref[2], abs=1e-4)
     ax = fig.axes[0]
     labels = legend_labels(ax)
-    assert {"CBF: L_g h u = -alpha h", "CLF: L_g V u = -gamma V", "input box U", "chosen u*"} <= labels
-    star = next(ln for ln in ax.get_lines() if ln.get_label() == "chosen u*")
+    assert {"CBF (24d): L_g h u = -(alpha h + L_f h + dh/dt)", "CLF (24b): L_g V u = -L_f V - gamma V",
+            "input box U (24e)", f"chosen u* = ({info.u[0]:.3f}, {info.u[1]:.3f})"} <= labels
+    star = next(ln for ln in ax.get_lines() if ln.get_label().startswith("chosen u*"))
     assert np.allclose(star.get_xydata()[0], info.u)
     assert ax.get_xlabel() == "u_x (m/s)" and ax.get_ylabel() == "u_y (m/s)"
     # the feasible polygon: box & CBF & CLF (zero slack), checked by counting grid points

@@ -43,6 +43,7 @@ from cbf_lab.controller import CLFCBFQP
 from cbf_lab.course.panel import Panel
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.errors import SolverError
+from cbf_lab.output.control_plane import ControlPlane, draw_control_plane, fig_control_plane
 from cbf_lab.output.plotting import ROBOT_COLOR
 from cbf_lab.geometry.shapes import Circle, Shape
 
@@ -338,40 +339,7 @@ def fig_safe_set(
     return fig
 
 
-def _clip_halfplane(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
-    """Part of the convex polygon ``poly`` (K, 2) where ``a . u <= b`` (Sutherland-Hodgman)."""
-    if len(poly) == 0:
-        return poly
-    s = poly @ a - b  # (K,) signed: <= 0 inside
-    nxt = np.roll(np.arange(len(poly)), -1)
-    out: list[np.ndarray] = []
-    for i, j in zip(range(len(poly)), nxt):
-        if s[i] <= 0:
-            out.append(poly[i])
-        if (s[i] < 0 < s[j]) or (s[j] < 0 < s[i]):
-            t = s[i] / (s[i] - s[j])
-            out.append(poly[i] + t * (poly[j] - poly[i]))
-    return np.array(out).reshape(-1, 2)
-
-
-def _square(L: float) -> np.ndarray:
-    return np.array([[-L, -L], [L, -L], [L, L], [-L, L]], dtype=float)
-
-
-def _draw_line(ax: Axes, a: np.ndarray, b: float, L: float, **style: Any) -> None:
-    """The line a . u = b across the window [-L, L]^2 (nothing if a = 0)."""
-    n = float(np.hypot(*a))
-    if n < 1e-12:
-        ax.plot([], [], **style)
-        return
-    u0 = a * b / n**2
-    d = np.array([-a[1], a[0]]) / n
-    seg = u0 + np.outer([-4 * L, 4 * L], d)
-    ax.plot(seg[:, 0], seg[:, 1], **style)
-
-
 def _control_plane(
-    ax: Axes,
     x: np.ndarray,
     goal: np.ndarray,
     center: np.ndarray,
@@ -381,54 +349,22 @@ def _control_plane(
     u_max: float,
     R: Sequence[float],
     slack_weight: float,
-) -> PlaneQP:
-    """Draw the QP's constraints in the (u_x, u_y) plane; return the numbers drawn."""
+) -> tuple[PlaneQP, ControlPlane]:
+    """The point robot's QP at x: its numbers, and its rows as a control plane to draw."""
     rows = point_robot_rows(x, center, radius, u_max)
     ctrl = _controller(alpha, gamma, u_max, R, slack_weight)
     G, hc, V = ctrl.clf_rows(x, goal)
-    a_clf, b_clf = G[0, :2], float(hc[0])  # L_g V u <= -gamma V (slack 0)
-    a_cbf = -rows.Lgh[0]  # -L_g h u <= alpha h + L_f h + dh/dt
-    b_cbf = float(alpha * rows.h[0] + rows.Lfh[0] + rows.dh_dt[0])
-    L = 1.6 * u_max
-    view = _square(L)
-    box = _square(u_max)
-    cbf_region = _clip_halfplane(view, a_cbf, b_cbf)
-    clf_region = _clip_halfplane(view, a_clf, b_clf)
-    feasible = _clip_halfplane(_clip_halfplane(box, a_cbf, b_cbf), a_clf, b_clf)
-    if len(cbf_region) >= 3:
-        ax.add_patch(PolygonPatch(cbf_region, closed=True, facecolor="tab:green", alpha=0.12, lw=0,
-                                  label="CBF allows"))
-    if len(clf_region) >= 3:
-        ax.add_patch(PolygonPatch(clf_region, closed=True, facecolor="tab:blue", alpha=0.12, lw=0,
-                                  label="CLF allows (delta = 0)"))
-    if len(feasible) >= 3:
-        ax.add_patch(PolygonPatch(feasible, closed=True, facecolor="gold", alpha=0.6, edgecolor="goldenrod",
-                                  lw=1, label="feasible set (delta = 0)"))
-    ax.add_patch(PolygonPatch(box, closed=True, fill=False, edgecolor="black", ls="--", lw=1.2,
-                              label="input box U"))
-    _draw_line(ax, a_cbf, b_cbf, L, color="tab:green", lw=2, label="CBF: L_g h u = -alpha h")
-    _draw_line(ax, a_clf, b_clf, L, color="tab:blue", lw=2, label="CLF: L_g V u = -gamma V")
-    qp = PlaneQP(h=float(rows.h[0]), Lgh=rows.Lgh[0].copy(), V=float(V[0]), LgV=a_clf.copy(),
-                 feasible_vertices=feasible, u=None, delta=None)
+    b_cbf = rows.Lfh + rows.dh_dt + alpha * rows.h  # L_g h u >= -b (24d)
     try:
         sol = ctrl.solve(x, goal, rows)
     except SolverError:
-        ax.text(0.5, 0.95, "QP infeasible: no u in U meets the CBF row", transform=ax.transAxes,
-                ha="center", va="top", color="tab:red", bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
+        u, delta = None, None
     else:
-        qp = dataclasses.replace(qp, u=sol.u.copy(), delta=float(sol.delta[0]))
-        if sol.delta[0] > 1e-9:
-            _draw_line(ax, a_clf, b_clf + float(sol.delta[0]), L, color="tab:blue", lw=1.2, ls=":",
-                       label="CLF relaxed by the QP's delta")
-        ax.plot(*sol.u, "*", color="tab:red", ms=14, mec="black", label="chosen u*")
-    ax.plot(0, 0, "+", color="black", ms=8)
-    ax.set_xlim(-L, L)
-    ax.set_ylim(-L, L)
-    ax.set_aspect("equal")
-    ax.set_xlabel("u_x (m/s)")
-    ax.set_ylabel("u_y (m/s)")
-    ax.legend(loc="lower left", fontsize=7)
-    return qp
+        u, delta = sol.u.copy(), float(sol.delta[0])
+    plane = ControlPlane(G[0, :2], float(hc[0]), rows.Lgh, b_cbf, (u_max, u_max), u, delta)
+    qp = PlaneQP(h=float(rows.h[0]), Lgh=rows.Lgh[0].copy(), V=float(V[0]), LgV=plane.LgV.copy(),
+                 feasible_vertices=plane.feasible_vertices(), u=u, delta=delta)
+    return qp, plane
 
 
 def control_plane_view(
@@ -445,7 +381,8 @@ def control_plane_view(
 ) -> ControlPlaneView:
     """The QP's feasible set in the control plane (u_x, u_y) at one state, and its numbers.
 
-    Draws the CBF half-plane ``L_g h u >= -alpha h`` (green), the CLF half-plane with
+    The figure is :func:`cbf_lab.output.control_plane.fig_control_plane` of the point robot's rows:
+    the CBF half-plane ``L_g h u >= -alpha h`` (green), the CLF half-plane with
     zero slack ``L_g V u <= -gamma V`` (blue), the input box U (dashed), their
     intersection (gold, may be empty) and the QP's answer u* (red star); when the QP
     needs a slack delta > 0, the relaxed CLF line ``L_g V u = -gamma V + delta`` is dotted.
@@ -475,11 +412,9 @@ def control_plane_view(
         ``qp`` (:class:`PlaneQP`, the numbers drawn) and ``figure`` (one axes with the
         labelled artists above).
     """
-    fig, (ax,) = _new_figure(width=5.6, height=5.2)
-    qp = _control_plane(ax, np.asarray(x, float), np.asarray(goal, float), np.asarray(center, float),
-                        radius, alpha, gamma, u_max, R, slack_weight)
-    ax.set_title(title or _plane_title(qp))
-    return ControlPlaneView(qp, fig)
+    qp, plane = _control_plane(np.asarray(x, float), np.asarray(goal, float), np.asarray(center, float),
+                               radius, alpha, gamma, u_max, R, slack_weight)
+    return ControlPlaneView(qp, fig_control_plane(plane, title or _plane_title(qp)))
 
 
 def _plane_title(qp: PlaneQP) -> str:
@@ -531,7 +466,8 @@ def point_robot_view(
     ax_w.set_title(f"World: h = {rows.h[0]:.2f} m, alpha = {alpha:.2f}, gamma = {gamma:.2f}; "
                    f"run {run['outcome']} at t = {run['t'][-1]:.1f} s", fontsize=9)
     ax_w.legend(loc="upper left", fontsize=7)
-    qp = _control_plane(ax_u, pos, goal, center, radius, alpha, gamma, 2.0, (2.0, 2.0), 1000.0)
+    qp, plane = _control_plane(pos, goal, center, radius, alpha, gamma, 2.0, (2.0, 2.0), 1000.0)
+    draw_control_plane(ax_u, plane)
     ax_u.set_title(_plane_title(qp), fontsize=9)
     fig.suptitle("Point robot: where the robot is decides which controls are safe")
     return PointRobotView(qp, run, fig)
