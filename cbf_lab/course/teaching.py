@@ -1,4 +1,4 @@
-"""Helpers of the course notebooks 01-03: small worlds, pictures, the checkers' reference rows.
+"""Helpers of the course notebooks 01-02: the point-robot world, its pictures and explorer, the field maps.
 
 Nothing here is a new method: every number comes from the library (the CBF rows of
 :func:`cbf_lab.barriers.cbf.point_rows`, the QP of :class:`cbf_lab.controller.CLFCBFQP`, the
@@ -13,14 +13,14 @@ Notebook 01 (CLF and CBF on a point robot)
     :func:`control_plane_view`, :func:`point_robot_view` (the explorer's view),
     :func:`point_robot_explorer`.
 Notebook 02 (the RC-ESDF)
-    :func:`fig_sdf`, :func:`brute_force_sdf`, :func:`rectangle_nonsmooth_distance`,
-    :func:`corner_wedge`, :func:`corner_points_h`.
-Notebook 03 (time-varying CBFs)
-    :func:`cbf_margin`.
+    :func:`fig_sdf`.
 
+The method's own references live in the library: the sampled reference field and the rectangle's
+non-smooth set in :mod:`cbf_lab.geometry.reference`, the sampling-gap corner in
+:mod:`cbf_lab.geometry.sampling_gap`, the margin m(n) in :func:`cbf_lab.barriers.cbf.cbf_margin`.
 What a notebook says in a few lines of the library (finite differences, eq. (22) as printed beside
 the corrected form, the run time of a notebook, a figure drawn once) is written in the notebook; the
-graded checks live in :mod:`cbf_lab.course.checks`, which use the row builders above as references.
+graded checks live in :mod:`cbf_lab.course.checks`, which use :func:`point_robot_rows` as a reference.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from typing import Any, NamedTuple
 
 import ipywidgets as widgets
 import numpy as np
-import shapely
 from matplotlib.axes import Axes
 from matplotlib.colors import TwoSlopeNorm
 from matplotlib.figure import Figure
@@ -44,9 +43,9 @@ from cbf_lab.controller import CLFCBFQP
 from cbf_lab.course.panel import Panel
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.errors import SolverError
-from cbf_lab.geometry.frames import cos_sin
+from cbf_lab.output.control_plane import ControlPlane, draw_control_plane, fig_control_plane
 from cbf_lab.output.plotting import ROBOT_COLOR
-from cbf_lab.geometry.shapes import Circle, Polygon, Shape
+from cbf_lab.geometry.shapes import Circle, Shape
 
 __all__ = [
     "POINT_SCENE",
@@ -59,12 +58,7 @@ __all__ = [
     "PointRobotView",
     "point_robot_view",
     "point_robot_explorer",
-    "brute_force_sdf",
-    "rectangle_nonsmooth_distance",
     "fig_sdf",
-    "corner_wedge",
-    "corner_points_h",
-    "cbf_margin",
 ]
 
 #: The point-robot world of notebook 01: start, goal, obstacle centre (metres), radius (m).
@@ -130,77 +124,6 @@ class PointRobotView(NamedTuple):
 # ======================================================================================
 # small shared helpers
 # ======================================================================================
-
-
-def corner_wedge(depth: float, phi: float, s: float) -> Polygon:
-    """A convex robot corner of interior angle ``phi`` whose apex is ``depth`` below the line y = 0.
-
-    Parameters
-    ----------
-    depth : float
-        Depth of the apex below y = 0, metres (the obstacle's edge is the line y = 0).
-    phi : float
-        Interior angle of the corner, rad, in (0, pi).
-    s : float
-        Spacing of the two collision points (+-s/2, 0), metres: the corner is made long enough
-        that both are nearest to its two slanted edges.
-
-    Returns
-    -------
-    cbf_lab.geometry.shapes.Polygon
-        A triangle (counter-clockwise), opening upwards, symmetric about the y axis.
-    """
-    c, s_half = cos_sin(0.5 * phi)
-    length = (abs(depth) + 4.0 * s) / float(c)
-    apex = np.array([0.0, -depth])
-    side = length * np.array([float(s_half), float(c)])
-    return Polygon(np.array([apex, apex + side, apex + side * np.array([-1.0, 1.0])]))
-
-
-def corner_points_h(depth: float, phi: float, s: float) -> np.ndarray:
-    """The corner's field at the two collision points (+-s/2, 0) (notebook 02, the depth behind a gap).
-
-    Parameters
-    ----------
-    depth, phi, s : float
-        As for :func:`corner_wedge` (m, rad, m).
-
-    Returns
-    -------
-    numpy.ndarray
-        (2,) RC-ESDF values h of the two points, metres (0: on the corner's edges), from
-        :meth:`Polygon.sdf`.
-    """
-    return corner_wedge(depth, phi, s).sdf(np.array([[-0.5 * s, 0.0], [0.5 * s, 0.0]]))[0]
-
-
-def cbf_margin(normals: ArrayLike, u_max: ArrayLike, v_o: ArrayLike) -> np.ndarray:
-    """Definition 3's margin on the boundary h = 0 of a single integrator with an input box (notebook 03).
-
-    At a boundary point with unit normal n (the gradient dh/dq_w), the time-varying condition (18)
-    asks for ``sup_{u in U} L_g h u + dh/dt >= 0``; with ``L_g h = -n`` and ``dh/dt = n . v_o`` that
-    is ``m(n) = sum_i |n_i| u_max_i + n . v_o``. Computed here through the library's own CBF rows
-    (:func:`cbf_lab.barriers.cbf.point_rows`) of points on a unit-circle robot.
-
-    Parameters
-    ----------
-    normals : array_like, shape (N, 2)
-        Unit normals n of the robot's boundary (world frame).
-    u_max : array_like, shape (2,)
-        Box bounds |u_x| <= u_max[0], |u_y| <= u_max[1], m/s.
-    v_o : array_like, shape (2,)
-        Velocity of the obstacle point, m/s.
-
-    Returns
-    -------
-    numpy.ndarray
-        (N,) margins m(n), m/s: h is a CBF for this box at that boundary point when m(n) >= 0.
-    """
-    n = np.atleast_2d(np.asarray(normals, dtype=float))
-    box = np.asarray(u_max, dtype=float)
-    rows = point_rows(SingleIntegrator(u_max=(float(box[0]), float(box[1]))), Circle(1.0), np.zeros(2), n,
-                      np.tile(np.asarray(v_o, dtype=float), (len(n), 1)), np.zeros(len(n), dtype=int))
-    return np.abs(rows.Lgh) @ box + rows.dh_dt
 
 
 def _grid(extent: Sequence[float], resolution: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -416,40 +339,7 @@ def fig_safe_set(
     return fig
 
 
-def _clip_halfplane(poly: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
-    """Part of the convex polygon ``poly`` (K, 2) where ``a . u <= b`` (Sutherland-Hodgman)."""
-    if len(poly) == 0:
-        return poly
-    s = poly @ a - b  # (K,) signed: <= 0 inside
-    nxt = np.roll(np.arange(len(poly)), -1)
-    out: list[np.ndarray] = []
-    for i, j in zip(range(len(poly)), nxt):
-        if s[i] <= 0:
-            out.append(poly[i])
-        if (s[i] < 0 < s[j]) or (s[j] < 0 < s[i]):
-            t = s[i] / (s[i] - s[j])
-            out.append(poly[i] + t * (poly[j] - poly[i]))
-    return np.array(out).reshape(-1, 2)
-
-
-def _square(L: float) -> np.ndarray:
-    return np.array([[-L, -L], [L, -L], [L, L], [-L, L]], dtype=float)
-
-
-def _draw_line(ax: Axes, a: np.ndarray, b: float, L: float, **style: Any) -> None:
-    """The line a . u = b across the window [-L, L]^2 (nothing if a = 0)."""
-    n = float(np.hypot(*a))
-    if n < 1e-12:
-        ax.plot([], [], **style)
-        return
-    u0 = a * b / n**2
-    d = np.array([-a[1], a[0]]) / n
-    seg = u0 + np.outer([-4 * L, 4 * L], d)
-    ax.plot(seg[:, 0], seg[:, 1], **style)
-
-
 def _control_plane(
-    ax: Axes,
     x: np.ndarray,
     goal: np.ndarray,
     center: np.ndarray,
@@ -459,54 +349,22 @@ def _control_plane(
     u_max: float,
     R: Sequence[float],
     slack_weight: float,
-) -> PlaneQP:
-    """Draw the QP's constraints in the (u_x, u_y) plane; return the numbers drawn."""
+) -> tuple[PlaneQP, ControlPlane]:
+    """The point robot's QP at x: its numbers, and its rows as a control plane to draw."""
     rows = point_robot_rows(x, center, radius, u_max)
     ctrl = _controller(alpha, gamma, u_max, R, slack_weight)
     G, hc, V = ctrl.clf_rows(x, goal)
-    a_clf, b_clf = G[0, :2], float(hc[0])  # L_g V u <= -gamma V (slack 0)
-    a_cbf = -rows.Lgh[0]  # -L_g h u <= alpha h + L_f h + dh/dt
-    b_cbf = float(alpha * rows.h[0] + rows.Lfh[0] + rows.dh_dt[0])
-    L = 1.6 * u_max
-    view = _square(L)
-    box = _square(u_max)
-    cbf_region = _clip_halfplane(view, a_cbf, b_cbf)
-    clf_region = _clip_halfplane(view, a_clf, b_clf)
-    feasible = _clip_halfplane(_clip_halfplane(box, a_cbf, b_cbf), a_clf, b_clf)
-    if len(cbf_region) >= 3:
-        ax.add_patch(PolygonPatch(cbf_region, closed=True, facecolor="tab:green", alpha=0.12, lw=0,
-                                  label="CBF allows"))
-    if len(clf_region) >= 3:
-        ax.add_patch(PolygonPatch(clf_region, closed=True, facecolor="tab:blue", alpha=0.12, lw=0,
-                                  label="CLF allows (delta = 0)"))
-    if len(feasible) >= 3:
-        ax.add_patch(PolygonPatch(feasible, closed=True, facecolor="gold", alpha=0.6, edgecolor="goldenrod",
-                                  lw=1, label="feasible set (delta = 0)"))
-    ax.add_patch(PolygonPatch(box, closed=True, fill=False, edgecolor="black", ls="--", lw=1.2,
-                              label="input box U"))
-    _draw_line(ax, a_cbf, b_cbf, L, color="tab:green", lw=2, label="CBF: L_g h u = -alpha h")
-    _draw_line(ax, a_clf, b_clf, L, color="tab:blue", lw=2, label="CLF: L_g V u = -gamma V")
-    qp = PlaneQP(h=float(rows.h[0]), Lgh=rows.Lgh[0].copy(), V=float(V[0]), LgV=a_clf.copy(),
-                 feasible_vertices=feasible, u=None, delta=None)
+    b_cbf = rows.Lfh + rows.dh_dt + alpha * rows.h  # L_g h u >= -b (24d)
     try:
         sol = ctrl.solve(x, goal, rows)
     except SolverError:
-        ax.text(0.5, 0.95, "QP infeasible: no u in U meets the CBF row", transform=ax.transAxes,
-                ha="center", va="top", color="tab:red", bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
+        u, delta = None, None
     else:
-        qp = dataclasses.replace(qp, u=sol.u.copy(), delta=float(sol.delta[0]))
-        if sol.delta[0] > 1e-9:
-            _draw_line(ax, a_clf, b_clf + float(sol.delta[0]), L, color="tab:blue", lw=1.2, ls=":",
-                       label="CLF relaxed by the QP's delta")
-        ax.plot(*sol.u, "*", color="tab:red", ms=14, mec="black", label="chosen u*")
-    ax.plot(0, 0, "+", color="black", ms=8)
-    ax.set_xlim(-L, L)
-    ax.set_ylim(-L, L)
-    ax.set_aspect("equal")
-    ax.set_xlabel("u_x (m/s)")
-    ax.set_ylabel("u_y (m/s)")
-    ax.legend(loc="lower left", fontsize=7)
-    return qp
+        u, delta = sol.u.copy(), float(sol.delta[0])
+    plane = ControlPlane(G[0, :2], float(hc[0]), rows.Lgh, b_cbf, (u_max, u_max), u, delta)
+    qp = PlaneQP(h=float(rows.h[0]), Lgh=rows.Lgh[0].copy(), V=float(V[0]), LgV=plane.LgV.copy(),
+                 feasible_vertices=plane.feasible_vertices(), u=u, delta=delta)
+    return qp, plane
 
 
 def control_plane_view(
@@ -523,7 +381,8 @@ def control_plane_view(
 ) -> ControlPlaneView:
     """The QP's feasible set in the control plane (u_x, u_y) at one state, and its numbers.
 
-    Draws the CBF half-plane ``L_g h u >= -alpha h`` (green), the CLF half-plane with
+    The figure is :func:`cbf_lab.output.control_plane.fig_control_plane` of the point robot's rows:
+    the CBF half-plane ``L_g h u >= -alpha h`` (green), the CLF half-plane with
     zero slack ``L_g V u <= -gamma V`` (blue), the input box U (dashed), their
     intersection (gold, may be empty) and the QP's answer u* (red star); when the QP
     needs a slack delta > 0, the relaxed CLF line ``L_g V u = -gamma V + delta`` is dotted.
@@ -553,11 +412,9 @@ def control_plane_view(
         ``qp`` (:class:`PlaneQP`, the numbers drawn) and ``figure`` (one axes with the
         labelled artists above).
     """
-    fig, (ax,) = _new_figure(width=5.6, height=5.2)
-    qp = _control_plane(ax, np.asarray(x, float), np.asarray(goal, float), np.asarray(center, float),
-                        radius, alpha, gamma, u_max, R, slack_weight)
-    ax.set_title(title or _plane_title(qp))
-    return ControlPlaneView(qp, fig)
+    qp, plane = _control_plane(np.asarray(x, float), np.asarray(goal, float), np.asarray(center, float),
+                               radius, alpha, gamma, u_max, R, slack_weight)
+    return ControlPlaneView(qp, fig_control_plane(plane, title or _plane_title(qp)))
 
 
 def _plane_title(qp: PlaneQP) -> str:
@@ -609,7 +466,8 @@ def point_robot_view(
     ax_w.set_title(f"World: h = {rows.h[0]:.2f} m, alpha = {alpha:.2f}, gamma = {gamma:.2f}; "
                    f"run {run['outcome']} at t = {run['t'][-1]:.1f} s", fontsize=9)
     ax_w.legend(loc="upper left", fontsize=7)
-    qp = _control_plane(ax_u, pos, goal, center, radius, alpha, gamma, 2.0, (2.0, 2.0), 1000.0)
+    qp, plane = _control_plane(pos, goal, center, radius, alpha, gamma, 2.0, (2.0, 2.0), 1000.0)
+    draw_control_plane(ax_u, plane)
     ax_u.set_title(_plane_title(qp), fontsize=9)
     fig.suptitle("Point robot: where the robot is decides which controls are safe")
     return PointRobotView(qp, run, fig)
@@ -659,87 +517,6 @@ def _forward_difference(field: FieldLike, q: np.ndarray, step: float = 1e-6) -> 
     """(N, 2) forward-difference gradient, eq. (23), of a field at (N, 2) points (m)."""
     h0 = _field_value(field, q)
     return np.column_stack([(_field_value(field, q + step * e) - h0) / step for e in np.eye(2)])
-
-
-def brute_force_sdf(shape: Shape, points: ArrayLike, n_boundary: int = 60_000) -> np.ndarray:
-    """Signed distance by brute force: nearest of ``n_boundary`` boundary samples, GEOS sign.
-
-    Independent of the closed forms of :mod:`cbf_lab.geometry.shapes`: the magnitude is the
-    smallest distance to ``n_boundary`` points spread evenly along the boundary (error
-    at most half their spacing), the sign comes from shapely's point-in-polygon test.
-
-    Parameters
-    ----------
-    shape : Shape
-        A polygonal shape or a circle.
-    points : array_like, shape (N, 2)
-        Points, metres.
-    n_boundary : int
-        Number of boundary samples.
-
-    Returns
-    -------
-    numpy.ndarray, shape (N,)
-        Signed distance, metres (negative inside).
-    """
-    q = np.asarray(points, dtype=float)
-    geom = shape.to_shapely()
-    ring = np.asarray(geom.exterior.coords)
-    seg = np.diff(ring, axis=0)
-    lengths = np.hypot(seg[:, 0], seg[:, 1])
-    cum = np.concatenate(([0.0], np.cumsum(lengths)))
-    s = np.linspace(0.0, cum[-1], n_boundary, endpoint=False)
-    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
-    samples = ring[k] + ((s - cum[k]) / lengths[k])[:, None] * seg[k]
-    dist = np.empty(len(q))
-    for start in range(0, len(q), 256):
-        block = q[start:start + 256]
-        d2 = ((block[:, None, :] - samples[None, :, :]) ** 2).sum(axis=2)
-        dist[start:start + 256] = np.sqrt(d2.min(axis=1))
-    inside = shapely.contains_xy(geom, q[:, 0], q[:, 1])
-    return np.where(inside, -dist, dist)
-
-
-def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N,) distance from points q (N, 2) to the nearest of the segments a[k]-b[k], (S, 2) each."""
-    e = b - a  # (S, 2)
-    w = q[:, None, :] - a[None, :, :]  # (N, S, 2)
-    len2 = (e * e).sum(axis=1)
-    t = np.clip((w * e).sum(axis=2) / np.where(len2 > 0.0, len2, 1.0), 0.0, 1.0)  # a point-segment: t = 0
-    d = w - t[..., None] * e
-    return np.sqrt((d * d).sum(axis=2)).min(axis=1)
-
-
-def rectangle_nonsmooth_distance(points: ArrayLike, half_length: float, half_width: float) -> np.ndarray:
-    """Distance to the set where a centred rectangle's field is not differentiable.
-
-    That set (erratum 5) is the four corners and the medial axis inside the rectangle:
-    for ``l_r >= w_r`` the four diagonals from the corners to ``(+-(l_r - w_r), 0)`` and
-    the segment between those two points (a square's axis is its two diagonals).
-
-    Parameters
-    ----------
-    points : array_like, shape (N, 2)
-        Body-frame points, metres.
-    half_length, half_width : float
-        ``l_r`` and ``w_r``, metres.
-
-    Returns
-    -------
-    numpy.ndarray, shape (N,)
-        Distance, metres.
-    """
-    q = np.asarray(points, dtype=float)
-    l, w = float(half_length), float(half_width)
-    swap = w > l
-    if swap:  # the axis of a tall rectangle is that of the wide one, turned by 90 degrees
-        q, l, w = q[:, ::-1], w, l
-    m = l - w
-    corners = np.array([[l, w], [-l, w], [-l, -w], [l, -w]])
-    ends = np.array([[m, 0.0], [-m, 0.0], [-m, 0.0], [m, 0.0]])
-    a = np.vstack((corners, [[-m, 0.0]]))
-    b = np.vstack((ends, [[m, 0.0]]))
-    return _segment_distance(q, a, b)
 
 
 def _outlines_of(field: FieldLike) -> list[np.ndarray]:
