@@ -4,7 +4,7 @@ Runs S1 and S2 under the paper's parameter set once per backend and prints, per 
 the median controller time per step (CBF row assembly + CLF rows + QP solve, as recorded by
 the simulation) and the largest constraint violation any step's solution left. Then the
 step time of the exact whole-body CBF beside the sampled one, and the wall time of a whole
-scenario rerun as a notebook slider triggers it (``cbf_lab.course.widgets.rerun``, no drawing).
+scenario rerun as a notebook slider triggers it (``cbf_lab.panels.rerun.rerun``, no drawing).
 
     .venv/bin/python benchmarks/controller.py [--repeat N]
 
@@ -54,7 +54,7 @@ def bench(configs: list[tuple[str, str]], repeat: int) -> dict[tuple[str, str, s
 
 def bench_rerun(repeat: int) -> dict[str, float]:
     """Median wall time of a whole-scenario rerun: the widgets' slider callback minus drawing, s."""
-    from cbf_lab.course.widgets import rerun
+    from cbf_lab.panels.rerun import rerun
 
     out = {}
     for key in SCENARIOS:
@@ -85,7 +85,7 @@ def main() -> None:
     print(f"| {DEFAULT_SOLVER}, exact CBF | {e1[0]:.3f} | {e1[1]:.1e} | {e2[0]:.3f} | {e2[1]:.1e} | {e1[2]}, {e2[2]} |")
     rerun = bench_rerun(max(args.repeat, 5))
     print()
-    print("whole-scenario rerun (widgets.rerun, default backend, median wall): "
+    print("whole-scenario rerun (panels.rerun, default backend, median wall): "
           + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in rerun.items()))
 
 

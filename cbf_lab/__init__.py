@@ -18,7 +18,9 @@ Where things live:
 - :mod:`cbf_lab.output`: the paper's figures and the claims report (needs matplotlib);
 - :mod:`cbf_lab.study`: the seeded random scenarios, the sampling study and
   :func:`~cbf_lab.study.sweep.sweep` (a grid of scenarios and parameter sets, one row per run);
-- :mod:`cbf_lab.course`: what only the notebooks use (needs the ``notebooks`` extra).
+- :mod:`cbf_lab.panels`: the interactive explorers of any scenario, a shipped one or your own
+  (sliders that rerun and redraw; needs the ``notebooks`` extra);
+- :mod:`cbf_lab.course`: the course: per-notebook helpers, checkers, editions, grader.
 
 ``import cbf_lab`` imports neither matplotlib nor ipywidgets.
 """

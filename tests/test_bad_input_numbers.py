@@ -191,7 +191,7 @@ def test_replace_keeps_the_types_it_accepts():
     ({"exact_circles": "false"}, "exact_circles"),
 ])
 def test_rerun_refuses_instead_of_casting(kwargs, key):
-    from cbf_lab.course.widgets import rerun
+    from cbf_lab.panels.rerun import rerun
 
     with pytest.raises(ScenarioError) as info:
         rerun(load_scenario("single_integrator"), PARAMS, **kwargs)

@@ -521,7 +521,7 @@ def test_hosted_service_requirements_install_the_course(tmp_path):
     pip = [str(python), "-m", "pip", "--disable-pip-version-check", "-q"]
     subprocess.run([*pip, "install", "-r", str(REQUIREMENTS.relative_to(ROOT))], cwd=ROOT, check=True)
     subprocess.run([*pip, "check"], check=True)
-    probe = ("import cbf_lab, cbf_lab.course.widgets; from cbf_lab import load_scenario, load_params; "
+    probe = ("import cbf_lab, cbf_lab.panels; from cbf_lab import load_scenario, load_params; "
              "sc = load_scenario('single_integrator'); load_params('paper', sc.dynamics); "
              "print(cbf_lab.__file__)")
     out = subprocess.run([str(python), "-c", probe], cwd=tmp_path, check=True, capture_output=True, text=True)

@@ -2,9 +2,9 @@
 
 The core (numpy, scipy, qpsolvers, shapely) is what ``pip install cbf-lab`` needs; matplotlib is
 loaded only when figures are drawn (``cbf_lab.output.plotting``), ipywidgets and IPython only by
-the notebook helpers (``cbf_lab.course``). Each probe runs in a fresh interpreter, because this
-pytest process has long imported matplotlib. The same probe runs in the wheel-install test's
-fresh venv (tests/test_wheel_install.py).
+the explorer panels (``cbf_lab.panels``) and the notebook helpers (``cbf_lab.course``). Each probe
+runs in a fresh interpreter, because this pytest process has long imported matplotlib. The same
+probe runs in the wheel-install test's fresh venv (tests/test_wheel_install.py).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ print(json.dumps({{"file": cbf_lab.__file__, "loaded": loaded}}))
 """
 
 #: Imports that must load a given library: they show that the probe sees what it looks for.
-POSITIVE_CONTROLS = {"cbf_lab.output.plotting": "matplotlib", "cbf_lab.course.widgets": "ipywidgets"}
+POSITIVE_CONTROLS = {"cbf_lab.output.plotting": "matplotlib", "cbf_lab.panels.scenario": "ipywidgets"}
 
 
 def run_probe(python: str, code: str, cwd: str | None = None, env: dict[str, str] | None = None) -> dict:
@@ -63,7 +63,7 @@ NOT_AT_IMPORT = (*NOT_IN_CORE, "scipy", "shapely", "qpsolvers", "daqp")
 
 #: cbf_lab modules that a paper simulation (sampled CBF, no escape, no figures) never uses.
 NOT_ON_SIMULATE_PATH = (
-    "cbf_lab.cli", "cbf_lab.course", "cbf_lab.output", "cbf_lab.study", "cbf_lab.errata",
+    "cbf_lab.cli", "cbf_lab.course", "cbf_lab.panels", "cbf_lab.output", "cbf_lab.study", "cbf_lab.errata",
     "cbf_lab.barriers.exact_cbf", "cbf_lab.liveness.tangent", "cbf_lab.liveness.perturb",
     "cbf_lab.liveness.planner", "cbf_lab.study.bakeoff", "cbf_lab.study.deadlock_scenarios",
 )

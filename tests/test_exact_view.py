@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 from cbf_lab import load_params, load_scenario, simulate
 from cbf_lab.course import exact_view as ev
-from cbf_lab.course.panel import Panel
+from cbf_lab.panels.panel import Panel
 from cbf_lab.barriers.exact_cbf import ExactCBF, discrete_guard_margin
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.study.generator import random_scenario

@@ -6,8 +6,8 @@
 2. No private imports: no module imports a ``_name`` from another cbf_lab module, nor reads
    ``module._name`` of one.
 3. Imports run downward only: geometry/, barriers/, the core modules, liveness/, output/,
-   study/, course/ and the CLI, bottom to top; no module imports a layer above its own
-   (:data:`FORBIDDEN`).
+   study/, panels/ (the explorers), course/ and the CLI, bottom to top; no module imports a
+   layer above its own (:data:`FORBIDDEN`).
 """
 
 from __future__ import annotations
@@ -142,11 +142,14 @@ def test_the_import_check_allows_public_names_and_aliases():
 
 #: Which packages a folder's modules must not import.
 FORBIDDEN = {
-    "geometry": ("cbf_lab.barriers", "cbf_lab.liveness", "cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
-    "barriers": ("cbf_lab.liveness", "cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
-    "liveness": ("cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
-    "fleet": ("cbf_lab.study", "cbf_lab.course", "cbf_lab.output"),
-    "study": ("cbf_lab.course",),
+    "geometry": ("cbf_lab.barriers", "cbf_lab.liveness", "cbf_lab.study", "cbf_lab.panels", "cbf_lab.course",
+                 "cbf_lab.output"),
+    "barriers": ("cbf_lab.liveness", "cbf_lab.study", "cbf_lab.panels", "cbf_lab.course", "cbf_lab.output"),
+    "liveness": ("cbf_lab.study", "cbf_lab.panels", "cbf_lab.course", "cbf_lab.output"),
+    "fleet": ("cbf_lab.study", "cbf_lab.panels", "cbf_lab.course", "cbf_lab.output"),
+    "output": ("cbf_lab.study", "cbf_lab.panels", "cbf_lab.course"),
+    "study": ("cbf_lab.panels", "cbf_lab.course"),
+    "panels": ("cbf_lab.course", "cbf_lab.cli"),
 }
 
 
@@ -184,6 +187,6 @@ def test_the_check_sees_an_upward_import(tmp_path):
     root = tmp_path / "cbf_lab"
     (root / "liveness").mkdir(parents=True)
     (root / "liveness" / "probe.py").write_text("from cbf_lab.study.runner import sampling_study\n"
-                                                "from ..course import panel\nfrom . import escape\n", encoding="utf-8")
+                                                "from ..panels import panel\nfrom . import escape\n", encoding="utf-8")
     assert upward_imports("liveness", root) == ["cbf_lab/liveness/probe.py imports cbf_lab.study.runner",
-                                                "cbf_lab/liveness/probe.py imports cbf_lab.course"]
+                                                "cbf_lab/liveness/probe.py imports cbf_lab.panels"]

@@ -12,7 +12,7 @@ from scipy.optimize import minimize
 
 from cbf_lab import load_params, load_scenario, simulate
 from cbf_lab.course import teaching
-from cbf_lab.course.panel import Panel
+from cbf_lab.panels.panel import Panel
 from cbf_lab.errata import rectangle_sdf_as_printed
 from cbf_lab.geometry.shapes import Circle, Rectangle
 from cbf_lab.output.plotting import draw_scene

@@ -1,4 +1,4 @@
-"""The notebooks' explorer panels (cbf_lab.course.panel, cbf_lab.course.widgets, with and without a time slider), headless.
+"""The explorer panels (cbf_lab.panels: panel, rerun, sliders, scenario; with and without a time slider), headless.
 
 A panel calls its view once when it is built and again on every change of a control's
 value, also in plain pytest (no kernel), and puts the figure as PNG into its Output
@@ -26,17 +26,10 @@ from cbf_lab.record import Record
 from cbf_lab.scenario import load_scenario
 from cbf_lab.simulation import simulate
 from cbf_lab.output.plotting import fig_run
-from cbf_lab.course.panel import Panel, error_output, figure_of, figure_output
-from cbf_lab.course.widgets import (
-    SLIDERS,
-    ScenarioView,
-    make_slider,
-    rerun,
-    scenario_panel,
-    scenario_view,
-    sweep,
-    with_obstacle_speed,
-)
+from cbf_lab.panels.panel import Panel, error_output, figure_of, figure_output
+from cbf_lab.panels.rerun import rerun, sweep, with_obstacle_speed
+from cbf_lab.panels.scenario import ScenarioView, scenario_panel, scenario_view
+from cbf_lab.panels.sliders import SLIDERS, make_slider
 
 pytestmark = pytest.mark.numbers  # compares computed floats: tools/portability.py runs it under every kernel
 

@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 from cbf_lab.barriers.cbf import smallest_per_obstacle
 from cbf_lab.barriers.clf import V_d
-from cbf_lab.course.panel import Panel
+from cbf_lab.panels.panel import Panel
 from cbf_lab.liveness import ESCAPES
 from cbf_lab.liveness.detector import active_rows, in_kkt_cone
 from cbf_lab.output.plotting import draw_scene, fig_run, scene_extent

@@ -36,7 +36,7 @@ from cbf_lab.record import Record
 from cbf_lab.geometry.shapes import Shape
 from cbf_lab.simulation import simulate
 from cbf_lab.study.methods import Method, method_params
-from cbf_lab.course.panel import Panel
+from cbf_lab.panels.panel import Panel
 
 __all__ = [
     "CornerCloseup", "corner_closeup", "draw_pair", "exact_explorer",

@@ -2,7 +2,7 @@
 
 - :func:`fig_snapshots`: fleet runs' bodies at chosen times (:func:`cbf_lab.output.fleet_animation.draw_fleet`);
 - :func:`swap_view` and :func:`swap_panel`: pick N, the mode and the seed of an antipodal swap,
-  see the run (one :class:`cbf_lab.course.panel.Panel`).
+  see the run (one :class:`cbf_lab.panels.panel.Panel`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from cbf_lab.fleet.generators import swap
 from cbf_lab.fleet.modes import MODES
 from cbf_lab.fleet.record import FleetRecord
 from cbf_lab.output.fleet_animation import draw_fleet
-from cbf_lab.course.panel import Panel
+from cbf_lab.panels.panel import Panel
 
 __all__ = ["fig_snapshots", "SwapView", "swap_view", "swap_panel", "PANEL_NS"]
 

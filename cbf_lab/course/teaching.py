@@ -41,7 +41,7 @@ from numpy.typing import ArrayLike
 
 from cbf_lab.barriers.cbf import CBFRows, point_rows
 from cbf_lab.controller import CLFCBFQP
-from cbf_lab.course.panel import Panel
+from cbf_lab.panels.panel import Panel
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.errors import SolverError
 from cbf_lab.geometry.frames import cos_sin

@@ -26,8 +26,8 @@ LOOP = QP + (
     "cbf_lab.simulation:make_controller",
     "cbf_lab:simulate",
     "cbf_lab.course.teaching:point_robot_run",
-    "cbf_lab.course.widgets:rerun",
-    "cbf_lab.course.widgets:sweep",
+    "cbf_lab.panels.rerun:rerun",
+    "cbf_lab.panels.rerun:sweep",
 )
 
 

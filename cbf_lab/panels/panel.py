@@ -1,6 +1,8 @@
-"""The one panel mechanism of the notebooks: controls, an Output widget, a plain view function.
+"""The one panel mechanism: controls, an Output widget, a plain view function.
 
-Every explorer of the series (notebooks 01, 02, 03, 05, 06, 08, 09) is a :class:`Panel`:
+Every explorer of the series (notebooks 01, 02, 03, 05, 06, 08, 09, 10, 11), and one a
+researcher builds for their own scenario (:func:`cbf_lab.panels.scenario.scenario_panel`), is a
+:class:`Panel`:
 
 - a **view**, a plain function of the controls' values that returns a
   :class:`matplotlib.figure.Figure`, or a tuple whose last item is the Figure and whose
@@ -91,6 +93,7 @@ def error_output(error: BaseException) -> dict[str, Any]:
     Parameters
     ----------
     error : BaseException
+        The exception a view raised (its traceback, if any, is formatted).
 
     Returns
     -------
@@ -155,11 +158,25 @@ class Panel(widgets.VBox):
         self.redraw()
 
     def values(self) -> dict[str, Any]:
-        """The controls' current values by keyword of the view."""
+        """The controls' current values by keyword of the view.
+
+        Returns
+        -------
+        dict of str to object
+            ``{keyword: control.value}``, in display order.
+        """
         return {name: control.value for name, control in self.controls.items()}
 
     def redraw(self) -> None:
-        """Run the view on the current values and show its figure (or its error) in ``output``."""
+        """Run the view on the current values and show its figure (or its error) in ``output``.
+
+        Raises
+        ------
+        TypeError
+            If the view returns something else than a Figure or a tuple ending in one.
+        Exception
+            Whatever the view raises (its traceback is put into ``output`` first).
+        """
         try:
             result = self.view(**self.values())
             fig = figure_of(result)
