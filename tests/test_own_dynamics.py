@@ -275,10 +275,11 @@ def _python_blocks(text: str) -> list[str]:
 
 def test_the_docs_page_runs_as_written(capsys) -> None:
     pytest.importorskip("matplotlib")
+    pytest.importorskip("ipywidgets")  # the page's explorer panel
     import matplotlib.pyplot as plt
 
     blocks = _python_blocks((ROOT / "docs" / "own_model.md").read_text(encoding="utf-8"))
-    assert len(blocks) == 4
+    assert len(blocks) == 5
     module = types.ModuleType("own_model_page")
     sys.modules[module.__name__] = module  # dataclasses look the module up
     try:
@@ -291,3 +292,4 @@ def test_the_docs_page_runs_as_written(capsys) -> None:
     assert out[:3] == ["omni arrived", "3 ['v_x', 'v_y', 'omega']", "True"]
     assert out[3] == "arrived False"
     assert out[4].startswith("no input moves the pose")
+    assert out[5:] == ["['alpha', 'M', 't'] arrived", "2 paper + alpha=0.5, cbf=exact"]
