@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import ipywidgets as widgets
 from matplotlib.figure import Figure
 
-from cbf_lab.course.panel import Panel
+from cbf_lab.panels.panel import Panel
 from cbf_lab.liveness import ESCAPES
 from cbf_lab.output.plotting import draw_scene, fig_run, scene_extent
 from cbf_lab.params import Params

@@ -6,7 +6,7 @@ fields of :mod:`cbf_lab.geometry.shapes`, the CLFs of :mod:`cbf_lab.barriers.clf
 those pieces into the shapes a lesson needs and draws them. Figures are
 :class:`matplotlib.figure.Figure` objects built without pyplot; a function that also
 computes numbers returns them beside the figure (a small named tuple, figure last), never
-attached to it. The explorers are :class:`cbf_lab.course.panel.Panel` objects.
+attached to it. The explorers are :class:`cbf_lab.panels.panel.Panel` objects.
 
 Notebook 01 (CLF and CBF on a point robot)
     :func:`point_robot_rows`, :func:`point_robot_run`, :func:`fig_safe_set`,
@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike
 
 from cbf_lab.barriers.cbf import CBFRows, point_rows
 from cbf_lab.controller import CLFCBFQP
-from cbf_lab.course.panel import Panel
+from cbf_lab.panels.panel import Panel
 from cbf_lab.dynamics import SingleIntegrator
 from cbf_lab.errors import SolverError
 from cbf_lab.output.control_plane import ControlPlane, draw_control_plane, fig_control_plane
@@ -483,7 +483,7 @@ def point_robot_explorer(scene: Mapping[str, Any] = POINT_SCENE) -> Panel:
 
     Returns
     -------
-    cbf_lab.course.panel.Panel
+    cbf_lab.panels.panel.Panel
         ``controls`` are the sliders ``x``, ``y``, ``alpha``, ``gamma``; ``result`` is the
         current :class:`PointRobotView`, ``output`` shows its figure. Setting a slider's
         ``value`` redraws (also without a browser).
