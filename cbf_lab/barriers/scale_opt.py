@@ -117,7 +117,7 @@ import numpy as np
 from cbf_lab.barriers.cbf import CBFRows, rows_from_partials
 from cbf_lab.dynamics import RobotModel
 from cbf_lab.errors import ScaleOptError
-from cbf_lab.geometry.frames import cos_sin, rotate
+from cbf_lab.geometry.frames import cos_sin, cross2, rotate
 from cbf_lab.geometry.shapes import Circle, Polygon, Rectangle, Shape, ring_edges
 
 __all__ = [
@@ -159,10 +159,6 @@ def _points(vertices: object, name: str) -> np.ndarray:
     return v
 
 
-def _cross(u: np.ndarray, w: np.ndarray) -> np.ndarray:
-    return u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
-
-
 def check_convex(vertices: object, name: str = "polygon") -> np.ndarray:
     """The vertices as a float (V, 2) array if they form a counter-clockwise convex polygon.
 
@@ -189,7 +185,7 @@ def check_convex(vertices: object, name: str = "polygon") -> np.ndarray:
     scale = float(np.ptp(v, axis=0).max())
     if scale <= 0 or (np.hypot(e[:, 0], e[:, 1]) <= 1e-12 * scale).any():
         raise ScaleOptError(f"{name} has a repeated vertex or no extent: {v.tolist()}")
-    turn = _cross(e, np.roll(e, -1, axis=0))
+    turn = cross2(e, np.roll(e, -1, axis=0))
     if (turn < -1e-12 * scale * scale).any() or turn.sum() <= 0:
         k = int(np.argmin(turn))
         raise ScaleOptError(f"{name} is not a counter-clockwise convex polygon: the turn at vertex "
@@ -245,7 +241,7 @@ def convex_hull(points: object) -> np.ndarray:
     def chain(pts: np.ndarray) -> list[np.ndarray]:
         out: list[np.ndarray] = []
         for q in pts:
-            while len(out) >= 2 and _cross(out[-1] - out[-2], q - out[-2]) <= 0:
+            while len(out) >= 2 and cross2(out[-1] - out[-2], q - out[-2]) <= 0:
                 out.pop()
             out.append(q)
         return out

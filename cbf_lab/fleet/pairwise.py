@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbf_lab.fleet.bodies import convex_field, union_field
+from cbf_lab.geometry.frames import cross2
 
 __all__ = ["PairTerms", "field_terms", "exact_terms", "sampled_terms", "disc_terms", "concatenate_terms"]
 
@@ -67,10 +68,6 @@ class PairTerms:
 
     def __len__(self) -> int:
         return self.h.shape[0]
-
-
-def _cross(r: np.ndarray, g: np.ndarray) -> np.ndarray:
-    return r[..., 0] * g[..., 1] - r[..., 1] * g[..., 0]
 
 
 def field_terms(world_parts: np.ndarray, world_points: np.ndarray, point_valid: np.ndarray, poses: np.ndarray,
@@ -117,7 +114,7 @@ def field_terms(world_parts: np.ndarray, world_points: np.ndarray, point_valid: 
     t = np.broadcast_to(tgt[expand], shape)[valid]
     k = np.broadcast_to(pair[expand], shape)[valid]
     ps, pt = poses[s, :2], poses[t, :2]
-    return PairTerms(h, s, t, k, g, _cross(w - ps, g), -g, -_cross(w - pt, g))
+    return PairTerms(h, s, t, k, g, cross2(w - ps, g), -g, -cross2(w - pt, g))
 
 
 def exact_terms(world_parts: np.ndarray, world_vertices: np.ndarray, vertex_valid: np.ndarray, poses: np.ndarray,

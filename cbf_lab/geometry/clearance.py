@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from cbf_lab.errors import ShapeError
-from cbf_lab.geometry.frames import body_to_world, directions, unrotate_each
+from cbf_lab.geometry.frames import body_to_world, cross2, directions, unrotate_each
 from cbf_lab.geometry.shapes import (
     Circle,
     Polygon,
@@ -145,7 +145,7 @@ def _triangles(vertices: np.ndarray) -> np.ndarray | None:
     """
     v = np.asarray(vertices, dtype=float)
     V = len(v)
-    if V > _HULL_MAX_VERTICES or (_cross(np.roll(v, -1, axis=0) - v, np.roll(v, -2, axis=0) - np.roll(v, -1, axis=0))
+    if V > _HULL_MAX_VERTICES or (cross2(np.roll(v, -1, axis=0) - v, np.roll(v, -2, axis=0) - np.roll(v, -1, axis=0))
                                    >= 0.0).all():
         return None
     left = list(range(V))
@@ -155,7 +155,7 @@ def _triangles(vertices: np.ndarray) -> np.ndarray | None:
             i0, i1, i2 = left[m - 1], left[m], left[(m + 1) % len(left)]
             corners = v[[i0, i1, i2]]
             edges = np.roll(corners, -1, axis=0) - corners
-            if _cross(edges[0], edges[1]) <= 0.0:
+            if cross2(edges[0], edges[1]) <= 0.0:
                 continue  # reflex or flat: not an ear
             others = v[[j for j in left if j not in (i0, i1, i2)]]
             side = (edges[:, None, 0] * (others[None, :, 1] - corners[:, None, 1])
@@ -522,11 +522,6 @@ def _min_point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> 
     wy *= wy
     wx += wy
     return np.sqrt(wx.reshape(K, -1).min(axis=1))
-
-
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """z component of u x v for arrays of 2-vectors (..., 2) -> (...)."""
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
 def _edges_meet(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:

@@ -58,6 +58,11 @@ def rotation_derivative(theta: float) -> np.ndarray:
     return np.array(((-s, -c), (c, -s)))
 
 
+def cross2(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The z component of u x v for arrays of 2-vectors: (..., 2), (..., 2) -> (...), broadcasting."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
 def rotate(v: np.ndarray, c: float, s: float) -> np.ndarray:
     """R(theta) v for every row of v: (N, 2) -> (N, 2), with c, s = cos theta, sin theta."""
     return v @ np.array(((c, s), (-s, c)))
