@@ -344,6 +344,16 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], object]) -> Path:
     return write_files({path: write})[0]
 
 
+def atomic_write_npz(path: str | Path, write: Callable[[BinaryIO], object]) -> Path:
+    """Write a ``.npz`` file atomically, ``.npz`` appended when the name lacks it (as numpy does) and
+    missing parent folders created; returns the path actually written."""
+    path = Path(path)
+    if not path.name.endswith(".npz"):
+        path = path.with_name(path.name + ".npz")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return atomic_write(path, write)
+
+
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write a UTF-8 text file atomically; returns its path."""
     return atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))

@@ -85,7 +85,7 @@ import numpy as np
 
 from cbf_lab.config import MAX_MEMORY_BYTES, MAX_SNAPSHOT_TIMES, MAX_STRING_CHARS, irregular_kind
 from cbf_lab.errors import RecordError, ScenarioError, shown
-from cbf_lab.files import atomic_write
+from cbf_lab.files import atomic_write_npz
 from cbf_lab.geometry.frames import body_to_world
 from cbf_lab.params import Params
 from cbf_lab.verdict import COLLISION_TOL, VERDICT_VERSION, Collision, collision, depth_text
@@ -630,11 +630,7 @@ class Record:
         pathlib.Path
             The path actually written: ``save("run1")`` returns ``Path("run1.npz")``.
         """
-        path = Path(path)
-        if not path.name.endswith(".npz"):
-            path = path.with_name(path.name + ".npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        return atomic_write(path, self.write_npz)
+        return atomic_write_npz(path, self.write_npz)
 
     @staticmethod
     def _read(data: Any, file: str, members: dict[str, tuple[tuple[int, ...], np.dtype]]

@@ -33,7 +33,7 @@ import numpy as np
 
 from cbf_lab.config import irregular_kind
 from cbf_lab.errors import RecordError
-from cbf_lab.files import atomic_write
+from cbf_lab.files import atomic_write_npz
 from cbf_lab.params import Params
 from cbf_lab.record import MAX_META_BYTES, npz_members
 from cbf_lab.verdict import COLLISION_TOL, VERDICT_VERSION, Collision, collision
@@ -275,11 +275,7 @@ class FleetRecord:
 
     def save(self, path: str | Path) -> Path:
         """Write the record to a ``.npz`` file atomically (``.npz`` appended when missing); returns the path."""
-        path = Path(path)
-        if not path.name.endswith(".npz"):
-            path = path.with_name(path.name + ".npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        return atomic_write(path, self.write_npz)
+        return atomic_write_npz(path, self.write_npz)
 
     @classmethod
     def load(cls, path: str | Path) -> "FleetRecord":

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image
@@ -36,7 +37,7 @@ from cbf_lab.files import atomic_write
 from cbf_lab.output.plotting import draw_scene, paper_figures, scene_extent
 from cbf_lab.record import Record
 
-__all__ = ["FORMATS", "frame_indices", "frames", "encode", "save", "show"]
+__all__ = ["FORMATS", "frame_figure", "frame_indices", "frames", "encode", "save", "show"]
 
 #: Output formats and the Pillow format name each is written with.
 FORMATS = {"gif": "GIF", "png": "PNG"}
@@ -56,6 +57,15 @@ def _check_positive_float(name: str, value: float) -> float:
     if not (math.isfinite(v) and v > 0):
         raise StateError(f"animation: {name} must be a finite number > 0, got {value!r}")
     return v
+
+
+def frame_figure(lo: np.ndarray, hi: np.ndarray, width: float, dpi: float) -> tuple[Figure, FigureCanvasAgg, Axes]:
+    """The figure every animation frame is drawn into: ``width`` inches wide, as high as the (2,)
+    world window ``lo``..``hi`` (m) needs (at least 2 in), one axes, an Agg canvas to render it."""
+    height = max(2.0, width * float(hi[1] - lo[1]) / float(hi[0] - lo[0]) + 0.6)
+    fig = Figure(figsize=(width, height), dpi=dpi)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.1, top=0.92)
+    return fig, FigureCanvasAgg(fig), fig.add_subplot()
 
 
 def frame_indices(record: Record, every: int = 2, times: Sequence[float] | None = None) -> np.ndarray:
@@ -144,11 +154,7 @@ def frames(
     head = f"Fig. {fig_number} animated" if fig_number is not None else record.scenario
     whose = "paper's snapshot" if fig_number is not None else "snapshot"
     lo, hi = scene_extent(record, pad=1.0)
-    height = max(2.0, width * float(hi[1] - lo[1]) / float(hi[0] - lo[0]) + 0.6)
-    fig = Figure(figsize=(width, height), dpi=dpi)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.1, top=0.92)
-    canvas = FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
+    fig, canvas, ax = frame_figure(lo, hi, width, dpi)
     out = []
     for k in ks:
         ax.clear()

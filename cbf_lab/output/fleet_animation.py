@@ -11,15 +11,13 @@ from __future__ import annotations
 import io
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 from PIL import Image
 
 from cbf_lab.errors import StateError
 from cbf_lab.fleet.bodies import place
 from cbf_lab.fleet.record import FleetRecord
-from cbf_lab.output.animation import FORMATS
+from cbf_lab.output.animation import FORMATS, frame_figure
 
 __all__ = ["frames", "encode", "show", "draw_fleet"]
 
@@ -56,11 +54,7 @@ def frames(rec: FleetRecord, every: int = 5, width: float = 5.0, dpi: float = 60
     if ks[-1] != len(rec.t) - 1:
         ks.append(len(rec.t) - 1)
     lo, hi = _extent(rec)
-    height = max(2.0, width * float(hi[1] - lo[1]) / float(hi[0] - lo[0]) + 0.6)
-    fig = Figure(figsize=(width, height), dpi=dpi)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.1, top=0.92)
-    canvas = FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
+    fig, canvas, ax = frame_figure(lo, hi, width, dpi)
     out = []
     for k in ks:
         ax.clear()
